@@ -14,7 +14,7 @@ from edgeis.client.device import DeviceClient
 from edgeis.client.policy import BestEffortPolicy
 from edgeis.client.tracker import HoldLastMask, TrackedMask
 from edgeis.datasets import Frame, GroundTruth
-from edgeis.server.config import ServerConfig
+from edgeis.server.config import SegmenterConfig, ServerConfig
 from edgeis.server.segmenters import Detection
 from edgeis.server.service import SegmentationServer
 from edgeis.transport import ZenohSettings
@@ -133,6 +133,19 @@ async def test_offloads_one_at_a_time_and_shows_the_replies():
     assert 0.5 < report.mean_iou < 1.0
     assert report.mask_age_ms_p50 >= 100
     assert report.bytes_up > 0 and report.bytes_down > 0
+
+
+async def test_mobile_only_runs_the_model_on_the_device_and_sends_nothing():
+    on_device = SegmenterConfig(name="oracle", oracle_per_image_ms=100.0)
+    config = ClientConfig(
+        client_id="dev-mobile", source="synthetic:easy:seed=1", on_device=on_device
+    )
+    report = await DeviceClient(config).run(1.5)
+    assert report.server_id == "on-device" and report.errors == {}
+    assert 4 <= report.offloads_answered <= 15  # one model run at a time, >= 100 ms each
+    assert report.rtt_ms_p50 >= 100 and report.bytes_up == report.bytes_down == 0
+    assert report.frames > 2 * report.offloads_answered  # tracking went on during model runs
+    assert report.mean_iou > 0.3  # the oracle's masks, held while the camera moves
 
 
 async def test_overlay_video_and_pngs_are_written(tmp_path):

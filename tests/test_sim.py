@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from edgeis.evaluation.edge_profiles import PUBLISHED, EdgeProfile, resolve_edge_profile
@@ -36,12 +38,31 @@ def test_a_slower_edge_gives_older_masks():
 
 
 def test_edge_profiles_and_systems_resolve():
-    assert PUBLISHED["desktop-gpu"].model_ms == 195.0
+    published = [PUBLISHED[n].model_ms for n in ("desktop-gpu", "agx-xavier", "jetson-tx2")]
+    assert published == sorted(published) and PUBLISHED["jetson-tx2"].model_ms == 400.0
     xavier = resolve_edge_profile("agx-xavier")
     assert xavier.latency_ms(accelerated=True) == pytest.approx(0.52 * xavier.model_ms)
     assert resolve_edge_profile("ms:25").model_ms == 25.0
     with pytest.raises(ValueError, match="unknown edge profile"):
         resolve_edge_profile("tpu")
     assert [s.name for s in resolve_systems("edgeis,eaar")] == ["edgeis", "eaar"]
-    with pytest.raises(ValueError, match="mobile-only"):
-        resolve_systems("mobile-only")
+    with pytest.raises(ValueError, match="unknown systems"):
+        resolve_systems("edgeis,cloud-only")
+
+
+def _mobile(model_ms: float) -> SimConfig:
+    return dataclasses.replace(
+        _config(model_ms=10.0), system=SYSTEMS["mobile-only"],
+        mobile=EdgeProfile(name="phone", model_ms=model_ms, source="test"),
+    )  # fmt: skip
+
+
+def test_mobile_only_sends_nothing_and_its_model_time_sets_the_mask_age():
+    fast, slow = simulate(_mobile(50.0)), simulate(_mobile(300.0))
+    assert fast.bytes_up == fast.bytes_down == 0 and fast.offloads_answered >= 5
+    assert fast.rtt_ms_p50 == pytest.approx(50.0)  # the "round trip" is the model run
+    assert fast.fps == pytest.approx(30.0)  # the model has its own accelerator thread
+    assert slow.mask_age_ms_p50 > fast.mask_age_ms_p50 + 200.0
+    assert slow.offloads_answered < fast.offloads_answered
+    with pytest.raises(ValueError, match="mobile profile"):
+        simulate(dataclasses.replace(_mobile(50.0), mobile=None))

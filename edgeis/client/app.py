@@ -3,6 +3,7 @@
     edgeis-client [--config deploy/client.toml] [--source synthetic:medium] [--seconds 30]
                   [--connect tcp/EDGE:7447] [--network lte] [--video out.mp4] [--json out.json]
                   [--tracker edgeis] [--policy keyframe] [--codec jpeg-tiles] [--max-in-flight 1]
+                  [--on-device oracle|maskrcnn [--on-device-ms 400] [--on-device-weights PATH]]
 
 Writes the device's report as one JSON object to --json PATH, or prints it.
 """
@@ -23,6 +24,7 @@ from edgeis.client.policy import POLICIES
 from edgeis.client.report import ClientReport
 from edgeis.client.tracker import TRACKERS
 from edgeis.runtime import run, setup_logging
+from edgeis.server.config import SegmenterConfig
 from edgeis.transport import add_zenoh_arguments, zenoh_settings_from_args
 
 
@@ -59,6 +61,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--video", type=Path, dest="video_out", help="write an overlay MP4")
     parser.add_argument("--png-dir", type=Path, help="write overlay PNGs into this folder")
     parser.add_argument("--json", type=Path, help="also write the report to this file")
+    parser.add_argument(
+        "--on-device",
+        choices=("oracle", "maskrcnn"),
+        help="run this segmenter on the device instead of offloading (mobile-only)",
+    )
+    parser.add_argument(
+        "--on-device-ms", type=float, default=0.0,
+        help="--on-device oracle: modelled model time per frame (ms)",
+    )  # fmt: skip
+    parser.add_argument("--on-device-weights", type=Path, help="--on-device maskrcnn checkpoint")
     parser.add_argument("--log-level", default="warning")
     add_zenoh_arguments(parser)
     return parser
@@ -85,6 +97,11 @@ def config_from_args(args: argparse.Namespace) -> ClientConfig:
         "png_dir",
     )
     changes = {n: getattr(args, n) for n in names if getattr(args, n) is not None}
+    if args.on_device is not None:
+        changes["on_device"] = SegmenterConfig(
+            name=args.on_device, weights=args.on_device_weights,
+            oracle_per_image_ms=args.on_device_ms,
+        )  # fmt: skip
     return dataclasses.replace(
         config, zenoh=zenoh_settings_from_args(args, config.zenoh), **changes
     )

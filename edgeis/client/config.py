@@ -13,6 +13,7 @@ from edgeis.client.policy import POLICIES
 from edgeis.encoding.config import EncodingConfig
 from edgeis.protocol import validate_name
 from edgeis.protocol.limits import MAX_FPS
+from edgeis.server.config import SegmenterConfig, segmenter_config_from_mapping
 from edgeis.transport import ZenohSettings
 
 ENCODER_NAMES: tuple[str, ...] = (
@@ -36,7 +37,9 @@ class ClientConfig:
     codec: frame encoder (``edgeis.encoding.encoders``: "jpeg", "jpeg-tiles", "hevc-roi", ...);
     encoding: tiles and per-region qualities (table ``[encoding]``). network: netem profile
     between device and edge ("none" = direct). network_seed: seed of the emulated link.
-    video_out / png_dir: overlay outputs.
+    video_out / png_dir: overlay outputs. on_device: a segmenter the device runs itself instead
+    of offloading (the mobile-only system, ``edgeis.client.on_device``; table ``[on_device]``,
+    the server's ``[segmenter]`` keys); None = offload to the edge.
     """
 
     client_id: str = "device-0"
@@ -58,6 +61,7 @@ class ClientConfig:
     network_seed: int = 0
     video_out: Path | None = None
     png_dir: Path | None = None
+    on_device: SegmenterConfig | None = None
 
     def __post_init__(self) -> None:
         validate_name("client_id", self.client_id)
@@ -91,6 +95,8 @@ def client_config_from_mapping(data: Mapping[str, Any]) -> ClientConfig:
         values["keyframe"] = KeyframeConfig.from_mapping(values["keyframe"])
     if "encoding" in values:
         values["encoding"] = EncodingConfig.from_mapping(values["encoding"])
+    if "on_device" in values:
+        values["on_device"] = segmenter_config_from_mapping(values["on_device"], "[on_device]")
     for key in ("video_out", "png_dir"):
         if key in values:
             values[key] = Path(values[key])

@@ -32,6 +32,7 @@ from edgeis.client.discovery import ServerDirectory
 from edgeis.client.edge import EdgeError, EdgeStub
 from edgeis.client.identity import InstanceIdentity
 from edgeis.client.keyframes import KeyframeSignals, frame_signals
+from edgeis.client.on_device import OnDeviceModel
 from edgeis.client.overlay import OverlayWriter, draw_overlay
 from edgeis.client.policy import OffloadPolicy, build_policy
 from edgeis.client.report import ClientRecorder, ClientReport
@@ -112,16 +113,28 @@ class DeviceClient:
         self.encoder: FrameEncoder = build_encoder(
             config.codec, config.encoding, quality=config.jpeg_quality
         )
+        self.on_device: OnDeviceModel | None = (
+            None
+            if config.on_device is None
+            else OnDeviceModel(config.on_device, source_ref=self.source.ref)
+        )
         self._identity = InstanceIdentity()
         self._edge_masks: dict[int, np.ndarray] = {}  # of the newest edge result, by instance id
         self._edge_frame = -1  # frame of the newest edge result, -1 before the first
         self.recorder = ClientRecorder(client_id=config.client_id, tracker=self.tracker.name)
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=config.client_id)
+        self._model_executor = (
+            None
+            if self.on_device is None
+            else ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{config.client_id}-model")
+        )
         self._greeted: dict[str, int] = {}  # server id -> directory epoch of its Hello
         self._t0 = 0.0
 
     async def run(self, seconds: float) -> ClientReport:
         """Capture for ``seconds`` (at most to the end of the source) and report."""
+        if self.on_device is not None:
+            return await self._run_on_device(seconds)
         async with contextlib.AsyncExitStack() as stack:
             zenoh = self._zenoh
             if zenoh is None:
@@ -144,6 +157,23 @@ class DeviceClient:
                 await self._capture_loop(duration, group, directory, stub, writer)
             return self.recorder.report(duration)
 
+    async def _run_on_device(self, seconds: float) -> ClientReport:
+        """``run`` for the mobile-only system: no zenoh session, the model on the device."""
+        writer = OverlayWriter(
+            video_path=self.config.video_out, png_dir=self.config.png_dir, fps=self.fps
+        )
+        try:
+            duration = min(seconds, len(self.source) / self.fps)
+            async with asyncio.TaskGroup() as group:
+                await self._capture_loop(duration, group, None, None, writer)
+            self.recorder.server_id = "on-device"
+            return self.recorder.report(duration)
+        finally:
+            writer.close()
+            self._executor.shutdown(wait=True)
+            assert self._model_executor is not None
+            self._model_executor.shutdown(wait=True)
+
     async def _through_network(
         self, stack: contextlib.AsyncExitStack, settings: ZenohSettings
     ) -> ZenohSettings:
@@ -163,10 +193,12 @@ class DeviceClient:
         self,
         duration: float,
         group: asyncio.TaskGroup,
-        directory: ServerDirectory,
-        stub: EdgeStub,
+        directory: ServerDirectory | None,
+        stub: EdgeStub | None,
         writer: OverlayWriter,
     ) -> None:
+        """Frames at the source rate until ``duration`` (s); offloads through ``stub`` (both
+        None: the model runs on the device, see ``_segment_on_device``)."""
         loop = asyncio.get_running_loop()
         self._t0 = loop.time()
         offloads: set[asyncio.Task[None]] = set()
@@ -184,13 +216,16 @@ class DeviceClient:
             next_index = newest + 1
             if not self.policy.should_send(newest, captured.signals):
                 continue
-            server_id = self.config.server_id or directory.choose()
-            if server_id is None:
-                self.recorder.no_server += 1
+            if directory is None or stub is None:
+                task = group.create_task(self._segment_on_device(captured))
             else:
+                server_id = self.config.server_id or directory.choose()
+                if server_id is None:
+                    self.recorder.no_server += 1
+                    continue
                 task = group.create_task(self._offload(captured, server_id, stub, directory))
-                offloads.add(task)
-                task.add_done_callback(offloads.discard)
+            offloads.add(task)
+            task.add_done_callback(offloads.discard)
         for task in offloads:  # the run is over: requests still out are abandoned
             task.cancel()
 
@@ -292,27 +327,59 @@ class DeviceClient:
         finally:
             self.policy.finished()
 
+    async def _segment_on_device(self, captured: Captured) -> None:
+        """Mobile-only: the model runs on the device's accelerator (its own thread, so the
+        device thread keeps tracking at camera rate), then its masks go to the tracker on the
+        device thread. Counted as an offload answered with no bytes, whose "round trip" is the
+        model time."""
+        assert self.on_device is not None and self._model_executor is not None
+        loop = asyncio.get_running_loop()
+        self.policy.sent()
+        self.recorder.offloads_sent += 1
+        try:
+            result = await loop.run_in_executor(
+                self._model_executor, self.on_device.segment, captured.frame
+            )
+            found = [(d.class_id, d.score, d.mask) for d in result.detections[:MAX_INSTANCES]]
+            await loop.run_in_executor(self._executor, self.accept_masks, captured, found)
+            self.recorder.answered(result.model_ms, 0, 0)
+        finally:
+            self.policy.finished()
+
     def accept_reply(self, captured: Captured, reply: InferReply) -> None:
         """Device thread: rasterise the reply's contours, give each instance its stable id
         (matched to what was shown on the frame sent) and hand them to the tracker."""
+        height, width = captured.frame.image.shape[:2]
+        found = [
+            (instance.class_id, instance.score, rings_to_mask(instance.rings, height, width))
+            for instance in reply.instances
+        ]
+        self.accept_masks(captured, found)
+
+    def accept_masks(
+        self,
+        captured: Captured,
+        found: list[tuple[int, float, np.ndarray]],
+    ) -> None:
+        """Stable ids for ``found`` (class id, score, (H, W) bool mask: a model's result, at the
+        edge or on the device, hence method "edge") of the frame captured, then the tracker's
+        update and the newest-result bookkeeping."""
         frame = captured.frame
-        height, width = frame.image.shape[:2]
-        rasters = [rings_to_mask(instance.rings, height, width) for instance in reply.instances]
         ids = self._identity.assign(
-            rasters,
-            [instance.class_id for instance in reply.instances],
+            [mask for _, _, mask in found],
+            [class_id for class_id, _, _ in found],
             [(m.instance_id, m.class_id, m.mask) for m in captured.shown],
         )
         masks = [
             TrackedMask(
                 instance_id=instance_id,
-                class_id=instance.class_id,
-                score=instance.score,
-                mask=raster,
+                class_id=class_id,
+                score=score,
+                mask=mask,
                 source_frame=frame.index,
                 method="edge",
             )
-            for instance_id, instance, raster in zip(ids, reply.instances, rasters, strict=True)
+            for instance_id, (class_id, score, mask) in zip(ids, found, strict=True)
         ]
         self.tracker.update(frame.index, frame.image, masks)
         if frame.index >= self._edge_frame:  # an older reply than the one held changes nothing

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import random
+import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -53,6 +58,177 @@ class Samples:
         return float(np.percentile(self._values, q)) if self._values else float("nan")
 
 
+def process_rss_mb() -> float:
+    """This process's resident set size now, MiB (``/proc/self/statm``; where there is no
+    /proc, the peak RSS from ``getrusage``)."""
+    statm = Path("/proc/self/statm")
+    try:
+        resident_pages = int(statm.read_text().split()[1])
+    except (OSError, IndexError, ValueError):
+        import resource  # Unix only, and needed only without /proc
+
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+        return peak / 1024.0
+    return resident_pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+class ResourceSeries:
+    """A time series of (t_s, cpu_percent, rss_mb) in bounded memory.
+
+    Up to ``capacity`` samples every one is kept; when full, neighbouring pairs are merged (CPU
+    averaged, the later RSS kept) and the interval between kept samples doubles, so an 8-hour
+    run still reports its whole course.
+    """
+
+    def __init__(self, capacity: int = 3600) -> None:
+        if capacity < 2:
+            raise ValueError(f"capacity must be >= 2, got {capacity}")
+        self._capacity = capacity
+        self._samples: list[tuple[float, float, float]] = []
+        self._stride = 1  # raw samples per kept sample
+        self._pending: list[tuple[float, float, float]] = []
+
+    def append(self, t_s: float, cpu_percent: float, rss_mb: float) -> None:
+        """One raw sample: seconds since the run started, CPU %, RSS MiB."""
+        self._pending.append((t_s, cpu_percent, rss_mb))
+        if len(self._pending) < self._stride:
+            return
+        self._samples.append(_merge(self._pending))
+        self._pending = []
+        if len(self._samples) >= self._capacity:
+            self._samples = [
+                _merge(self._samples[i : i + 2]) for i in range(0, len(self._samples), 2)
+            ]
+            self._stride *= 2
+
+    def samples(self) -> list[tuple[float, float, float]]:
+        """The kept samples, the raw ones not yet merged as one more at the end."""
+        return self._samples + ([_merge(self._pending)] if self._pending else [])
+
+    def __len__(self) -> int:
+        """Samples kept."""
+        return len(self.samples())
+
+    def to_dict(self) -> dict[str, list[float]]:
+        """Columns ``t_s`` (s since the run started), ``cpu_percent`` (% of one core; over 100
+        when several threads run), ``rss_mb`` (MiB)."""
+        samples = self.samples()
+        return {
+            "t_s": [round(t, 3) for t, _, _ in samples],
+            "cpu_percent": [round(c, 2) for _, c, _ in samples],
+            "rss_mb": [round(r, 2) for _, _, r in samples],
+        }
+
+
+def _merge(samples: list[tuple[float, float, float]]) -> tuple[float, float, float]:
+    """Several consecutive samples as one: the last time and RSS, the mean CPU."""
+    return samples[-1][0], sum(c for _, c, _ in samples) / len(samples), samples[-1][2]
+
+
+class ResourceSampler(Protocol):
+    """Samples the device's CPU and memory about once a second of run time."""
+
+    series: ResourceSeries
+
+    def on_frame(self) -> None:
+        """Called once per processed frame (the live device thread); must be cheap."""
+
+    def on_busy(self, start_s: float, seconds: float) -> None:
+        """The device thread computed from ``start_s`` for ``seconds`` (virtual time, s)."""
+
+    def finish(self, run_s: float) -> None:
+        """The run ended after ``run_s`` s: close the last sample where it has one."""
+
+
+class ProcessSampler:
+    """Live mode: this process's own CPU share and RSS, once per wall-clock second.
+
+    CPU % is process CPU time (all threads: device, event loop, zenoh) over wall time since the
+    previous sample, x 100. Ticked from ``on_frame``: one clock read per frame, a /proc read
+    per second.
+    """
+
+    def __init__(
+        self,
+        *,
+        interval_s: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+        cpu_clock: Callable[[], float] = time.process_time,
+        rss_mb: Callable[[], float] = process_rss_mb,
+    ) -> None:
+        self.series = ResourceSeries()
+        self._interval_s = interval_s
+        self._clock, self._cpu_clock, self._rss_mb = clock, cpu_clock, rss_mb
+        self._t0: float | None = None
+        self._last_wall = 0.0
+        self._last_cpu = 0.0
+
+    def on_frame(self) -> None:
+        now = self._clock()
+        if self._t0 is None:
+            self._t0, self._last_wall, self._last_cpu = now, now, self._cpu_clock()
+            return
+        if now - self._last_wall < self._interval_s:
+            return
+        cpu = self._cpu_clock()
+        share = (cpu - self._last_cpu) / (now - self._last_wall) * 100.0
+        self.series.append(now - self._t0, share, self._rss_mb())
+        self._last_wall, self._last_cpu = now, cpu
+
+    def on_busy(self, start_s: float, seconds: float) -> None:
+        return None  # the process CPU clock already counts the device thread
+
+    def finish(self, run_s: float) -> None:
+        return None
+
+
+class VirtualSampler:
+    """Sim mode: the device thread's busy share of each virtual second, and the process RSS.
+
+    Busy intervals (``on_busy``) are split over the one-second bins they cover; a bin is
+    closed (its sample taken, RSS read then) once an interval starts after it. The RSS is the
+    whole simulating process's (device, simulated edge and network together).
+    """
+
+    def __init__(
+        self, *, interval_s: float = 1.0, rss_mb: Callable[[], float] = process_rss_mb
+    ) -> None:
+        self.series = ResourceSeries()
+        self._interval_s = interval_s
+        self._rss_mb = rss_mb
+        self._bin = 0  # index of the open bin
+        self._busy_s = 0.0  # busy time in the open bin
+
+    def on_frame(self) -> None:
+        return None
+
+    def on_busy(self, start_s: float, seconds: float) -> None:
+        start_s = max(start_s, self._bin * self._interval_s)  # late reports go to the open bin
+        end_s = start_s + max(seconds, 0.0)
+        while True:
+            bin_end_s = (self._bin + 1) * self._interval_s
+            if start_s >= bin_end_s:
+                self._close(self._interval_s)
+                continue
+            self._busy_s += min(end_s, bin_end_s) - start_s
+            if end_s <= bin_end_s:
+                return
+            start_s = bin_end_s
+
+    def finish(self, run_s: float) -> None:
+        while (self._bin + 1) * self._interval_s <= run_s + 1e-9:
+            self._close(self._interval_s)
+        partial_s = run_s - self._bin * self._interval_s
+        if partial_s > 1e-9:
+            self._close(partial_s)
+
+    def _close(self, length_s: float) -> None:
+        t_s = self._bin * self._interval_s + length_s
+        self.series.append(t_s, min(self._busy_s / length_s, 1.0) * 100.0, self._rss_mb())
+        self._bin += 1
+        self._busy_s = 0.0
+
+
 @dataclass(frozen=True)
 class ClientReport:
     """One device's run. Times in ms, sizes in bytes; NaN where nothing was measured.
@@ -63,7 +239,11 @@ class ClientReport:
     server was known; rtt_ms_*: request round trip; device_ms_*: per-frame device
     compute for the mask shown (tracking and composition, not the camera or the metrics);
     mask_age_ms_*: capture-to-display age of the edge result a shown mask derives from;
-    mean_iou / false_rate_*: against ground truth (NaN when the source has none).
+    mean_iou / false_rate_*: against ground truth (NaN when the source has none);
+    iou_histogram: scored objects per IoU bin (``RunningMetrics.iou_histogram``: 100 bins of
+    0.01 over [0, 1]), summing to ``objects_scored``; resources: the device's CPU and memory
+    about once a second (``ResourceSeries.to_dict`` columns ``t_s``, ``cpu_percent``,
+    ``rss_mb``; empty for runs under a second).
     """
 
     client_id: str
@@ -90,6 +270,9 @@ class ClientReport:
     objects_scored: int
     bytes_up: int
     bytes_down: int
+    iou_histogram: tuple[int, ...] = ()
+    # host measurements (the RSS differs run to run): not part of a report's equality
+    resources: dict[str, list[float]] = field(default_factory=dict, compare=False)
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -114,9 +297,11 @@ class ClientRecorder:
     device_ms: Samples = field(default_factory=Samples)
     mask_age_ms: Samples = field(default_factory=Samples)
     accuracy: RunningMetrics = field(default_factory=RunningMetrics)
+    resources: ResourceSampler = field(default_factory=ProcessSampler)
 
     def frame(self, device_ms: float, mask_age_ms: float | None, score: FrameScore | None) -> None:
         """One processed frame: its device compute, the age of the mask shown, its accuracy."""
+        self.resources.on_frame()
         self.frames += 1
         self.device_ms.append(device_ms)
         if mask_age_ms is not None:
@@ -133,8 +318,14 @@ class ClientRecorder:
     def failed(self, reason: str) -> None:
         self.errors[reason] += 1
 
+    def busy(self, start_s: float, seconds: float) -> None:
+        """The device thread was busy from ``start_s`` for ``seconds`` (sim's virtual clock, s):
+        feeds a ``VirtualSampler``; ignored by the live one."""
+        self.resources.on_busy(start_s, seconds)
+
     def report(self, seconds: float) -> ClientReport:
         scored = self.accuracy.count > 0
+        self.resources.finish(seconds)
         return ClientReport(
             client_id=self.client_id,
             server_id=self.server_id,
@@ -160,4 +351,6 @@ class ClientRecorder:
             objects_scored=self.accuracy.count,
             bytes_up=self.bytes_up,
             bytes_down=self.bytes_down,
+            iou_histogram=self.accuracy.iou_histogram,
+            resources=self.resources.series.to_dict(),
         )

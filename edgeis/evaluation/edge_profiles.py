@@ -3,15 +3,16 @@
 =============  ===========  ===================================================================
 profile        ms / frame   source
 =============  ===========  ===================================================================
-desktop-gpu    195          He et al., "Mask R-CNN", ICCV 2017, Sec. 5: ResNet-101-FPN runs at
-                            195 ms per image on an Nvidia Tesla M40 GPU (6.84 TFLOPS FP32:
-                            3072 CUDA cores x 1.114 GHz boost x 2).
-agx-xavier     946          *derived*: 195 ms x 6.84 / 1.41 TFLOPS, the Xavier's 512-core Volta
-                            GPU at 1.377 GHz (NVIDIA Jetson AGX Xavier module data sheet); a
-                            peak-FP32 ratio, not a measurement (TensorRT / FP16 do far better).
-jetson-tx2     1990         *derived*: 195 ms x 6.84 / 0.67 TFLOPS, the TX2's 256-core Pascal
-                            GPU at 1.30 GHz (NVIDIA Jetson TX2 module data sheet; 1.33 TFLOPS
-                            FP16), the same peak-FP32 ratio.
+desktop-gpu    90           torchvision's published runtime table (docs ``models.rst``, "Runtime
+                            characteristics", torchvision 0.5): Mask R-CNN ResNet-50-FPN test
+                            time 0.0903 s per image on a V100, batch 1, post-processing and mask
+                            pasting included.
+jetson-tx2     400          the edgeIS paper's own server (Sec. VI-A: Mask R-CNN on an Nvidia
+                            Jetson TX2), Fig. 2b: "Mask RCNN (0.92 IoU with 400ms delay)".
+agx-xavier     190          *derived*: the TX2's 400 ms x 0.67 / 1.41, the peak-FP32 ratio of
+                            the TX2's 256-core Pascal GPU at 1.30 GHz to the Xavier's 512-core
+                            Volta GPU at 1.377 GHz (NVIDIA module data sheets); a ratio of data
+                            sheet peaks, not a measurement (TensorRT / FP16 do better).
 this-machine   measured     the compact Mask R-CNN (``edgeis.server.models.compact``) timed on
                             this host's CPU, median of a few 640x480 frames.
 =============  ===========  ===================================================================
@@ -45,13 +46,13 @@ class EdgeProfile:
 
 PUBLISHED: dict[str, EdgeProfile] = {
     "desktop-gpu": EdgeProfile(
-        name="desktop-gpu", model_ms=195.0, source="He et al. ICCV 2017, Tesla M40"
+        name="desktop-gpu", model_ms=90.0, source="torchvision runtime table, R50-FPN on a V100"
     ),
     "agx-xavier": EdgeProfile(
-        name="agx-xavier", model_ms=946.0, source="derived: M40 figure x peak FP32 ratio"
+        name="agx-xavier", model_ms=190.0, source="derived: TX2 400 ms x peak FP32 ratio"
     ),
     "jetson-tx2": EdgeProfile(
-        name="jetson-tx2", model_ms=1990.0, source="derived: M40 figure x peak FP32 ratio"
+        name="jetson-tx2", model_ms=400.0, source="edgeIS paper Fig. 2b, its TX2 server"
     ),
 }
 EDGE_PROFILE_NAMES: tuple[str, ...] = (*PUBLISHED, "this-machine")

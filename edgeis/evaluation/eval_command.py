@@ -2,75 +2,70 @@
 
     edgeis eval --systems edgeis,eaar,edgeduet,best-effort --dataset synthetic:medium
                 --network wifi-5ghz --mode sim|live [--motion medium] [--edge-profile agx-xavier]
-                [--seconds 10] [--seeds 2] --json PATH
+                [--seconds 10] [--seeds 2] [--mobile-profile ms:N] --json PATH [--plots DIR]
+    edgeis eval --paper DIR [--mode sim] [--seconds 10] [--seeds 1] [--systems ...]
+                [--networks wifi-2.4ghz,wifi-5ghz,lte] [--mobile-profile ms:N]
+                [--edge-bench PATH | --edge-bench-weights W --edge-bench-frames N]
 
-``sim`` runs ``edgeis.evaluation.sim`` (virtual clock, deterministic with ``--device-ms``);
-``live`` runs the real ``edgeis-server`` (the oracle, whose modelled latency is the edge
-profile's figure) and one ``edgeis-client`` process per run, over real zenoh and netem. Both
-score the masks shown on every processed frame against the ground truth. One JSON row per
-system: ``{"systems": [{"name", "mean_iou", "false_rate_05", "false_rate_075",
-"device_ms_p50", "device_ms_p95", "mask_age_ms_p50", "mask_age_ms_p95", "offloads",
-"bytes_up", "bytes_down", "fps", "runs"}], "config": {...}}``.
+The runs are ``edgeis.evaluation.runs`` (sim: virtual clock; live: real server and client
+processes over zenoh and netem). One JSON row per system: ``{"systems": [{"name", "mean_iou",
+"false_rate_05", "false_rate_075", "device_ms_p50", "device_ms_p95", "mask_age_ms_p50",
+"mask_age_ms_p95", "offloads", "bytes_up", "bytes_down", "fps", "runs", "iou_histogram",
+"resources"}], "config": {...}}``. ``--plots DIR`` draws the figures one evaluation supports
+(``edgeis.evaluation.plots``); ``--paper DIR`` runs the whole experiment set of the paper
+(``edgeis.evaluation.paper``) and writes every figure and one JSON per experiment.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
-import statistics
-import subprocess
 import sys
 import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
-from edgeis.client.report import ClientReport
-from edgeis.demo import device_command, free_port, start_server, stop_server, wait_devices
+from edgeis.evaluation import plots
 from edgeis.evaluation.edge_profiles import EdgeProfile, resolve_edge_profile
-from edgeis.evaluation.sim import DeviceTiming, SimConfig, simulate
+from edgeis.evaluation.paper import PAPER_NETWORKS, PAPER_SYSTEMS, PaperPlan, run_paper
+from edgeis.evaluation.progress import Progress
+from edgeis.evaluation.runs import (
+    EvalConfig,
+    eval_document,
+    run_one,
+    summary_line,
+    system_row,
+)
+from edgeis.evaluation.sim import DeviceTiming
 from edgeis.evaluation.systems import SystemSpec, resolve_systems
 
+__all__ = ["add_eval_arguments", "config_from_args", "eval_command", "system_row"]
 
-@dataclass(frozen=True, kw_only=True)
-class EvalConfig:
-    """One evaluation: systems x seeds on ``dataset`` over ``network``.
-
-    dataset: ``synthetic:<preset>`` (seed n of ``seeds`` runs, camera ``motion``) or a source
-    spec with its own sequence (``davis:ROOT:SEQ``: one run). seconds: per run, s.
-    """
-
-    systems: tuple[SystemSpec, ...]
-    dataset: str
-    network: str
-    mode: str
-    motion: str
-    edge: EdgeProfile
-    seconds: float
-    seeds: int
-    timing: DeviceTiming
-
-    def sources(self) -> list[str]:
-        """The source spec of each run."""
-        if self.dataset.startswith("synthetic:"):
-            preset = self.dataset.split(":", 1)[1]
-            return [f"synthetic:{preset}:seed={n}:motion={self.motion}" for n in range(self.seeds)]
-        return [self.dataset]
+EVAL_SYSTEMS = "edgeis,eaar,edgeduet,best-effort"
+EVAL_DEFAULTS = {"dataset": "synthetic:medium", "network": "wifi-5ghz", "motion": "medium"}
 
 
 def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--systems", default="edgeis,eaar,edgeduet,best-effort")
     parser.add_argument(
-        "--dataset", default="synthetic:medium", help="synthetic:PRESET | davis:ROOT:SEQ"
+        "--systems", help=f"comma-separated (default {EVAL_SYSTEMS}; --paper: all seven)"
     )
-    parser.add_argument("--network", default="wifi-5ghz", help="netem profile")
+    parser.add_argument(
+        "--dataset", help="synthetic:PRESET | davis:ROOT:SEQ (default synthetic:medium)"
+    )
+    parser.add_argument("--network", help="netem profile (default wifi-5ghz)")
     parser.add_argument("--mode", choices=("sim", "live"), default="sim")
-    parser.add_argument("--motion", choices=("slow", "medium", "fast"), default="medium")
+    parser.add_argument(
+        "--motion", choices=("slow", "medium", "fast"), help="camera speed (default medium)"
+    )
     parser.add_argument(
         "--edge-profile",
         default="agx-xavier",
         help="desktop-gpu | agx-xavier | jetson-tx2 | this-machine | ms:N",
+    )
+    parser.add_argument(
+        "--mobile-profile",
+        help="the device's own model time, for mobile-only (a profile name or ms:N); with "
+        "--paper it adds mobile-only to the systems",
     )
     parser.add_argument("--seconds", type=float, default=10.0, help="per run (s)")
     parser.add_argument("--seeds", type=int, default=1, help="synthetic scenes per system")
@@ -79,119 +74,114 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
         help="fixed device step costs PROCESS,PREPARE,ACCEPT ms (sim; default: measured)",
     )
     parser.add_argument("--json", type=Path, help="write the results here")
+    parser.add_argument("--plots", type=Path, help="write the figures (PNG) into this folder")
+    paper = parser.add_argument_group("the paper's experiment set (--paper)")
+    paper.add_argument(
+        "--paper", type=Path, metavar="DIR", help="run Figs. 9-16 and write them into DIR"
+    )
+    paper.add_argument("--networks", help=f"Figs. 10 and 16 (default {','.join(PAPER_NETWORKS)})")
+    paper.add_argument("--edge-bench", type=Path, help="Fig. 14 from this bench edge JSON")
+    paper.add_argument("--edge-bench-weights", default="default", help="else bench these")
+    paper.add_argument("--edge-bench-frames", type=int, default=4, help="frames to bench")
+
+
+def _timing(args: argparse.Namespace) -> DeviceTiming:
+    if not args.device_ms:
+        return DeviceTiming()
+    try:
+        process, prepare, accept = (float(x) for x in args.device_ms.split(","))
+    except ValueError as error:
+        raise ValueError(
+            f"--device-ms needs PROCESS,PREPARE,ACCEPT ms, got {args.device_ms!r}"
+        ) from error
+    return DeviceTiming(measured=False, process_ms=process, prepare_ms=prepare, accept_ms=accept)
+
+
+def _mobile(args: argparse.Namespace, systems: Sequence[SystemSpec]) -> EdgeProfile | None:
+    """The ``--mobile-profile``; ValueError when an on-device system needs one and it is missing."""
+    if args.mobile_profile is not None:
+        return resolve_edge_profile(args.mobile_profile)
+    on_device = [s.name for s in systems if s.on_device]
+    if on_device:
+        raise ValueError(
+            f"{', '.join(on_device)} run the model on the device: give --mobile-profile"
+        )
+    return None
+
+
+def _check_counts(args: argparse.Namespace) -> None:
+    if args.seconds <= 0 or args.seeds < 1:
+        raise ValueError(
+            f"--seconds must be > 0 and --seeds >= 1, got {args.seconds} and {args.seeds}"
+        )
 
 
 def config_from_args(args: argparse.Namespace) -> EvalConfig:
-    timing = DeviceTiming()
-    if args.device_ms:
-        process, prepare, accept = (float(x) for x in args.device_ms.split(","))
-        timing = DeviceTiming(
-            measured=False, process_ms=process, prepare_ms=prepare, accept_ms=accept
-        )
+    """The single evaluation the flags describe (without ``--paper``)."""
+    _check_counts(args)
+    chosen = {k: getattr(args, k) or default for k, default in EVAL_DEFAULTS.items()}
+    systems = tuple(resolve_systems(args.systems or EVAL_SYSTEMS))
     return EvalConfig(
-        systems=tuple(resolve_systems(args.systems)), dataset=args.dataset, network=args.network,
-        mode=args.mode, motion=args.motion, edge=resolve_edge_profile(args.edge_profile),
-        seconds=args.seconds, seeds=args.seeds, timing=timing,
+        systems=systems, mode=args.mode,
+        edge=resolve_edge_profile(args.edge_profile), seconds=args.seconds, seeds=args.seeds,
+        timing=_timing(args), mobile=_mobile(args, systems), **chosen,
     )  # fmt: skip
 
 
-def run_live(config: EvalConfig, system: SystemSpec, source: str, workdir: Path) -> ClientReport:
-    """One ``edgeis-client`` process against a fresh ``edgeis-server`` (oracle, modelled time)."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    model_ms = config.edge.latency_ms(accelerated=system.accelerated)
-    server = start_server(
-        endpoint, argparse.Namespace(segmenter="oracle", weights=None),
-        server_id="eval-edge", extra=["--oracle-per-image-ms", str(model_ms), "--rate-limit", "0"],
+def plan_from_args(args: argparse.Namespace) -> PaperPlan:
+    """The ``--paper`` plan the flags describe."""
+    _check_counts(args)
+    clashing = [f"--{k}" for k in ("dataset", "json", "plots") if getattr(args, k) is not None]
+    if clashing:
+        raise ValueError(f"--paper writes its own datasets, JSON and plots; drop {clashing}")
+    default = (*PAPER_SYSTEMS, "mobile-only") if args.mobile_profile else PAPER_SYSTEMS
+    systems = tuple(s.strip() for s in (args.systems or ",".join(default)).split(","))
+    mobile = _mobile(args, resolve_systems(",".join(systems)))  # unknown names: ValueError
+    networks = tuple(n.strip() for n in (args.networks or ",".join(PAPER_NETWORKS)).split(","))
+    return PaperPlan(
+        mode=args.mode, edge=resolve_edge_profile(args.edge_profile), seconds=args.seconds,
+        seeds=args.seeds, timing=_timing(args), mobile=mobile, systems=systems,
+        networks=networks,
+        network=args.network or EVAL_DEFAULTS["network"],
+        motion=args.motion or EVAL_DEFAULTS["motion"], edge_bench=args.edge_bench,
+        edge_bench_weights=args.edge_bench_weights, edge_bench_frames=args.edge_bench_frames,
     )  # fmt: skip
-    try:
-        path = workdir / f"{system.name}.json"
-        command = device_command(
-            0, endpoint, source=source, seconds=config.seconds, network=config.network,
-            json_path=path, extra=system.client_flags(),
-        )  # fmt: skip
-        (report,) = wait_devices([subprocess.Popen(command)], [path])
-    finally:
-        stop_server(server)
-    return report
 
 
-def run_system(config: EvalConfig, system: SystemSpec, workdir: Path) -> list[ClientReport]:
-    """Every run of ``system`` (one per source), in the configured mode."""
-    reports = []
-    for n, source in enumerate(config.sources()):
-        if config.mode == "sim":
-            sim = SimConfig(
-                system=system, source=source, network=config.network, edge=config.edge,
-                seconds=config.seconds, seed=n, timing=config.timing,
-            )  # fmt: skip
-            reports.append(simulate(sim))
-        else:
-            reports.append(run_live(config, system, source, workdir))
-        print(f"  {system.name} run {n + 1}/{len(config.sources())}", file=sys.stderr, flush=True)
-    return reports
-
-
-def _median(values: Sequence[float]) -> float:
-    finite = [v for v in values if not math.isnan(v)]
-    return statistics.median(finite) if finite else math.nan
-
-
-def system_row(name: str, reports: Sequence[ClientReport]) -> dict[str, object]:
-    """The JSON row of one system: accuracy over all scored objects of all runs (weighted by
-    objects), time percentiles as the median of the runs' percentiles, byte and offload sums."""
-    scored = sum(r.objects_scored for r in reports)
-
-    def weighted(field: str) -> float:
-        if scored == 0:
-            return math.nan
-        return (
-            sum(getattr(r, field) * r.objects_scored for r in reports if r.objects_scored) / scored
-        )
-
-    row: dict[str, object] = {
-        "name": name,
-        "mean_iou": weighted("mean_iou"),
-        "false_rate_05": weighted("false_rate_05"),
-        "false_rate_075": weighted("false_rate_075"),
-        "device_ms_p50": _median([r.device_ms_p50 for r in reports]),
-        "device_ms_p95": _median([r.device_ms_p95 for r in reports]),
-        "mask_age_ms_p50": _median([r.mask_age_ms_p50 for r in reports]),
-        "mask_age_ms_p95": _median([r.mask_age_ms_p95 for r in reports]),
-        "rtt_ms_p50": _median([r.rtt_ms_p50 for r in reports]),
-        "fps": statistics.fmean(r.fps for r in reports),
-        "offloads": sum(r.offloads_answered for r in reports),
-        "errors": sum(r.offloads_failed for r in reports),
-        "bytes_up": sum(r.bytes_up for r in reports),
-        "bytes_down": sum(r.bytes_down for r in reports),
-        "objects_scored": scored,
-        "runs": len(reports),
-    }
-    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
-
-
-def eval_command(args: argparse.Namespace) -> int:
-    """``edgeis eval``: run every system, print one line each, save the JSON."""
-    config = config_from_args(args)
+def run_eval(config: EvalConfig, progress: Progress) -> dict[str, object]:
+    """Every run of every system of ``config``; the eval JSON."""
     rows = []
     with tempfile.TemporaryDirectory(prefix="edgeis-eval-") as workdir:
         for system in config.systems:
-            row = system_row(system.name, run_system(config, system, Path(workdir)))
-            rows.append(row)
-            print(
-                f"{system.name:>16}  IoU {row['mean_iou']}  false@0.75 {row['false_rate_075']}  "
-                f"device ms p50 {row['device_ms_p50']}  age ms p50 {row['mask_age_ms_p50']}",
-                flush=True,
-            )
+            reports = []
+            for seed in range(len(config.sources())):
+                progress.start(f"{system.name} run {seed + 1}/{len(config.sources())}")
+                reports.append(run_one(config, system, seed, Path(workdir)))
+                progress.done()
+            rows.append(system_row(system.name, reports))
+            print(summary_line(rows[-1]), flush=True)
+    return eval_document(config, rows)
+
+
+def eval_command(args: argparse.Namespace) -> int:
+    """``edgeis eval``: one evaluation (print, JSON, plots) or, with ``--paper``, the set."""
+    if args.paper is not None:
+        problems = run_paper(plan_from_args(args), args.paper)
+        for problem in problems:
+            print(f"edgeis eval --paper: {problem}", file=sys.stderr)
+        print(f"figures and JSON in {args.paper}", file=sys.stderr)
+        return 1 if problems else 0
+    if args.networks is not None or args.edge_bench is not None:
+        raise ValueError("--networks and --edge-bench belong to --paper")
+    config = config_from_args(args)
+    if args.plots is not None:
+        plots.require_matplotlib()  # before the runs, not after
+    document = run_eval(config, Progress(len(config.systems) * len(config.sources())))
     if args.json is not None:
-        document = {
-            "systems": rows,
-            "config": {
-                "dataset": config.dataset, "network": config.network, "mode": config.mode,
-                "motion": config.motion, "edge_profile": config.edge.name,
-                "edge_model_ms": config.edge.model_ms, "edge_source": config.edge.source,
-                "seconds": config.seconds, "seeds": config.seeds,
-                "device_timing": "measured" if config.timing.measured else vars(config.timing),
-            },
-        }  # fmt: skip
         args.json.write_text(json.dumps(document, indent=2) + "\n")
+    if args.plots is not None:
+        written, skipped = plots.eval_figures(document, args.plots)
+        for note in skipped:
+            print(f"edgeis eval --plots: skipped {note}", file=sys.stderr)
+        print(f"{len(written)} figures in {args.plots}", file=sys.stderr)
     return 0

@@ -33,6 +33,7 @@ from edgeis.datasets.base import GroundTruth
 
 DEFAULT_MIN_VISIBLE_PX = 64
 REPORTED_THRESHOLDS = (0.5, 0.75)
+IOU_HISTOGRAM_BINS = 100  # bins of width 0.01 over [0, 1]: every reported threshold is an edge
 
 
 @dataclass(frozen=True)
@@ -276,12 +277,21 @@ class RunningMetrics:
 
     Exact like MetricAccumulator for its thresholds, but keeps only sums and counts (a device
     on an 8-hour shift scores ~5 million objects); use MetricAccumulator when the individual
-    samples are wanted (distributions, plots).
+    samples are wanted exactly. The IoU distribution is kept as a fixed histogram
+    (``iou_histogram``: ``histogram_bins`` equal bins over [0, 1], IoU 1.0 in the last one), which
+    is enough for a CDF plot; its counts sum to ``count``.
     """
 
-    def __init__(self, thresholds: tuple[float, ...] = REPORTED_THRESHOLDS) -> None:
+    def __init__(
+        self,
+        thresholds: tuple[float, ...] = REPORTED_THRESHOLDS,
+        histogram_bins: int = IOU_HISTOGRAM_BINS,
+    ) -> None:
+        if histogram_bins < 1:
+            raise ValueError(f"histogram_bins must be >= 1, got {histogram_bins}")
         self.thresholds = thresholds
         self._below = dict.fromkeys(thresholds, 0)
+        self._histogram = [0] * histogram_bins
         self._sum = 0.0
         self.count = 0
         self.frames = 0
@@ -289,8 +299,10 @@ class RunningMetrics:
 
     def add(self, score: FrameScore) -> None:
         """Add one frame's score."""
+        last_bin = len(self._histogram) - 1
         for value in score.ious.values():
             self._sum += value
+            self._histogram[min(max(int(value * len(self._histogram)), 0), last_bin)] += 1
             for threshold in self.thresholds:
                 self._below[threshold] += value < threshold
         self.count += len(score.ious)
@@ -307,3 +319,9 @@ class RunningMetrics:
         if threshold not in self._below:
             raise ValueError(f"threshold {threshold} not tracked; tracked: {self.thresholds}")
         return self._below[threshold] / self.count if self.count else math.nan
+
+    @property
+    def iou_histogram(self) -> tuple[int, ...]:
+        """(histogram_bins,) counts of IoU samples per bin; bin k holds [k/n, (k+1)/n), the last
+        one also 1.0. Sums to ``count``."""
+        return tuple(self._histogram)

@@ -25,10 +25,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TypeVar
 
+import numpy as np
+
 from edgeis.client.config import ClientConfig
 from edgeis.client.device import Captured, DeviceClient
 from edgeis.client.overlay import OverlayWriter
-from edgeis.client.report import ClientReport
+from edgeis.client.report import ClientReport, VirtualSampler
 from edgeis.evaluation.edge_profiles import EdgeProfile
 from edgeis.evaluation.systems import SystemSpec
 from edgeis.netem import LinkScheduler, NetworkProfile, resolve_profile
@@ -67,7 +69,10 @@ class DeviceTiming:
 
 @dataclass(frozen=True, kw_only=True)
 class SimConfig:
-    """One simulated run: ``system`` on ``source`` over ``network`` against ``edge``, s."""
+    """One simulated run: ``system`` on ``source`` over ``network`` against ``edge``, s.
+
+    mobile: the device's own model time, for on-device systems (mobile-only); required there.
+    """
 
     system: SystemSpec
     source: str
@@ -76,17 +81,22 @@ class SimConfig:
     seconds: float
     seed: int = 0
     timing: DeviceTiming = DeviceTiming()
+    mobile: EdgeProfile | None = None
     request_timeout_s: float = 2.0
 
 
 @dataclass
 class _InFlight:
+    """A request out (or, on the device, a model run): its reply, or its masks, or neither
+    (timed out)."""
+
     captured: Captured
     sent_s: float
     back_s: float
     reply: InferReply | None
     bytes_up: int
     bytes_down: int
+    masks: list[tuple[int, float, np.ndarray]] | None = None
 
 
 class SimLink:
@@ -125,16 +135,27 @@ class SimulatedDevice:
     def __init__(self, config: SimConfig) -> None:
         self.config = config
         system = config.system
+        names = SegmenterConfig().oracle_class_names
+        on_device = None
+        if system.on_device:  # the oracle's accuracy, the mobile profile's time (virtual)
+            if config.mobile is None:
+                raise ValueError(f"system {system.name!r} runs the model on the device: "
+                                 "give the simulation a mobile profile")  # fmt: skip
+            on_device = SegmenterConfig(name="oracle", oracle_class_names=names)
         client = ClientConfig(
             client_id="sim-device", source=config.source, tracker=system.tracker,
             policy=system.policy, codec=system.codec, network=config.network,
             network_seed=config.seed, request_timeout_s=config.request_timeout_s,
+            on_device=on_device,
         )  # fmt: skip
         self.device = DeviceClient(client)
+        self.device.recorder.resources = VirtualSampler()  # busy share of each virtual second
         self.link = SimLink(resolve_profile(config.network), config.seed)
-        names = SegmenterConfig().oracle_class_names
         self.edge = BatchInference(OracleSegmenter(class_names=names), contour_epsilon_px=1.0)
-        self.model_s = config.edge.latency_ms(accelerated=system.accelerated) / 1e3
+        if config.mobile is not None and system.on_device:
+            self.model_s = config.mobile.latency_ms(accelerated=False) / 1e3
+        else:
+            self.model_s = config.edge.latency_ms(accelerated=system.accelerated) / 1e3
         self._writer = OverlayWriter(video_path=None, png_dir=None, fps=self.device.fps)
         self._device_free_s = 0.0
         self._server_free_s = 0.0
@@ -157,6 +178,7 @@ class SimulatedDevice:
                 self.config.timing, self.config.timing.process_ms,
                 device.process_frame, newest, self._writer,
             )  # fmt: skip
+            device.recorder.busy(now, cost)
             if not self.config.timing.measured:  # report the modelled cost, not this host's
                 device.recorder.device_ms.replace_last(self.config.timing.process_ms)
             self._device_free_s = now + cost
@@ -172,7 +194,15 @@ class SimulatedDevice:
         while self._in_flight and self._in_flight[0].back_s <= now:
             done = self._in_flight.popleft()
             start = max(self._device_free_s, done.back_s)
-            if done.reply is None:
+            if done.masks is not None:  # a model run on the device
+                _, cost = _timed(
+                    self.config.timing, self.config.timing.accept_ms,
+                    device.accept_masks, done.captured, done.masks,
+                )  # fmt: skip
+                device.recorder.busy(start, cost)
+                self._device_free_s = start + cost
+                device.recorder.answered((done.back_s - done.sent_s) * 1e3, 0, 0)
+            elif done.reply is None:
                 device.recorder.failed("RequestTimeout")
                 self._device_free_s = max(self._device_free_s, done.back_s)
             else:
@@ -181,6 +211,7 @@ class SimulatedDevice:
                     self.config.timing, self.config.timing.accept_ms,
                     device.accept_reply, done.captured, reply,
                 )  # fmt: skip
+                device.recorder.busy(start, cost)
                 self._device_free_s = start + cost
                 device.recorder.answered(
                     (done.back_s - done.sent_s) * 1e3, done.bytes_up, done.bytes_down
@@ -193,9 +224,13 @@ class SimulatedDevice:
         device = self.device
         device.policy.sent()
         device.recorder.offloads_sent += 1
+        if device.on_device is not None:
+            self._run_on_device(captured)
+            return
         offload, cost = _timed(
             self.config.timing, self.config.timing.prepare_ms, device.prepare_offload, captured
         )
+        device.recorder.busy(self._device_free_s, cost)
         self._device_free_s += cost
         sent_s = self._device_free_s
         at_s = sent_s
@@ -226,6 +261,19 @@ class SimulatedDevice:
             self._in_flight.append(
                 _InFlight(captured, sent_s, back_s, reply, len(payload), reply_bytes)
             )
+
+    def _run_on_device(self, captured: Captured) -> None:
+        """Mobile-only: the device's accelerator runs the model on ``captured`` (one frame at a
+        time, as the edge would) with no network; its masks land when it is done."""
+        assert self.device.on_device is not None
+        sent_s = self._device_free_s
+        start_s = max(sent_s, self._server_free_s)
+        self._server_free_s = start_s + self.model_s
+        result = self.device.on_device.segment(captured.frame)
+        masks = [(d.class_id, d.score, d.mask) for d in result.detections]
+        self._in_flight.append(
+            _InFlight(captured, sent_s, self._server_free_s, None, 0, 0, masks=masks)
+        )
 
     def _serve(self, request: InferRequest, *, queued_ms: float) -> tuple[InferReply, int]:
         """The server's reply to ``request`` and its size in bytes."""

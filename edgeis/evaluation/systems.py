@@ -12,7 +12,9 @@ contour-instructed acceleration (CIIA). What each approximates:
 * ablations: ``edgeis-no-mamt`` (motion vectors instead of VO), ``edgeis-no-ciia`` (the full
   model time), ``edgeis-no-cfrs`` (whole-frame JPEG).
 
-``mobile-only`` (the model on the device) is not available yet: there is no on-device model.
+* ``mobile-only``: the model on the device (``edgeis.client.on_device``): it runs whenever the
+  device's accelerator is free, the device shows its latest masks unmoved ("hold") in between,
+  nothing crosses the network. Its model time is a mobile profile's (``--mobile-profile``).
 """
 
 from __future__ import annotations
@@ -29,10 +31,15 @@ class SystemSpec:
     policy: str
     codec: str
     accelerated: bool
+    on_device: bool = False
 
-    def client_flags(self) -> list[str]:
-        """The ``edgeis-client`` flags of this system."""
-        return ["--tracker", self.tracker, "--policy", self.policy, "--codec", self.codec]
+    def client_flags(self, *, on_device_ms: float = 0.0) -> list[str]:
+        """The ``edgeis-client`` flags of this system (``on_device_ms``: the modelled time of
+        the on-device oracle, for ``on_device`` systems)."""
+        flags = ["--tracker", self.tracker, "--policy", self.policy, "--codec", self.codec]
+        if self.on_device:
+            flags += ["--on-device", "oracle", "--on-device-ms", str(on_device_ms)]
+        return flags
 
 
 SYSTEMS: dict[str, SystemSpec] = {
@@ -46,6 +53,8 @@ SYSTEMS: dict[str, SystemSpec] = {
                    accelerated=False),
         SystemSpec(name="best-effort", tracker="eaar", policy="best-effort", codec="jpeg",
                    accelerated=False),
+        SystemSpec(name="mobile-only", tracker="hold", policy="best-effort", codec="jpeg",
+                   accelerated=False, on_device=True),
         SystemSpec(name="edgeis-no-mamt", tracker="eaar", policy="keyframe",
                    codec="jpeg-tiles", accelerated=True),
         SystemSpec(name="edgeis-no-ciia", tracker="edgeis", policy="keyframe",

@@ -109,18 +109,25 @@ def _known(cls: type, table: Mapping[str, Any], where: str) -> dict[str, Any]:
     return dict(table)
 
 
+def segmenter_config_from_mapping(
+    table: Mapping[str, Any], where: str = "[segmenter]"
+) -> SegmenterConfig:
+    """Build a SegmenterConfig from a parsed TOML table (``where`` names it in errors)."""
+    seg = _known(SegmenterConfig, table, where)
+    if "weights" in seg:
+        seg["weights"] = Path(seg["weights"])
+    if "oracle_class_names" in seg:
+        seg["oracle_class_names"] = tuple(seg["oracle_class_names"])
+    return SegmenterConfig(**seg)
+
+
 def server_config_from_mapping(data: Mapping[str, Any]) -> ServerConfig:
     """Build a ServerConfig from a parsed TOML document (tables [zenoh] and [segmenter])."""
     top = _known(ServerConfig, data, "the server config")
     if "zenoh" in top:
         top["zenoh"] = ZenohSettings.from_mapping(top["zenoh"])
     if "segmenter" in top:
-        seg = _known(SegmenterConfig, top["segmenter"], "[segmenter]")
-        if "weights" in seg:
-            seg["weights"] = Path(seg["weights"])
-        if "oracle_class_names" in seg:
-            seg["oracle_class_names"] = tuple(seg["oracle_class_names"])
-        top["segmenter"] = SegmenterConfig(**seg)
+        top["segmenter"] = segmenter_config_from_mapping(top["segmenter"], "[segmenter]")
     if top.get("rate_limit_per_s") == 0:  # TOML has no None: 0 turns the limit off
         top["rate_limit_per_s"] = None
     if top.get("allowed_source_refs") is not None:
