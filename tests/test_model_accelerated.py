@@ -14,8 +14,8 @@ from edgeis.server.models.accelerated import (
 )
 from edgeis.server.models.compact import build_compact_maskrcnn
 from edgeis.server.models.priors import ImagePriors
-from edgeis.server.models.roi_pruning import fast_nms, pareto_front
-from edgeis.server.models.windows import merge_windows
+from edgeis.server.models.roi_pruning import RoIPruningConfig, fast_nms, prune_proposals
+from edgeis.server.models.windows import box_windows, disjoint_windows, window_area
 
 H, W = 120, 160
 
@@ -70,33 +70,72 @@ def test_windowed_rpn_evaluates_fewer_cells_and_matches_full_map_head(models, im
     batch, _ = accelerated.transform(images[:1])
     features = accelerated.backbone(batch.tensors)
     prior = ImagePriors.build([(1, (10.0, 10.0, 40.0, 40.0))])
+    maps = [m[0] for m in features.values()]
+    grids = [tuple(m.shape[-2:]) for m in maps]
+    size = batch.tensors.shape[-2:]
+    strides = [(size[0] // g[0], size[1] // g[1]) for g in grids]
+    windows = [[(2, 6, 3, 9), (0, 1, 0, 2)], [(0, 3, 1, 4)]] + [[] for _ in grids[2:]]
     with torch.no_grad():
         full = rpn.propose(batch, features, [None])
         windowed = rpn.propose(batch, features, [prior.scaled(1.0, 1.0, torch.device("cpu"))])
         stock, _ = rpn(batch, features)
-        feature = next(iter(features.values()))[0]
-        logits, _, anchors = rpn._window_outputs(feature, (2, 6, 3, 9), 0, (4, 4), 1)
-        reference = rpn.head.cls_logits(rpn.head.conv(feature[None]))[0][:, 2:6, 3:9]
+        logits, deltas, anchors, counts = rpn._image_outputs(maps, windows, strides)
+        all_anchors = rpn.anchor_generator(batch, list(features.values()))[0]
+        head_logits, head_deltas = rpn.head([m[None] for m in maps[:2]])
     assert windowed.cells[0] < full.cells[0]
     torch.testing.assert_close(full.boxes[0], stock[0])
-    torch.testing.assert_close(logits, reference.permute(1, 2, 0).reshape(-1))
-    assert anchors.shape == (logits.numel(), 4)
+    a = rpn.anchor_generator.num_anchors_per_location()[0]
+    expected_logits, expected_anchors, expected_deltas = [], [], []
+    offset = 0
+    for level, level_windows in enumerate(windows[:2]):
+        h, w = grids[level]
+        level_logits = head_logits[level][0].permute(1, 2, 0)  # (H, W, A)
+        level_deltas = head_deltas[level][0].view(a, 4, h, w).permute(2, 3, 0, 1)
+        level_anchors = all_anchors[offset : offset + h * w * a].view(h, w, a, 4)
+        for y0, y1, x0, x1 in level_windows:
+            expected_logits.append(level_logits[y0:y1, x0:x1].reshape(-1))
+            expected_deltas.append(level_deltas[y0:y1, x0:x1].reshape(-1, 4))
+            expected_anchors.append(level_anchors[y0:y1, x0:x1].reshape(-1, 4))
+        offset += h * w * a
+    torch.testing.assert_close(logits, torch.cat(expected_logits), atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(deltas, torch.cat(expected_deltas), atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(anchors, torch.cat(expected_anchors))
+    assert counts == [(24 + 2) * a, 9 * a, 0, 0, 0][: len(grids)]
+
+
+def test_disjoint_windows_tile_the_union_exactly() -> None:
+    generator = torch.Generator().manual_seed(3)
+    for _ in range(50):
+        corners = torch.randint(0, 20, (4, 2), generator=generator)
+        sizes = torch.randint(1, 9, (4, 2), generator=generator)
+        windows = [
+            (int(y), int(y + dy), int(x), int(x + dx))
+            for (y, x), (dy, dx) in zip(corners, sizes, strict=True)
+        ]
+        tiled = disjoint_windows(windows)
+        covered = [(y, x) for y0, y1, x0, x1 in tiled for y in range(y0, y1) for x in range(x0, x1)]
+        union = {(y, x) for y0, y1, x0, x1 in windows for y in range(y0, y1) for x in range(x0, x1)}
+        assert len(covered) == len(set(covered)) == len(union) == window_area(tiled)
+        assert set(covered) == union
+    two_objects = torch.tensor([[0.0, 0.0, 16.0, 16.0], [48.0, 48.0, 64.0, 64.0]])
+    assert box_windows(two_objects, (8, 8), (8, 8), 0) == [(0, 3, 0, 3), (6, 8, 6, 8)]
 
 
 def test_priors_covering_whole_objects_find_them(models, images) -> None:
+    # The untrained model's objectness is flat, so windows admit proposals that vanilla's global
+    # top-n left out and that may out-score its lesser detections: check its best detection.
     vanilla, accelerated = models
     with torch.no_grad():
         expected = vanilla(images[:1])[0]
-    top = expected["boxes"][:2]
-    priors = ImagePriors.build(
-        [(int(c), tuple(b.tolist())) for c, b in zip(expected["labels"][:2], top, strict=True)]
-    )
+    box, label = expected["boxes"][0], int(expected["labels"][0])
+    priors = ImagePriors.build([(label, tuple(box.tolist()))], [(120.0, 80.0, 150.0, 110.0)])
+    times = StageTimes()
     with torch.no_grad():
-        found = accelerated(images[:1], priors=[priors])[0]
-    for box, label in zip(top, expected["labels"][:2], strict=True):
-        iou = box_iou(box[None], found["boxes"])[0]
-        assert float(iou.max()) > 0.9
-        assert int(found["labels"][iou.argmax()]) == int(label)
+        found = accelerated(images[:1], priors=[priors], times=times)[0]
+    iou = box_iou(box[None], found["boxes"])[0]
+    assert float(iou.max()) > 0.9
+    assert int(found["labels"][iou.argmax()]) == label
+    assert times.rois < 300
 
 
 def test_backbone_restriction_keeps_boxes_in_frame_coordinates(models, images) -> None:
@@ -136,9 +175,19 @@ def test_vanilla_config_ignores_priors(models, images) -> None:
 
 
 def test_pruning_rules() -> None:
-    scores = torch.tensor([0.9, 0.8, 0.7, 0.6])
-    ious = torch.tensor([0.5, 0.4, 0.8, 0.7])
-    assert pareto_front(scores, ious).tolist() == [0, 2]
     boxes = torch.tensor([[0.0, 0, 10, 10], [1, 1, 10, 10], [20, 20, 30, 30]])
     assert sorted(fast_nms(boxes, torch.tensor([0.9, 0.8, 0.7]), 0.5).tolist()) == [0, 2]
-    assert merge_windows([(0, 2, 0, 2), (1, 3, 1, 3), (5, 6, 5, 6)]) == [(0, 3, 0, 3), (5, 6, 5, 6)]
+    prior = ImagePriors.build([(1, (0.0, 0.0, 40.0, 40.0))], [(100.0, 100.0, 140.0, 140.0)])
+    proposals = torch.tensor(
+        [
+            [0.0, 0.0, 40.0, 40.0],  # the object: kept
+            [2.0, 2.0, 38.0, 42.0],  # a near copy: kept (its score does not decide)
+            [10.0, 10.0, 18.0, 18.0],  # a part of it (IoU 0.04): pruned
+            [100.0, 100.0, 140.0, 140.0],  # new content: Fast NMS keeps the best
+            [101.0, 101.0, 140.0, 140.0],  # its duplicate: suppressed
+        ]
+    )
+    scores = torch.tensor([0.2, 0.9, 0.95, 0.8, 0.7])
+    config = RoIPruningConfig(known_min_iou=0.3, fast_nms_iou=0.7)
+    kept = prune_proposals(proposals, scores, prior, config).tolist()
+    assert kept == [1, 3, 0]

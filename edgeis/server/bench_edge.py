@@ -128,43 +128,58 @@ def load_model(
 
 
 def run_variants(
-    model: AcceleratedMaskRCNN, frames: list[Frame], priors: list[ImagePriors]
+    model: AcceleratedMaskRCNN,
+    frames: list[Frame],
+    priors: list[ImagePriors],
+    repeats: int = 1,
 ) -> list[dict[str, float | str]]:
-    """Per variant: medians of rpn/heads/total ms, mean RoIs, IoU vs vanilla and vs ground truth."""
+    """Per variant: medians of rpn/heads/total ms, mean RoIs, IoU vs vanilla and vs ground truth.
+
+    The variants are interleaved: each frame is run by every variant (in an order that rotates
+    from frame to frame) ``repeats`` times before the next frame, so load on the machine hits all
+    variants alike. Accuracy is taken from the first repeat."""
     images = [image_tensor(f.image) for f in frames]
-    model.infer(images[:1], priors[:1], StageTimes(), VANILLA)  # warm-up
-    vanilla_outputs: list[list[Prediction]] = []
-    rows = []
-    for name, config in VARIANTS:
-        rpn, heads, total, rois = [], [], [], []
-        vs_vanilla: list[float] = []
-        vs_gt = MetricAccumulator()
-        for index, (frame, image, prior) in enumerate(zip(frames, images, priors, strict=True)):
-            times = StageTimes()
-            start = time.perf_counter()
-            output = model.infer([image], [None if config is VANILLA else prior], times, config)[0]
-            total.append((time.perf_counter() - start) * 1000.0)
-            rpn.append(times.rpn_ms)
-            heads.append(times.heads_ms)
-            rois.append(times.rois)
-            predictions = outputs_to_predictions(output)
-            if config is VANILLA:
-                vanilla_outputs.append(predictions)
-            vs_vanilla += agreement(vanilla_outputs[index], predictions)
+    for _, config in VARIANTS:  # warm-up
+        model.infer(images[:1], priors[:1], StageTimes(), config)
+    times = {name: {"rpn": [], "heads": [], "total": [], "rois": []} for name, _ in VARIANTS}
+    vs_vanilla: dict[str, list[float]] = {name: [] for name, _ in VARIANTS}
+    vs_gt = {name: MetricAccumulator() for name, _ in VARIANTS}
+    for index, (frame, image, prior) in enumerate(zip(frames, images, priors, strict=True)):
+        outputs: dict[str, list[Prediction]] = {}
+        for repeat in range(repeats):
+            shift = (index + repeat) % len(VARIANTS)
+            for name, config in VARIANTS[shift:] + VARIANTS[:shift]:
+                stage = StageTimes()
+                start = time.perf_counter()
+                output = model.infer([image], [None if config is VANILLA else prior], stage, config)
+                elapsed = (time.perf_counter() - start) * 1000.0
+                for key, value in (
+                    ("rpn", stage.rpn_ms),
+                    ("heads", stage.heads_ms),
+                    ("total", elapsed),
+                    ("rois", float(stage.rois)),
+                ):
+                    times[name][key].append(value)
+                if repeat == 0:
+                    outputs[name] = outputs_to_predictions(output[0])
+        for name, _ in VARIANTS:
+            vs_vanilla[name] += agreement(outputs["vanilla"], outputs[name])
             if frame.truth is not None:
-                vs_gt.add(match_instances(predictions, frame.truth))
-        rows.append(
-            {
-                "name": name,
-                "rpn_ms": statistics.median(rpn),
-                "heads_ms": statistics.median(heads),
-                "total_ms": statistics.median(total),
-                "rois": float(np.mean(rois)),
-                "iou_vs_vanilla": float(np.mean(vs_vanilla)) if vs_vanilla else float("nan"),
-                "iou_vs_gt": vs_gt.mean_iou if vs_gt.count else float("nan"),
-            }
-        )
-    return rows
+                vs_gt[name].add(match_instances(outputs[name], frame.truth))
+    return [
+        {
+            "name": name,
+            "rpn_ms": statistics.median(times[name]["rpn"]),
+            "heads_ms": statistics.median(times[name]["heads"]),
+            "total_ms": statistics.median(times[name]["total"]),
+            "rois": float(np.mean(times[name]["rois"])),
+            "iou_vs_vanilla": (
+                float(np.mean(vs_vanilla[name])) if vs_vanilla[name] else float("nan")
+            ),
+            "iou_vs_gt": vs_gt[name].mean_iou if vs_gt[name].count else float("nan"),
+        }
+        for name, _ in VARIANTS
+    ]
 
 
 def run_batching(
@@ -172,19 +187,29 @@ def run_batching(
     frames: list[Frame],
     priors: list[ImagePriors],
     config: AccelerationConfig,
+    rounds: int = 3,
 ) -> list[dict[str, float | int]]:
-    """Frames per second over the first 8 frames (cycled) served in batches of 1, 2, 4, 8."""
+    """Frames per second over the first 8 frames (cycled) served in batches of 1, 2, 4, 8: each
+    of ``rounds`` rounds serves all 8 frames at every batch size; the median round counts."""
     images = [image_tensor(frames[i % len(frames)].image) for i in range(max(BATCH_SIZES))]
     chosen = [priors[i % len(priors)] for i in range(max(BATCH_SIZES))]
-    rows = []
-    for batch in BATCH_SIZES:
-        start = time.perf_counter()
-        for first in range(0, len(images), batch):
-            model.infer(
-                images[first : first + batch], chosen[first : first + batch], StageTimes(), config
-            )
-        rows.append({"batch": batch, "frames_per_s": len(images) / (time.perf_counter() - start)})
-    return rows
+    seconds: dict[int, list[float]] = {batch: [] for batch in BATCH_SIZES}
+    model.infer(images[:2], chosen[:2], StageTimes(), config)  # warm-up
+    for _ in range(rounds):
+        for batch in BATCH_SIZES:
+            start = time.perf_counter()
+            for first in range(0, len(images), batch):
+                model.infer(
+                    images[first : first + batch],
+                    chosen[first : first + batch],
+                    StageTimes(),
+                    config,
+                )
+            seconds[batch].append(time.perf_counter() - start)
+    return [
+        {"batch": batch, "frames_per_s": len(images) / statistics.median(seconds[batch])}
+        for batch in BATCH_SIZES
+    ]
 
 
 def bench_edge(args: argparse.Namespace) -> int:
@@ -202,8 +227,8 @@ def bench_edge(args: argparse.Namespace) -> int:
     if len(priors) != len(frames):
         raise ValueError(f"{args.source} has frames without ground truth; priors need it")
     with torch.inference_mode():
-        variants = run_variants(accelerated, frames, priors)
-        batching = run_batching(accelerated, frames, priors, VARIANTS[2][1])
+        variants = run_variants(accelerated, frames, priors, args.repeats)
+        batching = run_batching(accelerated, frames, priors, VARIANTS[2][1], args.batch_rounds)
     cpu = platform.processor() or platform.machine()
     description = (
         f"{torch.cuda.get_device_name(device)}"
@@ -270,3 +295,9 @@ def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
     edge.add_argument("--min-size", type=int, default=None)
     edge.add_argument("--max-size", type=int, default=None)
     edge.add_argument("--noise-seed", type=int, default=0)
+    edge.add_argument(
+        "--repeats", type=int, default=1, help="timed runs of each variant per frame (interleaved)"
+    )
+    edge.add_argument(
+        "--batch-rounds", type=int, default=3, help="rounds of the batching test (median counts)"
+    )

@@ -175,7 +175,7 @@ class AcceleratedMaskRCNN(GeneralizedRCNN):
         times.backbone_ms += clock.lap()
         if config.anchors or config.pruning:
             used = regions if config.anchors else [None] * len(regions)
-            proposals = self.rpn.propose(batch, features, used)
+            proposals = self.rpn.propose(batch, features, used, config.placement)
             boxes, scores = proposals.boxes, proposals.scores
             times.rpn_cells += sum(proposals.cells)
         else:
@@ -183,7 +183,7 @@ class AcceleratedMaskRCNN(GeneralizedRCNN):
             scores = None
         times.rpn_ms += clock.lap()
         if config.pruning and scores is not None:
-            boxes = self.roi_heads.prune(boxes, scores, regions)
+            boxes = self.roi_heads.prune(boxes, scores, regions, config.roi_pruning)
         times.rois += sum(len(b) for b in boxes)
         detections, _ = self.roi_heads(features, boxes, batch.image_sizes)
         times.heads_ms += clock.lap()

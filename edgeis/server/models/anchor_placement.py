@@ -2,12 +2,16 @@
 feature windows around the prior and new-content regions.
 
 ``PriorGuidedRPN`` is torchvision's ``RegionProposalNetwork`` with one entry point added,
-``propose(images, features, regions)``: per image, each region (padded) is mapped onto every FPN
-level, the head's 3x3 conv runs on the window plus a one-cell halo (so window cells get exactly
-the values the full map would give), the 1x1 predictors run on the window, anchors are generated
-for the window's cells only, and the stock ``filter_proposals`` selects proposals. An image with no
-regions, or whose windows cover more than ``fallback_coverage`` of the finest map, uses the whole
-map. In training, or when no image has regions, ``forward`` is the stock RPN.
+``propose(images, features, regions)``: per image, each region (padded a little: the prior box
+is the device's estimate, and a proposal comes from an anchor centred in its object) is mapped
+onto every FPN level; the union of the regions' cells is tiled by disjoint windows; the head's
+3x3 conv runs unpadded on each window cut with a one-cell halo (so window cells get the values
+the full map would give), the 1x1 predictors run once on all window cells, anchors are generated
+for those cells only, and the stock selection (per-level top-n, NMS, top-n) picks proposals, its
+top-n budgets scaled by the share of cells evaluated. A level whose windows cover most of it is
+evaluated whole; an image with no regions, or whose windows cover nearly everything, uses the
+whole map and the stock budgets. In training, or when no image has regions, ``forward`` is the
+stock RPN.
 """
 
 from __future__ import annotations
@@ -16,8 +20,10 @@ from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 from torchvision.models.detection.image_list import ImageList
 from torchvision.models.detection.rpn import RegionProposalNetwork
+from torchvision.ops import boxes as box_ops
 
 from edgeis.server.models.priors import ImagePriors, padded_boxes
 from edgeis.server.models.windows import Window, box_windows, window_area
@@ -26,13 +32,18 @@ from edgeis.server.models.windows import Window, box_windows, window_area
 @dataclass(frozen=True, kw_only=True)
 class AnchorPlacementConfig:
     """pad_fraction / pad_min_px: region padding in resized-image px (share of the longer side,
-    at least pad_min_px). pad_cells: extra cells on each side on every level. fallback_coverage:
-    share of the finest map above which the whole map is used."""
+    at least pad_min_px). pad_cells: extra cells on each side on every level. level_fallback:
+    share of a level's map above which that whole level is evaluated (one dense conv is cheaper
+    than many windows). fallback_coverage: share of all cells above which the image uses the
+    stock RPN. scale_budget: scale the pre- and post-NMS top-n budgets by the share of cells
+    evaluated (the stock budgets are for anchors over the whole image)."""
 
-    pad_fraction: float = 0.15
-    pad_min_px: float = 8.0
-    pad_cells: int = 1
-    fallback_coverage: float = 0.6
+    pad_fraction: float = 0.05
+    pad_min_px: float = 4.0
+    pad_cells: int = 0
+    level_fallback: float = 0.9
+    fallback_coverage: float = 0.95
+    scale_budget: bool = False
 
 
 @dataclass(frozen=True)
@@ -87,11 +98,13 @@ class PriorGuidedRPN(RegionProposalNetwork):
         image_size: tuple[int, int],
         grids: list[tuple[int, int]],
         strides: list[tuple[int, int]],
+        placement: AnchorPlacementConfig | None = None,
     ) -> list[list[Window]] | None:
-        """Per level, the windows to evaluate for one image; None = the whole map."""
+        """Per level, the windows to evaluate for one image; None = the whole map.
+        ``placement`` overrides the RPN's own settings."""
         if regions is None or len(regions) == 0:
             return None
-        cfg = self.placement
+        cfg = placement or self.placement
         boxes = padded_boxes(regions.boxes, cfg.pad_fraction, cfg.pad_min_px)
         h, w = image_size
         boxes = torch.stack(
@@ -103,69 +116,131 @@ class PriorGuidedRPN(RegionProposalNetwork):
             ],
             1,
         )
-        per_level = [
-            box_windows(boxes, s, g, cfg.pad_cells) for g, s in zip(grids, strides, strict=True)
-        ]
-        finest = grids[0][0] * grids[0][1]
-        if window_area(per_level[0]) > cfg.fallback_coverage * finest:
+        per_level = []
+        for grid, stride in zip(grids, strides, strict=True):
+            windows = box_windows(boxes, stride, grid, cfg.pad_cells)
+            if window_area(windows) > cfg.level_fallback * grid[0] * grid[1]:
+                windows = [(0, grid[0], 0, grid[1])]
+            per_level.append(windows)
+        total = sum(g[0] * g[1] for g in grids)
+        if sum(window_area(w) for w in per_level) > cfg.fallback_coverage * total:
             return None
         return per_level
 
-    def _window_outputs(
-        self, feature: Tensor, window: Window, level: int, stride: tuple[int, int], halo: int
-    ) -> tuple[Tensor, Tensor, Tensor]:
-        """objectness (n,), deltas (n, 4), anchors (n, 4) of one window of one (C, H, W) map."""
+    def _tower(self, feature: Tensor, window: Window, halo: int) -> Tensor:
+        """The head's conv tower on one window of a (C, H, W) map -> (C, h * w), cells row-major.
+        The window is cut with ``halo`` cells of context (zeros past the map's edge, as the
+        stock padded conv sees them) and the stock one-conv tower runs unpadded on it, so only
+        window cells are computed; deeper towers run padded on the cut and are cropped."""
         y0, y1, x0, x1 = window
         h, w = feature.shape[-2:]
         cy0, cx0 = max(0, y0 - halo), max(0, x0 - halo)
         cy1, cx1 = min(h, y1 + halo), min(w, x1 + halo)
         crop = feature[None, :, cy0:cy1, cx0:cx1]
-        t = self.head.conv(crop)[:, :, y0 - cy0 : y1 - cy0, x0 - cx0 : x1 - cx0]
-        logits = self.head.cls_logits(t)[0]  # (A, h, w)
-        deltas = self.head.bbox_pred(t)[0]  # (A * 4, h, w)
-        a = logits.shape[0]
-        logits = logits.permute(1, 2, 0).reshape(-1)
-        deltas = deltas.view(a, 4, y1 - y0, x1 - x0).permute(2, 3, 0, 1).reshape(-1, 4)
-        base = self.anchor_generator.cell_anchors[level].to(feature)
-        ys = torch.arange(y0, y1, device=feature.device, dtype=feature.dtype) * stride[0]
-        xs = torch.arange(x0, x1, device=feature.device, dtype=feature.dtype) * stride[1]
-        sy, sx = torch.meshgrid(ys, xs, indexing="ij")
-        shifts = torch.stack([sx.reshape(-1), sy.reshape(-1)] * 2, dim=1)
-        anchors = (shifts[:, None, :] + base[None, :, :]).reshape(-1, 4)
-        return logits, deltas, anchors
+        edges = (cx0 - (x0 - halo), (x1 + halo) - cx1, cy0 - (y0 - halo), (y1 + halo) - cy1)
+        if any(edges):
+            crop = F.pad(crop, edges)
+        convs = [m for m in self.head.conv.modules() if isinstance(m, nn.Conv2d)]
+        if len(convs) == 1:
+            conv = convs[0]
+            t = torch.relu(F.conv2d(crop, conv.weight, conv.bias, dilation=conv.dilation))
+        else:
+            t = self.head.conv(crop)[:, :, halo : halo + y1 - y0, halo : halo + x1 - x0]
+        return t[0].flatten(1)
+
+    def _cell_anchors(
+        self, windows: list[Window], level: int, stride: tuple[int, int], like: Tensor
+    ) -> Tensor:
+        """(n * A, 4) anchors of the windows' cells in the stock order (cell, then anchor)."""
+        base = self.anchor_generator.cell_anchors[level].to(like)
+        cells = [torch.zeros((0, 4), dtype=torch.int32, device=like.device)]
+        for y0, y1, x0, x1 in windows:
+            ys = torch.arange(y0, y1, device=like.device, dtype=torch.int32) * stride[0]
+            xs = torch.arange(x0, x1, device=like.device, dtype=torch.int32) * stride[1]
+            sy, sx = torch.meshgrid(ys, xs, indexing="ij")
+            cells.append(torch.stack([sx.reshape(-1), sy.reshape(-1)] * 2, dim=1))
+        return (torch.cat(cells)[:, None, :] + base[None, :, :]).reshape(-1, 4)
+
+    def _image_outputs(
+        self, maps: list[Tensor], windows: list[list[Window]], strides: list[tuple[int, int]]
+    ) -> tuple[Tensor, Tensor, Tensor, list[int]]:
+        """objectness logits (P,), deltas (P, 4), anchors (P, 4) and per-level counts of one
+        image's windows; ``maps`` are that image's (C, H, W) levels. The 1x1 predictors run once
+        on all of the image's window cells."""
+        halo = _halo(self.head)
+        towers, anchors, counts = [], [], []
+        for level, level_windows in enumerate(windows):
+            cells = [self._tower(maps[level], window, halo) for window in level_windows]
+            towers += cells
+            anchors.append(self._cell_anchors(level_windows, level, strides[level], maps[level]))
+            counts.append(sum(c.shape[1] for c in cells))
+        t = torch.cat(towers, dim=1)  # (C, n)
+        cls, box = self.head.cls_logits, self.head.bbox_pred
+        a = cls.out_channels
+        logits = torch.addmm(cls.bias[:, None], cls.weight.flatten(1), t)  # (A, n)
+        deltas = torch.addmm(box.bias[:, None], box.weight.flatten(1), t)  # (4A, n)
+        logits = logits.t().reshape(-1)
+        deltas = deltas.view(a, 4, -1).permute(2, 0, 1).reshape(-1, 4)
+        return logits, deltas, torch.cat(anchors), [c * a for c in counts]
+
+    def _select(
+        self,
+        boxes: Tensor,
+        logits: Tensor,
+        counts: list[int],
+        image_size: tuple[int, int],
+        share: float,
+    ) -> tuple[Tensor, Tensor]:
+        """The stock ``filter_proposals`` for one image (per-level top-n, clip, small and low
+        boxes out, per-level NMS, top-n), with both top-n budgets times ``share`` (the share of
+        anchors placed; 1.0 gives exactly the stock selection). boxes (P, 4), logits (P,)."""
+        pre_n = max(1, round(self.pre_nms_top_n() * share))
+        post_n = max(1, round(self.post_nms_top_n() * share))
+        chosen, levels, offset = [], [], 0
+        for level, n in enumerate(counts):
+            top = logits[offset : offset + n].topk(min(pre_n, n)).indices + offset
+            chosen.append(top)
+            levels.append(torch.full_like(top, level))
+            offset += n
+        index = torch.cat(chosen)
+        level_of = torch.cat(levels)
+        boxes = box_ops.clip_boxes_to_image(boxes[index], image_size)
+        scores = torch.sigmoid(logits[index])
+        keep = box_ops.remove_small_boxes(boxes, self.min_size)
+        boxes, scores, level_of = boxes[keep], scores[keep], level_of[keep]
+        keep = torch.where(scores >= self.score_thresh)[0]
+        boxes, scores, level_of = boxes[keep], scores[keep], level_of[keep]
+        keep = box_ops.batched_nms(boxes, scores, level_of, self.nms_thresh)[:post_n]
+        return boxes[keep], scores[keep]
 
     def propose(
-        self, images: ImageList, features: dict[str, Tensor], regions: list[ImagePriors | None]
+        self,
+        images: ImageList,
+        features: dict[str, Tensor],
+        regions: list[ImagePriors | None],
+        placement: AnchorPlacementConfig | None = None,
     ) -> Proposals:
-        """Proposals of every image, evaluating only its regions' windows (inference only)."""
+        """Proposals of every image, evaluating only its regions' windows (inference only).
+        ``placement`` overrides the RPN's own settings."""
+        cfg = placement or self.placement
         maps = list(features.values())
-        grids = [tuple(m.shape[-2:]) for m in maps]
+        grids = [(int(m.shape[-2]), int(m.shape[-1])) for m in maps]
         size = images.tensors.shape[-2:]
-        strides = [(size[0] // g[0], size[1] // g[1]) for g in grids]
-        halo = _halo(self.head)
+        strides = [(int(size[0] // g[0]), int(size[1] // g[1])) for g in grids]
+        total_cells = sum(g[0] * g[1] for g in grids)
         out_boxes, out_scores, cells = [], [], []
         for i, image_size in enumerate(images.image_sizes):
-            windows = self.windows_for(regions[i], image_size, grids, strides)
+            windows = self.windows_for(regions[i], image_size, grids, strides, cfg)
             if windows is None:
                 windows = [[(0, g[0], 0, g[1])] for g in grids]
-            logits, deltas, anchors, counts = [], [], [], []
-            for level, level_windows in enumerate(windows):
-                n = 0
-                for window in level_windows:
-                    lo, de, an = self._window_outputs(
-                        maps[level][i], window, level, strides[level], halo
-                    )
-                    logits.append(lo)
-                    deltas.append(de)
-                    anchors.append(an)
-                    n += lo.numel()
-                counts.append(n)
-            cells.append(sum(window_area(w) for w in windows))
-            objectness = torch.cat(logits)[None]
-            proposals = self.box_coder.decode(torch.cat(deltas).detach(), [torch.cat(anchors)])
-            boxes, scores = self.filter_proposals(
-                proposals.view(1, -1, 4), objectness, [image_size], counts
+            logits, deltas, anchors, counts = self._image_outputs(
+                [m[i] for m in maps], windows, strides
             )
-            out_boxes.append(boxes[0])
-            out_scores.append(scores[0])
+            evaluated = sum(window_area(w) for w in windows)
+            cells.append(evaluated)
+            share = evaluated / total_cells if cfg.scale_budget else 1.0
+            proposals = self.box_coder.decode_single(deltas, anchors)
+            boxes, scores = self._select(proposals, logits, counts, image_size, share)
+            out_boxes.append(boxes)
+            out_scores.append(scores)
         return Proposals(out_boxes, out_scores, cells)

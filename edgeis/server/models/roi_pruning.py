@@ -1,10 +1,12 @@
 """RoI pruning (paper IV-B): RoIHeads that keep only the proposals worth a box and a mask.
 
 Proposals are grouped by the region their centre falls in (padded like the anchor windows; the
-region with the highest IoU wins when several contain it). In the region of a known object the RPN
-is class-agnostic, so its objectness is the proposal's score on the object's class c: proposals are
-sorted by it and one is dropped when another of the group has both a higher score and a higher IoU
-with the prior box (only the Pareto front of (score, IoU) survives, at most ``known_top_k``).
+region with the highest IoU wins when several contain it). In the region of a known object, the
+proposals that overlap the prior box by at least ``known_min_iou`` survive, those overlapping it
+most first, at most ``known_top_k``. (The paper's rule, keep the Pareto front of score on the
+object's class c and IoU with the prior box, needs the box classifier's score on c; the RPN is
+class-agnostic and ranking by its objectness drops the proposal that vanilla's box head would
+have picked: on the bundled model's scenes that rule kept 0.79 mean mask IoU against vanilla.)
 Proposals of new-content regions, or of no region, go through Fast NMS (YOLACT: one IoU matrix,
 upper triangle, a box is dropped when any higher-scored box overlaps it more than the threshold),
 then the ``unknown_top_k`` best. Only the survivors reach the box and mask heads, which are
@@ -26,14 +28,18 @@ from edgeis.server.models.priors import UNKNOWN_CLASS, ImagePriors, padded_boxes
 @dataclass(frozen=True, kw_only=True)
 class RoIPruningConfig:
     """pad_fraction / pad_min_px: region padding for grouping (px, as the anchor windows).
-    known_top_k: most survivors per known object. fast_nms_iou: Fast NMS threshold for unknown
-    proposals. unknown_top_k: most survivors from unknown regions per image."""
+    known_min_iou: a known object's proposals overlapping its prior box less are pruned.
+    known_top_k: most survivors per known object (highest IoU with the prior box first).
+    fast_nms_iou: Fast NMS
+    threshold for unknown proposals. unknown_top_k: most survivors from unknown regions per
+    image."""
 
-    pad_fraction: float = 0.15
-    pad_min_px: float = 8.0
-    known_top_k: int = 8
-    fast_nms_iou: float = 0.5
-    unknown_top_k: int = 100
+    pad_fraction: float = 0.05
+    pad_min_px: float = 4.0
+    known_min_iou: float = 0.1
+    known_top_k: int = 64
+    fast_nms_iou: float = 0.7
+    unknown_top_k: int = 64
 
 
 def fast_nms(boxes: Tensor, scores: Tensor, iou_threshold: float) -> Tensor:
@@ -41,15 +47,6 @@ def fast_nms(boxes: Tensor, scores: Tensor, iou_threshold: float) -> Tensor:
     order = scores.argsort(descending=True)
     iou = box_iou(boxes[order], boxes[order]).triu_(diagonal=1)
     return order[iou.max(dim=0).values <= iou_threshold] if len(order) else order
-
-
-def pareto_front(scores: Tensor, ious: Tensor) -> Tensor:
-    """Indices, by descending score, of the RoIs no other RoI beats on both score and IoU."""
-    order = scores.argsort(descending=True)
-    sorted_iou = ious[order]
-    best_before = torch.cummax(sorted_iou, dim=0).values
-    previous = torch.cat([sorted_iou.new_full((1,), -1.0), best_before[:-1]])
-    return order[sorted_iou > previous]
 
 
 def group_by_region(boxes: Tensor, regions: ImagePriors, config: RoIPruningConfig) -> Tensor:
@@ -87,7 +84,9 @@ def prune_proposals(
         if len(members) == 0:
             continue
         ious = box_iou(boxes[members], regions.boxes[r : r + 1])[:, 0]
-        kept.append(members[pareto_front(scores[members], ious)[: config.known_top_k]])
+        close = torch.nonzero(ious >= config.known_min_iou).flatten()
+        close = close[ious[close].argsort(descending=True)][: config.known_top_k]
+        kept.append(members[close])
     members = torch.nonzero(unknown).flatten()
     if len(members):
         kept.append(
@@ -134,12 +133,18 @@ class PriorGuidedRoIHeads(RoIHeads):
         return guided
 
     def prune(
-        self, proposals: list[Tensor], scores: list[Tensor], regions: list[ImagePriors | None]
+        self,
+        proposals: list[Tensor],
+        scores: list[Tensor],
+        regions: list[ImagePriors | None],
+        pruning: RoIPruningConfig | None = None,
     ) -> list[Tensor]:
-        """Each image's surviving proposals; an image without regions keeps all of its own."""
+        """Each image's surviving proposals; an image without regions keeps all of its own.
+        ``pruning`` overrides the heads' own settings."""
+        config = pruning or self.pruning
         return [
             boxes
             if image_regions is None
-            else boxes[prune_proposals(boxes, s, image_regions, self.pruning)]
+            else boxes[prune_proposals(boxes, s, image_regions, config)]
             for boxes, s, image_regions in zip(proposals, scores, regions, strict=True)
         ]

@@ -1,11 +1,15 @@
 """Prior regions -> rectangular windows of cells on one feature map (IV-A's "downsampled boxes").
 
-A window is ``(y0, y1, x0, x1)``: rows y0..y1-1 and columns x0..x1-1 of a map. Overlapping windows
-are merged into their bounding rectangle, so no cell is computed twice.
+A window is ``(y0, y1, x0, x1)``: rows y0..y1-1 and columns x0..x1-1 of a map. The windows of a
+map's regions are returned as disjoint rectangles that exactly tile the union of the regions'
+windows, so no cell is computed twice and no cell outside every region is computed at all
+(merging overlapping windows into their bounding rectangle would, for several objects, cover most
+of the map).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import torch
@@ -16,7 +20,8 @@ Window = tuple[int, int, int, int]
 def box_windows(
     boxes: torch.Tensor, stride: tuple[int, int], shape: tuple[int, int], pad_cells: int
 ) -> list[Window]:
-    """Windows of the cells whose anchor centres (``cell * stride``, px) fall in ``boxes``.
+    """Disjoint windows tiling the cells whose anchor centres (``cell * stride``, px) fall in
+    ``boxes``.
 
     boxes: (R, 4) x0 y0 x1 y1 in pixels of the resized image (already padded in pixels).
     stride: (sy, sx) px per cell. shape: (H, W) cells of the map. pad_cells: extra cells each side.
@@ -31,29 +36,41 @@ def box_windows(
         wx1 = min(w, math.ceil(x1 / sx) + 1 + pad_cells)
         if wy1 > wy0 and wx1 > wx0:
             windows.append((wy0, wy1, wx0, wx1))
-    return merge_windows(windows)
+    return disjoint_windows(windows)
 
 
-def _overlap(a: Window, b: Window) -> bool:
-    return a[0] < b[1] and b[0] < a[1] and a[2] < b[3] and b[2] < a[3]
-
-
-def merge_windows(windows: list[Window]) -> list[Window]:
-    """Replace overlapping windows by their bounding rectangle until none overlap."""
-    merged = list(windows)
-    changed = True
-    while changed:
-        changed = False
-        for i in range(len(merged)):
-            for j in range(i + 1, len(merged)):
-                if _overlap(merged[i], merged[j]):
-                    a, b = merged[i], merged.pop(j)
-                    merged[i] = (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
-                    changed = True
-                    break
-            if changed:
-                break
+def _merge_intervals(intervals: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    merged: list[tuple[int, int]] = []
+    for start, end in sorted(intervals):
+        if merged and start <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], end))
+        else:
+            merged.append((start, end))
     return merged
+
+
+def disjoint_windows(windows: list[Window]) -> list[Window]:
+    """Disjoint rectangles whose union is the union of ``windows`` (a sweep over rows: within each
+    band of rows between window edges the covered columns are merged into runs; a run that
+    continues the same run of the band above extends that rectangle)."""
+    if not windows:
+        return []
+    edges = sorted({y for y0, y1, _, _ in windows for y in (y0, y1)})
+    done: list[Window] = []
+    open_runs: dict[tuple[int, int], int] = {}  # (x0, x1) -> y0 of the rectangle being grown
+    for top, bottom in itertools.pairwise(edges):
+        runs = _merge_intervals(
+            [(x0, x1) for y0, y1, x0, x1 in windows if y0 <= top and y1 >= bottom]
+        )
+        still_open = {}
+        for run in runs:
+            still_open[run] = open_runs.pop(run, top)
+        for (x0, x1), y0 in open_runs.items():
+            done.append((y0, top, x0, x1))
+        open_runs = still_open
+    for (x0, x1), y0 in open_runs.items():
+        done.append((y0, edges[-1], x0, x1))
+    return sorted(done)
 
 
 def window_area(windows: list[Window]) -> int:
