@@ -23,6 +23,8 @@ from edgeis.evaluation.edge_profiles import EdgeProfile
 from edgeis.evaluation.sim import DeviceTiming, SimConfig, simulate
 from edgeis.evaluation.systems import SystemSpec
 
+LIVE_WARMUP_S = 1.5  # an unreported client run that warms a live server up, s
+
 
 @dataclass(frozen=True, kw_only=True)
 class EvalConfig:
@@ -85,6 +87,14 @@ def run_live(config: EvalConfig, system: SystemSpec, source: str, workdir: Path)
         server_id="eval-edge", extra=["--oracle-per-image-ms", str(model_ms), "--rate-limit", "0"],
     )  # fmt: skip
     try:
+        # Unreported warm-up: the oracle opens this source's scene (0.4-2 s) for a first client,
+        # which sim mode does not model; the measured client then meets a warm server.
+        warm_path = workdir / f"{system.name}-warmup.json"
+        warm = device_command(
+            1, endpoint, source=source, seconds=LIVE_WARMUP_S, network="none",
+            json_path=warm_path,
+        )  # fmt: skip
+        wait_devices([subprocess.Popen(warm)], [warm_path])
         path = workdir / f"{system.name}.json"
         command = device_command(
             0, endpoint, source=source, seconds=config.seconds, network=config.network,
