@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import pytest
 
-from edgeis.evaluation.edge_profiles import PUBLISHED, EdgeProfile, resolve_edge_profile
+from edgeis.evaluation.edge_profiles import (
+    PUBLISHED,
+    EdgeProfile,
+    resolve_edge_profile,
+    with_ciia,
+)
 from edgeis.evaluation.sim import DeviceTiming, SimConfig, simulate
 from edgeis.evaluation.systems import SYSTEMS, resolve_systems
 
@@ -66,3 +72,22 @@ def test_mobile_only_sends_nothing_and_its_model_time_sets_the_mask_age():
     assert slow.offloads_answered < fast.offloads_answered
     with pytest.raises(ValueError, match="mobile profile"):
         simulate(dataclasses.replace(_mobile(50.0), mobile=None))
+
+
+def test_ciia_factor_is_the_papers_or_a_measured_bench_ratio(tmp_path):
+    xavier = resolve_edge_profile("agx-xavier")
+    assert with_ciia(xavier, "paper").latency_ms(accelerated=True) == pytest.approx(
+        0.52 * xavier.model_ms
+    )
+    bench = tmp_path / "edge.json"
+    variants = [{"name": "vanilla", "total_ms": 200.0}, {"name": "+pruning", "total_ms": 180.0}]
+    bench.write_text(json.dumps({"variants": variants}))
+    measured = with_ciia(xavier, f"bench:{bench}")
+    assert measured.latency_ms(accelerated=True) == pytest.approx(0.9 * xavier.model_ms)
+    assert measured.latency_ms(accelerated=False) == xavier.model_ms
+    assert str(bench) in measured.ciia_source
+    bench.write_text(json.dumps({"variants": variants[:1]}))
+    with pytest.raises(ValueError, match="'vanilla' and '\\+pruning'"):
+        with_ciia(xavier, f"bench:{bench}")
+    with pytest.raises(ValueError, match="unknown CIIA factor"):
+        with_ciia(xavier, "0.5")

@@ -17,31 +17,40 @@ this-machine   measured     the compact Mask R-CNN (``edgeis.server.models.compa
                             this host's CPU, median of a few 640x480 frames.
 =============  ===========  ===================================================================
 
-Systems with the paper's contour-instructed inference acceleration (CIIA) run at
-``CIIA_LATENCY_FACTOR`` of the profile: the paper's Fig. 14 reports that the acceleration
-"reduces the latency by 48%" (Sec. VI-E-2).
+Systems with the contour-instructed inference acceleration (CIIA) run at a stated share of the
+profile's time (``--ciia``): by default ``CIIA_LATENCY_FACTOR``, the paper's claim (Fig. 14: the
+acceleration "reduces the latency by 48%", Sec. VI-E-2), or ``bench:PATH``, the total-time ratio
+of the ``+pruning`` variant to ``vanilla`` that ``edgeis bench edge --json PATH`` measured for
+this project's model (on this CPU it saves far less: see the README). The eval JSON records
+which one was used.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import statistics
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 CIIA_LATENCY_FACTOR = 0.52
 
 
 @dataclass(frozen=True, kw_only=True)
 class EdgeProfile:
-    """An edge node: ``model_ms`` per frame (batches of one), and where the figure comes from."""
+    """An edge node: ``model_ms`` per frame (batches of one), and where the figure comes from;
+    ``ciia_factor``: the share of it an accelerated (CIIA) frame takes, and its source."""
 
     name: str
     model_ms: float
     source: str
+    ciia_factor: float = CIIA_LATENCY_FACTOR
+    ciia_source: str = "paper Fig. 14: -48%"
 
     def latency_ms(self, *, accelerated: bool) -> float:
         """Model time of one frame, ms, with or without CIIA."""
-        return self.model_ms * (CIIA_LATENCY_FACTOR if accelerated else 1.0)
+        return self.model_ms * (self.ciia_factor if accelerated else 1.0)
 
 
 PUBLISHED: dict[str, EdgeProfile] = {
@@ -90,3 +99,27 @@ def resolve_edge_profile(spec: str) -> EdgeProfile:
     if spec.startswith("ms:"):
         return EdgeProfile(name=spec, model_ms=float(spec[3:]), source="given on the command line")
     raise ValueError(f"unknown edge profile {spec!r}; known: {EDGE_PROFILE_NAMES} or ms:<value>")
+
+
+def with_ciia(profile: EdgeProfile, spec: str) -> EdgeProfile:
+    """``profile`` with the CIIA factor ``spec`` names: ``paper`` (the paper's 0.52) or
+    ``bench:PATH`` (``+pruning`` total ms / ``vanilla`` total ms of a ``bench edge`` JSON)."""
+    if spec == "paper":
+        return dataclasses.replace(
+            profile, ciia_factor=CIIA_LATENCY_FACTOR, ciia_source="paper Fig. 14: -48%"
+        )
+    if not spec.startswith("bench:"):
+        raise ValueError(f"unknown CIIA factor {spec!r}: give 'paper' or 'bench:PATH'")
+    path = Path(spec.removeprefix("bench:"))
+    try:
+        variants = {v["name"]: v for v in json.loads(path.read_text())["variants"]}
+        factor = variants["+pruning"]["total_ms"] / variants["vanilla"]["total_ms"]
+    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError) as error:
+        raise ValueError(
+            f"{path}: not a bench edge JSON with 'vanilla' and '+pruning' variants ({error!r})"
+        ) from error
+    if not factor > 0.0:
+        raise ValueError(f"{path}: the +pruning / vanilla time ratio {factor} is not positive")
+    return dataclasses.replace(
+        profile, ciia_factor=factor, ciia_source=f"measured: +pruning / vanilla total in {path}"
+    )

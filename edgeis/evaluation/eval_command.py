@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from edgeis.evaluation import plots
-from edgeis.evaluation.edge_profiles import EdgeProfile, resolve_edge_profile
+from edgeis.evaluation.edge_profiles import EdgeProfile, resolve_edge_profile, with_ciia
 from edgeis.evaluation.paper import PAPER_NETWORKS, PAPER_SYSTEMS, PaperPlan, run_paper
 from edgeis.evaluation.progress import Progress
 from edgeis.evaluation.runs import (
@@ -67,6 +67,11 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
         help="the device's own model time, for mobile-only (a profile name or ms:N); with "
         "--paper it adds mobile-only to the systems",
     )
+    parser.add_argument(
+        "--ciia", default="paper",
+        help="accelerated share of the model time: 'paper' (0.52, Fig. 14) or 'bench:PATH' "
+        "(the +pruning / vanilla ratio a bench edge JSON measured)",
+    )  # fmt: skip
     parser.add_argument("--seconds", type=float, default=10.0, help="per run (s)")
     parser.add_argument("--seeds", type=int, default=1, help="synthetic scenes per system")
     parser.add_argument(
@@ -83,6 +88,11 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
     paper.add_argument("--edge-bench", type=Path, help="Fig. 14 from this bench edge JSON")
     paper.add_argument("--edge-bench-weights", default="default", help="else bench these")
     paper.add_argument("--edge-bench-frames", type=int, default=4, help="frames to bench")
+
+
+def _edge(args: argparse.Namespace) -> EdgeProfile:
+    """The ``--edge-profile`` with the ``--ciia`` factor."""
+    return with_ciia(resolve_edge_profile(args.edge_profile), args.ciia)
 
 
 def _timing(args: argparse.Namespace) -> DeviceTiming:
@@ -123,7 +133,7 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
     systems = tuple(resolve_systems(args.systems or EVAL_SYSTEMS))
     return EvalConfig(
         systems=systems, mode=args.mode,
-        edge=resolve_edge_profile(args.edge_profile), seconds=args.seconds, seeds=args.seeds,
+        edge=_edge(args), seconds=args.seconds, seeds=args.seeds,
         timing=_timing(args), mobile=_mobile(args, systems), **chosen,
     )  # fmt: skip
 
@@ -139,7 +149,7 @@ def plan_from_args(args: argparse.Namespace) -> PaperPlan:
     mobile = _mobile(args, resolve_systems(",".join(systems)))  # unknown names: ValueError
     networks = tuple(n.strip() for n in (args.networks or ",".join(PAPER_NETWORKS)).split(","))
     return PaperPlan(
-        mode=args.mode, edge=resolve_edge_profile(args.edge_profile), seconds=args.seconds,
+        mode=args.mode, edge=_edge(args), seconds=args.seconds,
         seeds=args.seeds, timing=_timing(args), mobile=mobile, systems=systems,
         networks=networks,
         network=args.network or EVAL_DEFAULTS["network"],

@@ -60,6 +60,7 @@ class EvalConfig:
             "dataset": self.dataset, "network": self.network, "mode": self.mode,
             "motion": self.motion, "edge_profile": self.edge.name,
             "edge_model_ms": self.edge.model_ms, "edge_source": self.edge.source,
+            "ciia_factor": self.edge.ciia_factor, "ciia_source": self.edge.ciia_source,
             "seconds": self.seconds, "seeds": self.seeds,
             "device_timing": "measured" if self.timing.measured else vars(self.timing),
             "mobile_profile": None if self.mobile is None else self.mobile.name,
