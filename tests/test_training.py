@@ -6,6 +6,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import pytest
 import torch
 
 from edgeis.training.checkpoint import atomic_save, load_training_state
@@ -65,3 +66,10 @@ def test_train_writes_checkpoints_and_resumes(tmp_path: Path) -> None:
     assert any("resumed" in line for line in lines)
     records = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in records if "loss" in r] == [1, 2, 3]
+
+
+def test_checkpoint_scoring_refuses_training_seeds(tmp_path):
+    from edgeis.training.evaluate import main as evaluate_main
+
+    with pytest.raises(SystemExit, match="held-out seeds"):
+        evaluate_main(["--weights", str(tmp_path / "w.pt"), "--seeds", "998-1003"])

@@ -2,14 +2,24 @@
 
 from __future__ import annotations
 
+import argparse
+import json
 from collections.abc import Sequence
+from pathlib import Path
 
 import torch
 
 from edgeis.datasets import open_source
 from edgeis.evaluation.metrics import MetricAccumulator, Prediction, match_instances
 from edgeis.training.data import image_tensor
-from edgeis.training.split import HELD_OUT_FRAMES, HELD_OUT_SPECS
+from edgeis.training.split import (
+    FRAMES_PER_SEQUENCE,
+    HELD_OUT_FRAMES,
+    HELD_OUT_SPECS,
+    MOTIONS,
+    PRESETS,
+    is_held_out,
+)
 
 
 def outputs_to_predictions(
@@ -46,3 +56,54 @@ def held_out_score(
     finally:
         model.train(was_training)
     return accumulator.summary()
+
+
+def score_checkpoint(
+    weights: Path, specs: Sequence[str], frames: Sequence[int], *, score_threshold: float = 0.5
+) -> dict[str, float | int]:
+    """Held-out scores of a segmenter checkpoint, run exactly as the server runs it
+    (``MaskRCNNSegmenter``: its resize, fp16 weights, score threshold)."""
+    from edgeis.server.segmenters import SegmentationTask
+    from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig, MaskRCNNSegmenter
+
+    segmenter = MaskRCNNSegmenter(MaskRCNNConfig(weights=weights, score_threshold=score_threshold))
+    accumulator = MetricAccumulator()
+    for spec in specs:
+        source = open_source(spec)
+        for index in frames:
+            frame = source.frame(index)
+            assert frame.truth is not None, f"{spec} has no ground truth"
+            (found,) = segmenter.segment([SegmentationTask(image=frame.image, frame_id=index)])
+            predictions = [Prediction(d.class_id, d.mask) for d in found]
+            accumulator.add(match_instances(predictions, frame.truth))
+    return accumulator.summary()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m edgeis.training.evaluate --weights PATH [--seeds 2-9] [--frames 6]``: a wider
+    held-out score than the periodic one, over every preset and camera motion."""
+    parser = argparse.ArgumentParser(prog="python -m edgeis.training.evaluate")
+    parser.add_argument("--weights", type=Path, required=True)
+    parser.add_argument("--seeds", default="2-9", help="held-out scene seeds, FIRST-LAST")
+    parser.add_argument("--frames", type=int, default=6, help="frames per scene, evenly spread")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    args = parser.parse_args(argv)
+    first, last = (int(x) for x in args.seeds.split("-"))
+    if not all(is_held_out(seed) for seed in (first, last)) or first > last:
+        raise SystemExit(f"--seeds {args.seeds}: give held-out seeds (below 1000), FIRST <= LAST")
+    torch.set_num_threads(args.threads)
+    specs = [
+        f"synthetic:{preset}:seed={seed}:motion={MOTIONS[seed % len(MOTIONS)]}"
+        for preset in PRESETS
+        for seed in range(first, last + 1)
+    ]
+    step = FRAMES_PER_SEQUENCE // args.frames
+    frames = [step // 2 + step * n for n in range(args.frames)]
+    summary = score_checkpoint(args.weights, specs, frames)
+    header = {"weights": str(args.weights), "scenes": len(specs), "frames_per_scene": args.frames}
+    print(json.dumps({**header, **summary}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
