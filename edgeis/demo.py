@@ -37,8 +37,13 @@ def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clients", type=int, default=2, help="devices to run")
     parser.add_argument("--seconds", type=float, default=10.0, help="run time per device (s)")
     parser.add_argument("--preset", default="medium", help="synthetic scene preset")
-    parser.add_argument("--segmenter", choices=("oracle", "maskrcnn"), default="oracle")
-    parser.add_argument("--weights", type=Path, help="Mask R-CNN checkpoint (maskrcnn)")
+    parser.add_argument(
+        "--segmenter", choices=("maskrcnn", "oracle"), default="maskrcnn",
+        help="the edge's model: the bundled Mask R-CNN (default) or the ground-truth oracle",
+    )  # fmt: skip
+    parser.add_argument(
+        "--weights", type=Path, help="Mask R-CNN checkpoint (default: the bundled model)"
+    )
     parser.add_argument("--network", default="none", help="netem profile for every device")
     parser.add_argument("--port", type=int, default=0, help="server port (0 = a free one)")
     parser.add_argument("--json", type=Path, help="write the per-client rows to this file")

@@ -68,6 +68,8 @@ class ServerProcess:
             "--listen",
             self.endpoint,
             "--log-json",
+            "--segmenter",
+            "oracle",
             *self.extra_args,
         ]
         self._log_offset = self.log_path.stat().st_size if self.log_path.exists() else 0

@@ -16,7 +16,7 @@ def test_deploy_server_config_loads():
     config = load_server_config(DEPLOY / "server.toml")
     assert config.server_id == "edge-0" and config.max_batch == 4
     assert config.zenoh.listen == ("tcp/0.0.0.0:7447",)
-    assert config.segmenter.name == "oracle"
+    assert config.segmenter.name == "maskrcnn" and config.segmenter.weights is None  # bundled
 
 
 def test_deploy_client_config_loads():
@@ -30,7 +30,7 @@ def test_unknown_keys_are_named():
         server_config_from_mapping({"max_batchh": 3})
     with pytest.raises(ValueError, match="weight"):
         server_config_from_mapping({"segmenter": {"weight": "x"}})
-    with pytest.raises(ValueError, match="needs weights"):
-        server_config_from_mapping({"segmenter": {"name": "maskrcnn"}})
+    with pytest.raises(ValueError, match="unknown segmenter 'maskrnn'"):
+        server_config_from_mapping({"segmenter": {"name": "maskrnn"}})
     with pytest.raises(ValueError, match="colour"):
         client_config_from_mapping({"colour": 1})

@@ -81,13 +81,13 @@ async def test_daemon_announces_itself_and_stops_cleanly_on_sigterm():
 
 def test_daemon_rejects_bad_configuration_with_a_message(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "edgeis.server.daemon", "--segmenter", "maskrcnn"],
+        [sys.executable, "-m", "edgeis.server.daemon", "--max-batch", "0"],
         capture_output=True,
         text=True,
         timeout=60,
     )
     assert result.returncode == 2
-    assert "needs weights" in result.stderr
+    assert "max_batch" in result.stderr and "Traceback" not in result.stderr
     missing = subprocess.run(
         [
             sys.executable,

@@ -18,15 +18,16 @@ SEGMENTERS = ("oracle", "maskrcnn")
 class SegmenterConfig:
     """Which segmenter serves and its options.
 
-    name: "oracle" (ground truth of the named dataset frame) or "maskrcnn".
-    weights: Mask R-CNN checkpoint path. arch: Mask R-CNN architecture (None = the one the
+    name: "maskrcnn" (the default) or "oracle" (ground truth of the named dataset frame).
+    weights: Mask R-CNN checkpoint path; None = the model bundled with the package
+    (``edgeis/server/weights/compact-fpn.pt``). arch: Mask R-CNN architecture (None = the one the
     checkpoint names). device: torch device. half: fp16 on CUDA. score_threshold: detections
     below it are dropped. accelerate: use the devices' priors (paper IV).
     oracle_latency_ms / oracle_per_image_ms: the oracle's modelled latency per batch / per frame.
     oracle_class_names: class names the oracle reports (those of the synthetic scenes by default).
     """
 
-    name: str = "oracle"
+    name: str = "maskrcnn"
     weights: Path | None = None
     arch: str | None = None
     device: str = "cpu"
@@ -40,8 +41,6 @@ class SegmenterConfig:
     def __post_init__(self) -> None:
         if self.name not in SEGMENTERS:
             raise ValueError(f"unknown segmenter {self.name!r}; known: {SEGMENTERS}")
-        if self.name == "maskrcnn" and self.weights is None:
-            raise ValueError("the maskrcnn segmenter needs weights: give --weights PATH")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -14,12 +14,15 @@ def build_segmenter(config: SegmenterConfig) -> Segmenter:
             latency_ms=config.oracle_latency_ms,
             per_image_ms=config.oracle_per_image_ms,
         )
-    from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig, MaskRCNNSegmenter
+    from edgeis.server.segmenters.maskrcnn import (
+        MaskRCNNConfig,
+        MaskRCNNSegmenter,
+        default_weights_path,
+    )
 
-    assert config.weights is not None  # SegmenterConfig checks it
     return MaskRCNNSegmenter(
         MaskRCNNConfig(
-            weights=config.weights,
+            weights=config.weights if config.weights is not None else default_weights_path(),
             arch=config.arch,
             device=config.device,
             half=config.half,
