@@ -22,6 +22,7 @@ import contextlib
 import dataclasses
 import logging
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -63,11 +64,13 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class Captured:
-    """A processed camera frame: the masks shown on it and the keyframe signals."""
+    """A processed camera frame: the masks shown on it, the keyframe signals, and the device
+    time they took (ms, by ``DeviceClient.step_clock``; camera and scoring excluded)."""
 
     frame: Frame
     shown: list[TrackedMask]
     signals: KeyframeSignals
+    device_ms: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -129,6 +132,9 @@ class DeviceClient:
             else ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{config.client_id}-model")
         )
         self._greeted: dict[str, int] = {}  # server id -> directory epoch of its Hello
+        # Clock of the per-frame device time (s): wall time live; the sim uses the thread's CPU
+        # time, which other processes on a shared host do not inflate.
+        self.step_clock: Callable[[], float] = time.perf_counter
         self._t0 = 0.0
 
     async def run(self, seconds: float) -> ClientReport:
@@ -237,9 +243,12 @@ class DeviceClient:
         """Device thread: grab frame ``index``, predict its masks, score and draw them, and
         gather the keyframe signals."""
         frame = self.source.frame(index)
-        started = time.perf_counter()
+        started = self.step_clock()
         shown = self.tracker.predict(index, frame.image)
-        device_ms = (time.perf_counter() - started) * 1e3
+        signals = frame_signals(
+            self.tracker, shown, self._edge_masks, edge_result_seen=self._edge_frame >= 0
+        )
+        device_ms = (self.step_clock() - started) * 1e3  # the device's work: not camera, not score
         ages = [index - m.source_frame for m in shown]
         age_ms = (max(ages) * 1e3 / self.fps) if ages else None
         score = None
@@ -249,10 +258,7 @@ class DeviceClient:
         self.recorder.frame(device_ms, age_ms, score)
         if writer.active:
             writer.write(index, draw_overlay(frame.image, shown, self.source.class_names))
-        signals = frame_signals(
-            self.tracker, shown, self._edge_masks, edge_result_seen=self._edge_frame >= 0
-        )
-        return Captured(frame=frame, shown=shown, signals=signals)
+        return Captured(frame=frame, shown=shown, signals=signals, device_ms=device_ms)
 
     def prepare_offload(self, captured: Captured) -> Offload:
         """Device thread: partition the frame, encode it, and build the priors."""

@@ -4,9 +4,12 @@ The device is a real ``DeviceClient`` (its tracker, offload policy, region encod
 driven step by step instead of by asyncio and zenoh; the edge is the server's real
 ``BatchInference`` over the ground-truth oracle (decode, contour extraction) with the model's
 time taken from an edge profile (``edge_profiles``); the network is netem's ``LinkScheduler``
-per direction (seeded, so delays are deterministic). Device steps cost what they took here
-(``DeviceTiming.measured``) or fixed figures, so that a shared 2-core CPU does not distort
-what a phone and an edge node would see. Each request's bytes are those of its real envelope.
+per direction (seeded, so delays are deterministic). Device steps cost the CPU time the device
+thread spent on them here (``DeviceTiming.measured``: ``time.thread_time``, which other
+processes on a shared host do not inflate, with OpenCV pinned to that one thread so that all of
+the work is counted) or fixed figures. A frame's cost is the tracker's prediction and the
+keyframe signals: rendering the synthetic camera frame and scoring it against ground truth are
+the harness's work, not the device's. Each request's bytes are those of its real envelope.
 
 Virtual-time rules, mirroring the live device (``edgeis.client.device``): frames arrive at
 ``i / fps``; the device thread runs one step at a time, so a frame whose predecessor is still
@@ -25,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TypeVar
 
+import cv2
 import numpy as np
 
 from edgeis.client.config import ClientConfig
@@ -57,7 +61,7 @@ WALL_CLOCK_BASE_S = 1.7e9  # virtual t = 0 as a wall-clock time, for capture_tim
 class DeviceTiming:
     """Device step costs: measured on this machine (``measured``) or fixed, ms.
 
-    process_ms: grab, track, score a frame; prepare_ms: partition and encode a sent frame;
+    process_ms: track a frame and gather its signals; prepare_ms: partition and encode a sent frame;
     accept_ms: rasterise a reply and update the tracker.
     """
 
@@ -122,10 +126,10 @@ class SimLink:
 def _timed(
     timing: DeviceTiming, fixed_ms: float, step: Callable[..., T], *args: object
 ) -> tuple[T, float]:
-    """``step(*args)`` and its cost in s: as measured, or ``fixed_ms``."""
-    started = time.perf_counter()
+    """``step(*args)`` and its cost in s: the calling thread's CPU time, or ``fixed_ms``."""
+    started = time.thread_time()
     result = step(*args)
-    elapsed = time.perf_counter() - started
+    elapsed = time.thread_time() - started
     return result, (elapsed if timing.measured else fixed_ms / 1e3)
 
 
@@ -149,6 +153,8 @@ class SimulatedDevice:
             on_device=on_device,
         )  # fmt: skip
         self.device = DeviceClient(client)
+        self.device.step_clock = time.thread_time  # CPU time: a shared host does not inflate it
+        cv2.setNumThreads(1)  # thread_time counts one thread: keep OpenCV's work on it
         self.device.recorder.resources = VirtualSampler()  # busy share of each virtual second
         self.link = SimLink(resolve_profile(config.network), config.seed)
         self.edge = BatchInference(OracleSegmenter(class_names=names), contour_epsilon_px=1.0)
@@ -174,10 +180,12 @@ class SimulatedDevice:
             now = self._accept_replies(now, next_index / fps)
             newest = min(int(now * fps + 1e-9), total - 1)
             device.recorder.dropped += newest - next_index
-            captured, cost = _timed(
-                self.config.timing, self.config.timing.process_ms,
-                device.process_frame, newest, self._writer,
-            )  # fmt: skip
+            captured = device.process_frame(newest, self._writer)
+            cost = (
+                captured.device_ms / 1e3  # tracking and signals: the camera and scoring are free
+                if self.config.timing.measured
+                else self.config.timing.process_ms / 1e3
+            )
             device.recorder.busy(now, cost)
             if not self.config.timing.measured:  # report the modelled cost, not this host's
                 device.recorder.device_ms.replace_last(self.config.timing.process_ms)
