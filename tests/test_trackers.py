@@ -97,3 +97,24 @@ def test_kcf_tracks_a_shifting_patch() -> None:
 def test_unknown_tracker_is_refused() -> None:
     with pytest.raises(ValueError, match="unknown tracker"):
         build_tracker("nope", intrinsics=INTRINSICS)
+
+
+def test_roi_flow_follows_a_translation_and_an_object_entering_the_view() -> None:
+    from edgeis.client.trackers.flow import RoiFlowWarp
+    from edgeis.client.trackers.replay import to_gray
+
+    base, patch = textured(6), textured(7)[:60, :60]
+    warp = RoiFlowWarp()
+    (a, mask_a), (b, mask_b) = scene(0, base, patch), scene(4, base, patch)
+    moved = warp.warp(to_gray(a), to_gray(b), mask_a) >= 0.5
+    assert iou(moved, mask_b) > 0.85 and iou(moved, mask_b) > iou(mask_a, mask_b) + 0.05
+    # A textured square cut by the left border sliding right: the part coming in is predicted.
+    wide = textured(8)
+    cut = np.zeros((H, W), bool)
+    cut[80:140, :30] = True
+    grey = to_gray(wide)
+    frame_a, frame_b = grey[40 : 40 + H, 70 : 70 + W], grey[40 : 40 + H, 64 : 64 + W]
+    entered = np.zeros((H, W), bool)
+    entered[80:140, :36] = True
+    carried = warp.warp(np.ascontiguousarray(frame_a), np.ascontiguousarray(frame_b), cut) >= 0.5
+    assert iou(carried, entered) > 0.9

@@ -62,3 +62,31 @@ def test_dataset_expansion() -> None:
     assert expand_datasets("davis:/d:a,b") == ["davis:/d:a", "davis:/d:b"]
     with pytest.raises(ValueError, match="no DAVIS sequences"):
         expand_datasets("davis:/nonexistent")
+
+
+def test_similarity_alignment_recovers_a_known_transform() -> None:
+    import numpy as np
+
+    from edgeis.client.vo.pose import to_matrix
+    from edgeis.evaluation.pose_eval import align_similarity
+
+    rng = np.random.default_rng(0)
+    src = rng.normal(0, 1, (40, 3))
+    T = to_matrix(np.array([0.2, -0.4, 0.1]), np.array([1.0, -2.0, 0.5]))
+    dst = 2.5 * src @ T[:3, :3].T + T[:3, 3]
+    s, R, t = align_similarity(src, dst)
+    assert abs(s - 2.5) < 1e-9 and np.allclose(R, T[:3, :3]) and np.allclose(t, T[:3, 3])
+
+
+def test_kitti_pose_accuracy(shared_data: Path, tmp_path: Path) -> None:
+    """The VO on the KITTI clip: ATE after similarity alignment under 2 % of the distance."""
+    out = tmp_path / "k.json"
+    code = main(
+        ["transfer-eval", "--dataset", f"kitti:{shared_data / 'kitti_odometry' / 'seq_a'}",
+         "--json", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    (row,) = json.loads(out.read_text())["results"]
+    assert row["posed"] >= 45 and row["path_m"] > 50
+    assert row["ate_percent"] < 2.0
+    assert row["rpe_rot_deg"] < 0.3

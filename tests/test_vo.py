@@ -14,7 +14,7 @@ from edgeis.client.vo.initializer import initialise
 from edgeis.client.vo.mask_prediction import project_mask
 from edgeis.client.vo.mask_tracker import VoMaskTracker
 from edgeis.client.vo.pose import solve_pose, to_matrix
-from edgeis.client.vo.tracking import VisualOdometry
+from edgeis.client.vo.tracking import TrackingParams, VisualOdometry
 from edgeis.datasets import SyntheticSource
 from edgeis.evaluation.metrics import iou
 
@@ -131,3 +131,120 @@ def test_textureless_object_uses_the_fallback() -> None:
         shown = tracker.predict(i, flat[i])
     assert tracker.confidence[9].method != "vo"
     assert shown[0].method != "vo"
+
+
+def test_two_view_refinement_removes_small_baseline_rotation_error() -> None:
+    """A 3 cm step sideways with 1 deg of pan: perturb the rotation by 0.3 deg (what an essential
+    matrix from a minimal sample can be off by); the bundle adjustment, started from depths
+    triangulated with the perturbed pose, lands where it lands from the true pose."""
+    from edgeis.client.vo.initializer import refine_two_view, triangulate
+
+    rng = np.random.default_rng(3)
+    xyz = random_points(rng, 300)
+    T1 = to_matrix(np.array([0.0, np.radians(1.0), 0.0]), np.array([-0.03, 0.0, 0.0]))
+    uv0 = project(np.eye(4), xyz) + rng.normal(0, 0.1, (300, 2))
+    uv1 = project(T1, xyz) + rng.normal(0, 0.1, (300, 2))
+
+    def refine(start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X = triangulate(K_SMALL.matrix, np.eye(4), start, uv0, uv1, min_angle_deg=0.0,
+                        max_error_px=100.0)  # fmt: skip
+        depth0 = np.where(np.isfinite(X[:, 2]) & (X[:, 2] > 0), X[:, 2], 5.0)
+        return refine_two_view(K_SMALL.matrix, start, uv0, uv1, depth0, iterations=20)
+
+    start = to_matrix(np.array([0.0, np.radians(1.3), 0.0]), np.array([-0.03, 0.0, 0.0]))
+    refined, depths = refine(start)
+    best, _ = refine(T1)
+    assert angle_deg(start[:3, :3].T @ T1[:3, :3]) > 0.25
+    assert angle_deg(refined[:3, :3].T @ T1[:3, :3]) < 0.05
+    assert angle_deg(refined[:3, :3].T @ best[:3, :3]) < 0.005
+    scale = np.median(xyz[:, 2] / depths)
+    assert np.median(np.abs(depths * scale / xyz[:, 2] - 1)) < 0.05
+
+
+def test_rotation_only_motion_has_no_parallax_beyond_a_homography() -> None:
+    from edgeis.client.vo.tracking import homography_residual
+
+    rng = np.random.default_rng(4)
+    xyz = random_points(rng, 200)
+    turn = to_matrix(np.array([0.0, np.radians(3.0), 0.0]), np.zeros(3))
+    step = to_matrix(np.zeros(3), np.array([-0.3, 0.0, 0.0]))
+    uv0 = project(np.eye(4), xyz)
+    assert homography_residual(uv0, project(turn, xyz)) < 0.5
+    assert homography_residual(uv0, project(step, xyz)) > 3.0
+
+
+def test_mask_cut_by_the_border_is_extended_as_it_comes_into_view() -> None:
+    """A plane at 4 m, a square cut by the left border; the camera moves left, so the square
+    slides right by 500 * 0.4 / 4 = 50 px and 50 more columns of it come into view."""
+    camera = PinholeCamera(K_SMALL)
+    full = np.zeros((480, 740), bool)
+    full[200:280, 40:180] = True  # the square in a wider virtual image, 100 px to the left
+    seen, later = full[:, 100:], full[:, 50:690]
+    feature_xy = np.array([[10, 210], [70, 210], [10, 270], [70, 270], [40, 240]], np.float64)
+    T1 = to_matrix(np.zeros(3), np.array([0.4, 0.0, 0.0]))
+    plain = project_mask(seen, np.eye(4), T1, feature_xy, np.full(5, 4.0), camera)
+    extended = project_mask(seen, np.eye(4), T1, feature_xy, np.full(5, 4.0), camera, border_px=160)
+    assert plain is not None and extended is not None
+    assert iou(extended.mask, later) > 0.95
+    assert iou(plain.mask, later) < 0.7
+
+
+def test_degenerate_feature_sets_give_no_wild_warp() -> None:
+    """Eight features on a thin line: a similarity, never a homography that blows the mask up."""
+    from edgeis.client.vo.fallback import fit_homography
+
+    mask = np.zeros((200, 200), bool)
+    mask[90:100, 20:180] = True
+    src = np.column_stack([np.linspace(30, 170, 8), np.full(8, 95.0)]).astype(np.float32)
+    H = fit_homography(src, src + np.float32([4, 1]))
+    assert H is not None and np.allclose(H[2], [0, 0, 1])
+    moved, _ = transfer_2d(mask, src, src + np.float32([4, 1]))
+    assert iou(moved, np.roll(mask, (1, 4), (0, 1))) > 0.9
+    assert fit_homography(src, src * 2.0) is None  # area x4: refused
+
+
+def test_contour_band_labels_match_the_full_image_labels() -> None:
+    from edgeis.client.vo.labels import label_image, label_points
+
+    masks = []
+    for k, (y, x) in enumerate([(40, 50), (60, 90)], start=1):
+        m = np.zeros((160, 200), bool)
+        m[y : y + 50, x : x + 60] = True
+        masks.append(TrackedMask(instance_id=k, class_id=1, score=1.0, mask=m, source_frame=0,
+                                 method="edge"))  # fmt: skip
+    xy = np.random.default_rng(6).uniform(0, [199, 159], (500, 2)).astype(np.float32)
+    full = label_image(masks, (160, 200))
+    px = np.round(xy).astype(int)
+    assert np.array_equal(label_points(masks, xy), full[px[:, 1], px[:, 0]])
+
+
+def test_initial_pair_uses_object_parallax_when_the_background_is_far() -> None:
+    """A far background (40-80 m) shows no parallax beyond a homography for a 0.3 m step; the
+    near objects (3-8 m) do: with ``init_all_tracks`` the pair is taken with all tracks, by
+    default (background only) it is not."""
+    from edgeis.client.vo.frame import VoFrame
+
+    rng = np.random.default_rng(7)
+    far = random_points(rng, 150) * 10.0
+    near = random_points(rng, 150)
+    xyz = np.concatenate([far, near])
+    step = to_matrix(np.array([0.0, np.radians(2.0), 0.0]), np.array([-0.3, 0.0, 0.0]))
+    vo = VisualOdometry(PinholeCamera(K_SMALL), TrackingParams(init_all_tracks=True))
+
+    def record(index: int, uv: np.ndarray) -> VoFrame:
+        n = len(uv)
+        rows = np.arange(n)
+        small = (np.zeros((480, 640), np.uint8), np.zeros((240, 320), np.uint8))
+        return VoFrame(index=index, xy=uv.astype(np.float32), desc=np.zeros((n, 32), np.uint8),
+                       rows=rows, uids=rows, gray=small[0], small=small)  # fmt: skip
+
+    ref, cur = record(0, project(np.eye(4), xyz)), record(5, project(step, xyz))
+    i = np.arange(300)
+    background = i < 150
+    picked = vo._initial_pair(ref, cur, i, i, background)
+    assert picked is not None and len(picked[0]) == 300
+    assert vo._initial_pair(ref, ref, i, i, background) is None  # no motion: no pair
+    only_far = vo._initial_pair(ref, cur, i[:150], i[:150], background[:150])
+    assert only_far is None
+    default = VisualOdometry(PinholeCamera(K_SMALL))
+    assert default._initial_pair(ref, cur, i, i, background) is None

@@ -35,6 +35,7 @@ MOTION_MIN_SIZE_PX = 32
 METHOD_CONFIDENCE: dict[str, float] = {
     "edge": 1.0,
     "vo": 1.0,
+    "vo-object": 0.8,  # a moving object carried by its own rigid fit, as sure as a homography
     "homography": 0.8,
     "flow": 0.6,
     "shift": 0.3,

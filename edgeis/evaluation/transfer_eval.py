@@ -4,7 +4,8 @@ Every ``interval``-th frame gets the ground-truth masks (the "accurate edge resu
 paper's Fig. 2a), delivered ``delay`` frames later as the device would get them; every other
 frame gets the tracker's transferred masks, scored against the ground truth with
 ``edgeis.evaluation.metrics``. Results per sequence and tracker: mean IoU, false rate at 0.75,
-IoU by distance from the keyframe, and the tracker's per-frame time.
+IoU by distance from the keyframe, and the tracker's per-frame time. A ``kitti:`` sequence has no
+masks: it reports the VO's pose accuracy instead (``edgeis.evaluation.pose_eval``).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from edgeis.evaluation.metrics import (
     Prediction,
     match_instances,
 )
+from edgeis.evaluation.pose_eval import PoseResult, evaluate_poses
 
 SWEEP_MAX_INTERVAL = 30
 
@@ -188,7 +190,7 @@ def draw_sweep(results: Sequence[TransferResult], path: Path) -> None:
 def add_transfer_eval_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--dataset", action="append", required=True,
-        help="synthetic:<preset>[:opts] | davis:<root>[:<seq>,...] (repeatable)",
+        help="synthetic:<preset>[:opts] | davis:<root>[:<seq>,...] | kitti:<dir> (repeatable)",
     )  # fmt: skip
     parser.add_argument("--interval", type=int, default=10, help="frames between edge results")
     parser.add_argument("--trackers", default="edgeis,eaar,edgeduet,flow,hold")
@@ -214,10 +216,20 @@ def transfer_eval(args: argparse.Namespace) -> int:
     print(
         f"{'sequence':<52} {'tracker':<9} {'mIoU':>6} {'false@.75':>9} {'ms p50':>7} {'ms p95':>7}"
     )
+    poses: list[PoseResult] = []
     for spec in specs:
         source = open_source(spec)
         if spec.startswith("kitti:"):
-            raise ValueError("kitti: pose evaluation is not implemented yet (no masks to score)")
+            pose = evaluate_poses(source, with_focal(source, args.focal), frames=args.frames)
+            poses.append(pose)
+            print(
+                f"{source.ref[-52:]:<52} {'edgeis':<9} ATE {pose.ate_percent:5.2f} % "
+                f"({pose.ate_m:.2f} m over {pose.path_m:.1f} m, {pose.posed}/{pose.frames} "
+                f"frames posed), RPE {pose.rpe_rot_deg:.3f} deg/frame, translation direction "
+                f"{pose.rpe_dir_deg:.2f} deg",
+                flush=True,
+            )
+            continue
         for name in names:
             tracker = build_tracker(name, intrinsics=with_focal(source, args.focal))
             result = evaluate_transfer(
@@ -229,12 +241,13 @@ def transfer_eval(args: argparse.Namespace) -> int:
                 f"{result.false_rate_075:9.3f} {result.ms_median:7.1f} {result.ms_p95:7.1f}",
                 flush=True,
             )
-    for name in names:
+    for name in names if results else []:
         mine = [r.mean_iou for r in results if r.tracker == name]
         print(f"{'mean over sequences':<52} {name:<9} {np.nanmean(mine):6.3f}")
     if args.json is not None:
+        rows = [dataclasses.asdict(r) for r in results] + [dataclasses.asdict(p) for p in poses]
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"results": [dataclasses.asdict(r) for r in results]}))
+        args.json.write_text(json.dumps({"results": rows}))
         if args.sweep:
             draw_sweep(results, args.json.with_suffix(".png"))
     return 0

@@ -12,8 +12,58 @@ import numpy as np
 
 MIN_HOMOGRAPHY_MATCHES = 8
 MIN_HOMOGRAPHY_INLIERS = 6
+MIN_FULL_HOMOGRAPHY = 20
+# A model >= 60 % of the matches fit is found by 64 samples with odds 0.9998 (0.6 ** 4 per try).
+RANSAC_ITERATIONS = 64
+MAX_AREA_CHANGE = 1.6
 RANSAC_PX = 3.0
 MIN_INLIER_SHARE = 0.6  # below this the features do not move as one rigid plane
+
+
+def fit_homography(
+    src_xy: np.ndarray, dst_xy: np.ndarray, *, share: float = MIN_INLIER_SHARE,
+    threshold_px: float = RANSAC_PX,
+) -> np.ndarray | None:  # fmt: skip
+    """(3, 3) pixel transform taking (N, 2) ``src_xy`` to ``dst_xy`` when ``share`` of them fit
+    it within ``threshold_px``; None otherwise (too few, or not one rigid plane).
+
+    A full homography needs MIN_FULL_HOMOGRAPHY matches (with fewer, often bunched on a thin
+    object, its perspective terms extrapolate wildly); from MIN_HOMOGRAPHY_MATCHES a similarity
+    (shift, rotation, scale) is fitted instead. Transforms that scale the area by more than
+    MAX_AREA_CHANGE are refused.
+    """
+    n = len(src_xy)
+    if n < MIN_HOMOGRAPHY_MATCHES:
+        return None
+    src = src_xy.astype(np.float32).reshape(-1, 2)
+    dst = dst_xy.astype(np.float32).reshape(-1, 2)
+    if n >= MIN_FULL_HOMOGRAPHY:
+        H, inliers = cv2.findHomography(
+            src, dst, cv2.RANSAC, threshold_px, maxIters=RANSAC_ITERATIONS
+        )
+    else:
+        A, inliers = cv2.estimateAffinePartial2D(
+            src, dst, method=cv2.RANSAC, ransacReprojThreshold=threshold_px,
+            maxIters=RANSAC_ITERATIONS,
+        )  # fmt: skip
+        H = None if A is None else np.vstack([A, [0.0, 0.0, 1.0]])
+    count = 0 if inliers is None else int(inliers.sum())
+    if H is None or count < max(MIN_HOMOGRAPHY_INLIERS, share * n):
+        return None
+    area = abs(np.linalg.det(H[:2, :2]))
+    if not 1.0 / MAX_AREA_CHANGE <= area <= MAX_AREA_CHANGE or np.abs(H[2, :2]).max() > 2e-3:
+        return None
+    return H
+
+
+def warp_mask(mask: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """(H, W) bool ``mask`` mapped by the (3, 3) pixel homography ``H``; pixels that come from
+    beyond the image border take the border's value (the object goes on past the border)."""
+    h, w = mask.shape
+    return cv2.warpPerspective(
+        mask.astype(np.uint8), H, (w, h), flags=cv2.INTER_NEAREST,
+        borderMode=cv2.BORDER_REPLICATE,
+    ).astype(bool)  # fmt: skip
 
 
 def transfer_2d(mask: np.ndarray, src_xy: np.ndarray, dst_xy: np.ndarray) -> tuple[np.ndarray, str]:
@@ -22,16 +72,11 @@ def transfer_2d(mask: np.ndarray, src_xy: np.ndarray, dst_xy: np.ndarray) -> tup
     "homography" with >= 8 matches of which 60 % fit one model, "shift" (median translation) with at
     least one match, else "hold" (the mask unchanged).
     """
-    h, w = mask.shape
-    if len(src_xy) >= MIN_HOMOGRAPHY_MATCHES:
-        H, inliers = cv2.findHomography(src_xy, dst_xy, cv2.RANSAC, RANSAC_PX)
-        count = 0 if inliers is None else int(inliers.sum())
-        if H is not None and count >= max(MIN_HOMOGRAPHY_INLIERS, MIN_INLIER_SHARE * len(src_xy)):
-            warped = cv2.warpPerspective(mask.astype(np.uint8), H, (w, h), flags=cv2.INTER_NEAREST)
-            return warped.astype(bool), "homography"
+    H = fit_homography(src_xy, dst_xy)
+    if H is not None:
+        return warp_mask(mask, H), "homography"
     if len(src_xy):
         dx, dy = np.median(dst_xy - src_xy, axis=0)
-        shift = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy]])
-        warped = cv2.warpAffine(mask.astype(np.uint8), shift, (w, h), flags=cv2.INTER_NEAREST)
-        return warped.astype(bool), "shift"
+        shift = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+        return warp_mask(mask, shift), "shift"
     return mask, "hold"

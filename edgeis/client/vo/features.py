@@ -1,5 +1,10 @@
-"""ORB corners spread over the image by grid bucketing; pyramidal Lucas-Kanade tracking of them
-frame to frame; motion-gated Hamming matching of ORB descriptors (for re-finding features).
+"""Corners spread over the image by grid bucketing; pyramidal Lucas-Kanade tracking of them
+frame to frame; ORB descriptors and motion-gated Hamming matching of them (for re-finding
+features).
+
+Corners are ORB's own (FAST-9 on the full-resolution image, ranked by corner response): the
+frame loop only tracks them by LK, so ORB's pyramid and orientation, which cost several times
+more than the FAST pass, are spent only where descriptors are wanted (``extract``).
 
 Frame-to-frame ORB descriptor matching kept only about half of the features at 5 px of motion on
 the synthetic scenes (a feature lives ~2 frames), too few to carry an object over 10 frames; LK
@@ -13,8 +18,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-LK_WINDOW = (21, 21)
-LK_LEVELS = 3
+LK_SCALE = 0.5  # LK runs on the image at half resolution (``lk_image``)
+LK_WINDOW = (9, 9)  # at LK_SCALE: 18 x 18 full-resolution pixels
+LK_LEVELS = 2
+LK_FINE_WINDOW = (9, 9)  # the full-resolution refinement
+LK_ITERATIONS = 10
 LK_FORWARD_BACKWARD_PX = 1.0
 
 
@@ -24,8 +32,8 @@ class FeatureParams:
     fast_threshold: FAST corner threshold; levels: pyramid levels; ratio: Lowe ratio test;
     max_hamming: largest accepted descriptor distance (bits of 256)."""
 
-    target: int = 900
-    grid: tuple[int, int] = (12, 9)
+    target: int = 400
+    grid: tuple[int, int] = (10, 8)
     detect: int = 2500
     fast_threshold: int = 12
     levels: int = 4
@@ -45,6 +53,7 @@ class OrbExtractor:
             edgeThreshold=19,
             patchSize=19,
         )
+        self._fast = cv2.FastFeatureDetector_create(self.p.fast_threshold, True)
 
     def extract(self, gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 2) float32 pixel positions and (N, 32) uint8 descriptors of (H, W) uint8 ``gray``."""
@@ -62,13 +71,22 @@ class OrbExtractor:
         return np.array([k.pt for k in keypoints], np.float32).reshape(-1, 2)
 
     def _bucketed(self, gray: np.ndarray, mask: np.ndarray | None, limit: int) -> list:
-        """The strongest ORB keypoints, at most ``limit / cells`` per grid cell."""
-        keypoints = self._orb.detect(gray, mask)
-        if not keypoints or limit <= 0:
+        """The strongest FAST corners, at most ``limit / cells`` per grid cell."""
+        if limit <= 0:
+            return []
+        keypoints = self._fast.detect(gray, mask)
+        if not keypoints:
             return []
         h, w = gray.shape
         cols, rows = self.p.grid
         xy = np.array([k.pt for k in keypoints], np.float32)
+        margin = LK_WINDOW[0] // 2 + 1  # LK needs its window inside the (half) image
+        inner = (xy[:, 0] >= margin) & (xy[:, 0] < w - margin)
+        inner &= (xy[:, 1] >= margin) & (xy[:, 1] < h - margin)
+        keypoints = [k for k, ok in zip(keypoints, inner, strict=True) if ok]
+        if not keypoints:
+            return []
+        xy = xy[inner]
         response = np.array([k.response for k in keypoints], np.float32)
         cell = (np.minimum(xy[:, 1] * rows / h, rows - 1).astype(int) * cols) + np.minimum(
             xy[:, 0] * cols / w, cols - 1
@@ -124,25 +142,46 @@ def match_gated(
     return ia, best[ia]
 
 
-def track_lk(prev: np.ndarray, cur: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def lk_image(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What LK tracks on: (H, W) uint8 ``gray`` and its (H / 2, W / 2) ``cv2.pyrDown``."""
+    return gray, cv2.pyrDown(gray)
+
+
+def track_lk(
+    prev: tuple[np.ndarray, np.ndarray], cur: tuple[np.ndarray, np.ndarray], xy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(N, 2) float32 positions in ``cur`` of (N, 2) points of ``prev`` and (N,) bool success.
 
-    Pyramidal LK forward, then backward; a point succeeds when it comes back within
-    ``LK_FORWARD_BACKWARD_PX`` and lands inside the image.
+    ``prev`` and ``cur`` are ``lk_image`` pairs; positions are full-resolution pixels. The
+    pyramidal search runs at half resolution (LK_SCALE: a quarter of the cost) and each point
+    is then refined at full resolution from there (one level, small window), which keeps
+    long tracks from drifting. Forward, then backward; a point succeeds when it comes back
+    within ``LK_FORWARD_BACKWARD_PX`` and lands inside the image.
     """
     if len(xy) == 0:
         return xy.copy(), np.zeros(0, bool)
-    p0 = xy.reshape(-1, 1, 2).astype(np.float32)
-    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
-    p1, st, _ = cv2.calcOpticalFlowPyrLK(
-        prev, cur, p0, None, winSize=LK_WINDOW, maxLevel=LK_LEVELS, criteria=criteria
-    )
-    p0r, st_back, _ = cv2.calcOpticalFlowPyrLK(
-        cur, prev, p1, None, winSize=LK_WINDOW, maxLevel=LK_LEVELS, criteria=criteria
-    )
-    p1, p0r = p1.reshape(-1, 2), p0r.reshape(-1, 2)
-    h, w = cur.shape
-    ok = (st.ravel() == 1) & (st_back.ravel() == 1)
+    p1, ok_forward = _lk_two_scale(prev, cur, xy.reshape(-1, 2).astype(np.float32))
+    p0r, ok_back = _lk_two_scale(cur, prev, p1)
+    h, w = cur[0].shape
+    ok = ok_forward & ok_back
     ok &= np.linalg.norm(p0r - xy, axis=1) < LK_FORWARD_BACKWARD_PX
     ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
     return p1, ok
+
+
+def _lk_two_scale(
+    a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray], xy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) float32 positions in ``b`` of (N, 2) float32 points of ``a``, and (N,) success:
+    pyramidal LK at half resolution, then one full-resolution level from that guess."""
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, LK_ITERATIONS, 0.01)
+    coarse, st, _ = cv2.calcOpticalFlowPyrLK(
+        a[1], b[1], (xy * LK_SCALE).reshape(-1, 1, 2), None, winSize=LK_WINDOW,
+        maxLevel=LK_LEVELS, criteria=criteria,
+    )  # fmt: skip
+    guess = (coarse / LK_SCALE).astype(np.float32)
+    fine, st_fine, _ = cv2.calcOpticalFlowPyrLK(
+        a[0], b[0], xy.reshape(-1, 1, 2), guess, winSize=LK_FINE_WINDOW, maxLevel=0,
+        criteria=criteria, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+    )  # fmt: skip
+    return fine.reshape(-1, 2), (st.ravel() == 1) & (st_fine.ravel() == 1)

@@ -14,7 +14,8 @@ class VoFrame:
     index: frame index; xy: (N, 2) float32 feature pixels; desc: (N, 32) uint8 ORB descriptors;
     rows / uids: (N,) int64 map row and unique id of each feature's track; T_cw: (4, 4) world ->
     camera, or None when the frame could not be localised; gray: (H, W) uint8, kept for the 2D
-    fallback; inliers: background points that supported the pose.
+    fallback; small: ``features.lk_image`` of it (what LK tracks on: the image and its half);
+    inliers: background points that supported the pose.
     """
 
     index: int
@@ -23,6 +24,7 @@ class VoFrame:
     rows: np.ndarray
     uids: np.ndarray
     gray: np.ndarray
+    small: tuple[np.ndarray, np.ndarray]
     T_cw: np.ndarray | None = None
     inliers: int = 0
     epoch: int = 0  # map generation the pose belongs to (a re-initialisation starts a new one)

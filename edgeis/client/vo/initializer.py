@@ -1,5 +1,6 @@
 """Two-view initialisation (III-A): essential matrix by RANSAC on background matches, R and t,
-triangulation. The first frame is the world frame; the median scene depth is set to 1."""
+a two-view bundle adjustment of them, triangulation. The first frame is the world frame; the
+median scene depth is set to 1."""
 
 from __future__ import annotations
 
@@ -63,6 +64,13 @@ def initialise(
     T1[:3, :3], T1[:3, 3] = R, t.ravel()
     xyz = triangulate(K, np.eye(4), T1, uv0, uv1)
     xyz[inl.ravel() == 0] = np.nan
+    good = np.isfinite(xyz[:, 0])
+    if good.sum() < min_points:
+        return None
+    T1, _ = refine_two_view(K, T1, uv0[good], uv1[good], xyz[good, 2])
+    T1[:3, 3] /= max(np.linalg.norm(T1[:3, 3]), 1e-12)
+    xyz = triangulate(K, np.eye(4), T1, uv0, uv1)
+    xyz[inl.ravel() == 0] = np.nan
     good = int(np.isfinite(xyz[:, 0]).sum())
     if good < min_points:
         return None
@@ -70,3 +78,76 @@ def initialise(
     xyz *= scale
     T1[:3, 3] *= scale
     return TwoViewResult(T_cw=T1, xyz=xyz, good=good)
+
+
+def refine_two_view(
+    K: np.ndarray, T1: np.ndarray, uv0: np.ndarray, uv1: np.ndarray, depth0: np.ndarray,
+    *, iterations: int = 10, huber_px: float = 1.5,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Two-view bundle adjustment of the second view's pose (4, 4) ``T1`` (first view =
+    identity) and (N,) depths ``depth0`` of the points seen at (N, 2) ``uv0`` / ``uv1``.
+
+    Each point lies on the first view's ray through its pixel at inverse depth rho; the second
+    view's reprojection error (Huber kernel) is minimised over the pose (6) and every rho by
+    Levenberg-Marquardt with the points eliminated (Schur complement on a 6 x 6 system).
+    Essential-matrix RANSAC fits a handful of points exactly; this uses all of them, which
+    removes most of the rotation that a small baseline lets the minimal solution mistake for
+    translation. Returns the refined T1 and depths (the scale is left free: renormalise after).
+    """
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    rays = np.column_stack([(uv0[:, 0] - cx) / fx, (uv0[:, 1] - cy) / fy, np.ones(len(uv0))])
+    rho = 1.0 / depth0
+    T = T1.copy()
+    damping = 1e-3
+
+    def cost(T: np.ndarray, rho: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        p = (rays / rho[:, None]) @ T[:3, :3].T + T[:3, 3]
+        z = np.where(p[:, 2] > 1e-6, p[:, 2], 1e-6)
+        r = np.stack([fx * p[:, 0] / z + cx, fy * p[:, 1] / z + cy], 1) - uv1
+        n = np.linalg.norm(r, axis=1)
+        c = np.where(n <= huber_px, 0.5 * n * n, huber_px * (n - 0.5 * huber_px))
+        return float(c.sum()), r, p
+
+    current, r, p = cost(T, rho)
+    for _ in range(iterations):
+        x, y, z = p[:, 0], p[:, 1], np.maximum(p[:, 2], 1e-6)
+        n = np.linalg.norm(r, axis=1)
+        w = np.where(n <= huber_px, 1.0, huber_px / np.maximum(n, 1e-12))
+        zi, zi2 = 1.0 / z, 1.0 / (z * z)
+        # Projection Jacobian (2 x 3 per point) and the pose part for a left update.
+        du = np.stack([fx * zi, np.zeros_like(z), -fx * x * zi2], 1)
+        dv = np.stack([np.zeros_like(z), fy * zi, -fy * y * zi2], 1)
+        ju = np.column_stack([du, -fx * x * y * zi2, fx * (1 + x * x * zi2), -fx * y * zi])
+        jv = np.column_stack([dv, -fy * (1 + y * y * zi2), fy * x * y * zi2, fy * x * zi])
+        dX = (rays * (-1.0 / (rho * rho))[:, None]) @ T[:3, :3].T  # d(point)/d(rho)
+        ku, kv = (du * dX).sum(1), (dv * dX).sum(1)
+        Hpp = w * (ku * ku + kv * kv)
+        Htp = ju.T * (w * ku) + jv.T * (w * kv)  # (6, N)
+        Htt = (ju.T * w) @ ju + (jv.T * w) @ jv
+        gt = (ju.T * w) @ r[:, 0] + (jv.T * w) @ r[:, 1]
+        gp = w * (ku * r[:, 0] + kv * r[:, 1])
+        for _ in range(5):
+            hpp = Hpp * (1 + damping) + 1e-12
+            S = Htt + damping * np.diag(np.diag(Htt)) - (Htp / hpp) @ Htp.T
+            dt = -np.linalg.solve(S, gt - (Htp / hpp) @ gp)
+            dp = -(gp + Htp.T @ dt) / hpp
+            T_new = _se3(dt) @ T
+            rho_new = rho + dp
+            if np.all(rho_new > 1e-6):
+                new, r_new, p_new = cost(T_new, rho_new)
+                if new < current:
+                    T, rho, current, r, p = T_new, rho_new, new, r_new, p_new
+                    damping = max(damping / 3, 1e-7)
+                    break
+            damping *= 5
+        else:
+            break
+    return T, 1.0 / rho
+
+
+def _se3(delta: np.ndarray) -> np.ndarray:
+    """(4, 4) transform of a 6-vector (translation, Rodrigues rotation)."""
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(delta[3:].reshape(3, 1))[0]
+    T[:3, 3] = delta[:3]
+    return T

@@ -16,7 +16,9 @@ import numpy as np
 from edgeis.client.vo.camera import PinholeCamera, invert, transform
 
 NEAREST_FEATURES = 5
-CONTOUR_STEP = 2  # use every 2nd contour pixel
+CONTOUR_STEP = 2  # use every 2nd contour pixel ...
+MAX_CONTOUR_POINTS = 800  # ... or fewer: a long contour is sampled at most this many times
+MAX_DEPTH_FEATURES = 128  # contour depths come from at most this many features
 MIN_DEPTH = 1e-3
 
 
@@ -34,52 +36,122 @@ def contour_depths(
     contour_xy: np.ndarray, feature_xy: np.ndarray, feature_depth: np.ndarray
 ) -> np.ndarray:
     """(C,) mean depth of the k nearest of (F, 2) features for each of (C, 2) contour pixels."""
-    d2 = ((contour_xy[:, None, :] - feature_xy[None, :, :]) ** 2).sum(-1)
+    c = contour_xy.astype(np.float64)
+    f = feature_xy.astype(np.float64)
+    # |c - f|^2 = |c|^2 + |f|^2 - 2 c.f: one matrix product instead of a (C, F, 2) array.
+    d2 = (c * c).sum(1)[:, None] + (f * f).sum(1)[None, :] - 2.0 * (c @ f.T)
     k = min(NEAREST_FEATURES, len(feature_xy))
     nearest = np.argpartition(d2, k - 1, axis=1)[:, :k]
     return feature_depth[nearest].mean(1)
 
 
-def project_mask(
-    source_mask: np.ndarray, T_cw_source: np.ndarray, T_cw_target: np.ndarray,
-    feature_xy: np.ndarray, feature_depth: np.ndarray, camera: PinholeCamera,
-    motion_w: np.ndarray | None = None,
-) -> ProjectedMask | None:  # fmt: skip
-    """``source_mask`` (H, W) bool seen from T_cw_source, predicted in T_cw_target.
+def _contour_canvas(mask: np.ndarray, border_px: int) -> tuple[np.ndarray | None, np.ndarray]:
+    """The (h, w) uint8 crop of ``mask`` around its pixels whose contours are traced, and the
+    (2,) offset to subtract from crop pixels to get image pixels. Sides of the crop on the
+    image border are extended by ``border_px`` (border replicated), the others by one
+    background pixel. None for an empty mask."""
+    points = cv2.findNonZero(mask.astype(np.uint8))
+    if points is None:
+        return None, np.zeros(2)
+    h, w = mask.shape
+    x, y, bw, bh = cv2.boundingRect(points)
+    crop = mask[y : y + bh, x : x + bw].astype(np.uint8)
+    sides = [y == 0, y + bh == h, x == 0, x + bw == w]  # top, bottom, left, right
+    pads = [border_px if side and border_px > 0 else 0 for side in sides]
+    if any(pads):
+        crop = cv2.copyMakeBorder(crop, *pads, cv2.BORDER_REPLICATE)
+    crop = cv2.copyMakeBorder(crop, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    return crop, np.array([pads[2] + 1 - x, pads[0] + 1 - y], np.float64)
 
-    feature_xy, feature_depth: (F, 2) pixels and (F,) depths (source camera) of in-mask features,
-    F >= 1; motion_w: (4, 4) world-frame motion of the object between the two views (None:
-    static). None when nothing of the object lands in front of the target camera.
+
+@dataclass(frozen=True)
+class SourceContours:
+    """The sampled contours of a source mask, traced once and projected on every frame.
+
+    points: per contour, (C, 2) float64 image pixels (outside the image where the mask was
+    extended beyond its border); holes: whether each contour bounds a hole; shape: (H, W).
     """
-    h, w = source_mask.shape
-    contours, hierarchy = cv2.findContours(
-        source_mask.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE
-    )
+
+    points: tuple[np.ndarray, ...]
+    holes: tuple[bool, ...]
+    shape: tuple[int, int]
+
+
+def source_contours(mask: np.ndarray, border_px: int = 0) -> SourceContours | None:
+    """The contours of (H, W) bool ``mask`` (None when it is empty). border_px: where the mask
+    touches the image border, the object is taken to go on beyond it: the mask is extended
+    outward by this many pixels (border rows and columns replicated) before tracing, so the
+    part that comes into view is predicted too."""
+    u8, offset = _contour_canvas(mask, border_px)
+    if u8 is None:
+        return None
+    contours, hierarchy = cv2.findContours(u8, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return None
-    to_target = (
-        T_cw_target @ (motion_w if motion_w is not None else np.eye(4)) @ invert(T_cw_source)
-    )
-    out = np.zeros((h, w), np.uint8)
-    depths, front, total = [], 0, 0
+    points, holes = [], []
     for number, contour in enumerate(contours):
-        pts = contour[::CONTOUR_STEP, 0, :].astype(np.float64)
-        if len(pts) < 3:
-            pts = contour[:, 0, :].astype(np.float64)
-        z = contour_depths(pts, feature_xy, feature_depth)
-        pc = transform(to_target, camera.backproject(pts, z))
+        step = max(CONTOUR_STEP, -(-len(contour) // MAX_CONTOUR_POINTS))
+        pts = contour[::step, 0, :] if len(contour[::step]) >= 3 else contour[:, 0, :]
+        points.append(pts.astype(np.float64) - offset)
+        holes.append(bool(hierarchy[0][number][3] >= 0))
+    return SourceContours(points=tuple(points), holes=tuple(holes), shape=mask.shape)
+
+
+def project_contours(
+    contours: SourceContours, to_target: np.ndarray, feature_xy: np.ndarray,
+    feature_depth: np.ndarray, camera: PinholeCamera,
+) -> ProjectedMask | None:  # fmt: skip
+    """The mask in a target view of an object whose source contours are ``contours``.
+
+    to_target: (4, 4) source camera -> target camera (for a moving object, with its motion);
+    feature_xy, feature_depth: (F, 2) pixels and (F,) depths (source camera) of in-mask
+    features, F >= 1 (at most MAX_DEPTH_FEATURES are used, evenly picked). None when nothing
+    of the object lands in front of the target camera.
+    """
+    h, w = contours.shape
+    if len(feature_xy) > MAX_DEPTH_FEATURES:
+        pick = np.linspace(0, len(feature_xy) - 1, MAX_DEPTH_FEATURES).astype(int)
+        feature_xy, feature_depth = feature_xy[pick], feature_depth[pick]
+    every = np.concatenate(contours.points)
+    z_all = contour_depths(every, feature_xy, feature_depth)
+    pc_all = transform(to_target, camera.backproject(every, z_all))
+    out = np.zeros((h, w), np.uint8)
+    depths, front, start = [], 0, 0
+    for pts, is_hole in zip(contours.points, contours.holes, strict=True):
+        pc = pc_all[start : start + len(pts)]
+        start += len(pts)
         ok = pc[:, 2] > MIN_DEPTH
-        total += len(pts)
         front += int(ok.sum())
         if ok.sum() < 3:
             continue
         uv, zt = camera.project(pc[ok])
         depths.append(zt)
         poly = np.round(np.clip(uv, -4 * w, 5 * w)).astype(np.int32).reshape(-1, 1, 2)
-        is_hole = hierarchy[0][number][3] >= 0
         cv2.fillPoly(out, [poly], 0 if is_hole else 1)
     if not depths:
         return None
     return ProjectedMask(
-        mask=out.astype(bool), depth=float(np.median(np.concatenate(depths))), visible=front / total
+        mask=out.view(bool), depth=float(np.median(np.concatenate(depths))),
+        visible=front / len(every),
+    )  # fmt: skip
+
+
+def project_mask(
+    source_mask: np.ndarray, T_cw_source: np.ndarray, T_cw_target: np.ndarray,
+    feature_xy: np.ndarray, feature_depth: np.ndarray, camera: PinholeCamera,
+    motion_w: np.ndarray | None = None, border_px: int = 0,
+) -> ProjectedMask | None:  # fmt: skip
+    """``source_mask`` (H, W) bool seen from T_cw_source, predicted in T_cw_target.
+
+    feature_xy, feature_depth: (F, 2) pixels and (F,) depths (source camera) of in-mask features,
+    F >= 1; motion_w: (4, 4) world-frame motion of the object between the two views (None:
+    static); border_px: as ``source_contours``. None when nothing of the object lands in front
+    of the target camera.
+    """
+    contours = source_contours(source_mask, border_px)
+    if contours is None:
+        return None
+    to_target = (
+        T_cw_target @ (motion_w if motion_w is not None else np.eye(4)) @ invert(T_cw_source)
     )
+    return project_contours(contours, to_target, feature_xy, feature_depth, camera)

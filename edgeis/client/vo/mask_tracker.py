@@ -2,13 +2,21 @@
 
 Every frame goes through the VO (``tracking``). An edge result for frame k (possibly older than
 the newest frame) labels frame k's tracks with the instances of its masks, and each object keeps
-frame k as its source. On every frame each object's mask is carried from its source:
+frame k as its source. On every frame each object's mask is carried:
 
 * ``vo``: camera localised in both frames, >= 3 in-mask points with depth, and the object's
-  points reproject where they are seen now (it is static): contour projection through 3D;
-* otherwise a homography of the object's own tracked features when most of them fit one
-  (a rigid moving object), else the dense-flow mask (``flow``: deforming objects, too few
-  features); without dense flow, the sparse ``shift`` or ``hold`` of ``fallback``.
+  points reproject where they are seen now (it is static): the source contour projected
+  through 3D (``mask_prediction``) by the camera's motion, extended beyond the image border
+  where the source mask touched it;
+* ``vo-object``: the points do not follow the camera's motion but >= 8 of them fit one rigid
+  motion of their own (PnP on the object's points, paper Eq. 6): the contour projected by it;
+* otherwise a homography of the object's own tracked features when 90 % of those well inside
+  it fit one within 1 px (a rigid object moving, or a far one: ``homography``);
+* otherwise (a deforming object, too few features, the camera not localised) the
+  mask shown on the previous frame is carried by dense DIS flow computed around that object
+  only (``flow``: per-pixel motion follows deformation; its cost grows with the object, not the
+  image); without dense flow, a homography of the object's own tracked features, else their
+  median ``shift``, else ``hold`` (``fallback``).
 
 Objects are drawn far to near so a nearer one hides a farther one.
 """
@@ -24,24 +32,40 @@ import numpy as np
 from edgeis.camera import CameraIntrinsics
 from edgeis.client.keyframes import TrackerSignals
 from edgeis.client.tracker import TrackedMask
-from edgeis.client.trackers.flow import FlowTracker
+from edgeis.client.trackers.flow import RoiFlowWarp
 from edgeis.client.trackers.replay import to_gray
-from edgeis.client.vo.camera import PinholeCamera
-from edgeis.client.vo.fallback import transfer_2d
+from edgeis.client.vo.camera import PinholeCamera, invert, transform
+from edgeis.client.vo.fallback import fit_homography, transfer_2d, warp_mask
 from edgeis.client.vo.features import FeatureParams, OrbExtractor
 from edgeis.client.vo.frame import VoFrame
-from edgeis.client.vo.map import AMBIGUOUS
-from edgeis.client.vo.mask_prediction import project_mask
-from edgeis.client.vo.pose import reprojection_errors
+from edgeis.client.vo.labels import (
+    CONTOUR_BAND_PX,
+    core_mask,
+    label_points,
+    touches_border,
+)
+from edgeis.client.vo.mask_prediction import SourceContours, project_contours, source_contours
+from edgeis.client.vo.pose import reprojection_errors, solve_pose
 from edgeis.client.vo.tracking import TrackingParams, VisualOdometry
 
-CONTOUR_BAND_PX = 3  # features this close to a mask contour are neither object nor background
 MIN_OBJECT_POINTS = 3  # paper III-B: fewer points than this cannot give an object's pose
+MIN_OBJECT_PNP_POINTS = 8  # a moving object's own PnP needs this many points to be trusted
+OBJECT_PNP_ITERATIONS = 30  # >= 90 % inliers wanted: 30 samples of 4 find them (odds 0.9999)
 STATIC_REPROJECTION_PX = 3.0  # median error above which an object is taken to move
+DEPTH_OUTLIER_LOG = 0.25  # |log(depth / neighbours' median)| beyond which a depth is not used
+DEPTH_NEIGHBOURS = 5
+CORE_SHARE = 0.3  # depth from the points well inside the mask when they are this share
 OBJECT_FEATURES = 60  # extra corners started inside each edge mask
 OBJECT_FEATURE_SPACING_PX = 5
 VO_CONFIDENT_POINTS = 12  # in-mask points with depth at which a 3D transfer is fully trusted
 NEW_CONTENT_RADIUS_PX = 16  # a new feature this close to a labelled one is not new content
+BORDER_EXTENSION_PX = 160  # a mask cut by the image border is taken to go on this far
+# This share of an object's inner tracks fitting one homography within RIGID_PX: it moves
+# rigidly (looser, and the bodies of deforming animals pass while their legs do not follow).
+RIGID_INLIER_SHARE = 0.9
+RIGID_PX = 1.0
+FLOW_REACH_FRAMES = 4.0  # the flow box spans this many frames of the object's motion ...
+FLOW_MIN_MARGIN_PX = 32  # ... beyond this margin
 
 
 @dataclass(frozen=True)
@@ -54,18 +78,13 @@ class ObjectConfidence:
     method: str
 
 
-def label_image(masks: Sequence[TrackedMask], shape: tuple[int, int]) -> np.ndarray:
-    """(H, W) int32: instance id inside each eroded mask, AMBIGUOUS on contours, 0 elsewhere."""
-    labels = np.zeros(shape, np.int32)
-    kernel = np.ones((2 * CONTOUR_BAND_PX + 1,) * 2, np.uint8)
-    band = np.zeros(shape, bool)
-    for m in masks:
-        u8 = m.mask.astype(np.uint8)
-        inner = cv2.erode(u8, kernel).astype(bool)
-        band |= cv2.dilate(u8, kernel).astype(bool) & ~inner
-        labels[inner] = m.instance_id
-    labels[band & (labels == 0)] = AMBIGUOUS
-    return labels
+@dataclass
+class ShownMask:
+    """The mask an object was shown with: frame index and (H, W) bool mask, or float32 soft mask
+    (>= 0.5 is inside) where flow produced it; the flow path carries it on from there."""
+
+    frame: int
+    soft: np.ndarray
 
 
 class VoMaskTracker:
@@ -80,14 +99,18 @@ class VoMaskTracker:
         *,
         flow_fallback: bool = True,
     ) -> None:
-        """``flow_fallback``: objects the VO cannot carry take the dense-flow mask (else the
+        """``flow_fallback``: objects the VO cannot carry take dense flow around them (else the
         sparse 2D fallback of ``fallback``)."""
         self.camera = PinholeCamera(intrinsics)
         self.vo = VisualOdometry(self.camera, params)
         self._sources: list[TrackedMask] = []
         self._source_index = -1
+        self._shown: dict[int, ShownMask] = {}
+        self._cores: dict[int, np.ndarray] = {}
+        self._contour_cache: dict[int, SourceContours | None] = {}
+        self._not_rigid: set[int] = set()  # objects whose own PnP failed since the edge result
         self.confidence: dict[int, ObjectConfidence] = {}
-        self._flow = FlowTracker() if flow_fallback else None
+        self._flow = RoiFlowWarp() if flow_fallback else None
         self._object_detector = OrbExtractor(
             FeatureParams(target=OBJECT_FEATURES, grid=(4, 4), detect=600, fast_threshold=5)
         )
@@ -96,50 +119,49 @@ class VoMaskTracker:
         if frame_index < self._source_index:
             return
         frame = self._frame(frame_index, image)
-        if self._flow is not None:
-            self._flow.update(frame_index, image, masks)
         self._source_index = frame_index
         self._sources = [m for m in masks if m.mask.any()]
+        self._shown = {m.instance_id: ShownMask(frame_index, m.mask) for m in self._sources}
+        self._cores = {m.instance_id: core_mask(m.mask) for m in self._sources}
+        self._contour_cache = {}
+        self._not_rigid = set()
         self.vo.pinned = {frame_index} if frame is not None else set()
         if frame is not None:
             self._add_object_features(frame)
-            self._label(frame, label_image(self._sources, frame.gray.shape))
+            self._label(frame, label_points(self._sources, frame.xy))
 
     def predict(self, frame_index: int, image: np.ndarray) -> list[TrackedMask]:
         frame = self._frame(frame_index, image)
         source = self.vo.frames.get(self._source_index)
-        flowed = {}
-        if self._flow is not None:
-            flowed = {m.instance_id: m for m in self._flow.predict(frame_index, image)}
         out: list[tuple[float, TrackedMask]] = []
         self.confidence = {}
+        with self.vo.clock.stage("objects"):
+            matched = self._matched_features(source, frame)
+        if self._flow is not None:
+            self._flow.new_frame()
         for obj in self._sources:
             if frame is None or source is None:
-                mask, method, depth, conf = (
-                    obj.mask,
-                    "hold",
-                    np.inf,
-                    ObjectConfidence(0, np.nan, "hold"),
-                )
+                mask, method, depth = obj.mask, "hold", np.inf
+                conf = ObjectConfidence(0, np.nan, "hold")
             elif source.index == frame.index:
-                mask, method, depth, conf = (
-                    obj.mask,
-                    obj.method,
-                    np.inf,
-                    ObjectConfidence(0, 0.0, "edge"),
-                )
+                mask, method, depth = obj.mask, obj.method, np.inf
+                conf = ObjectConfidence(0, 0.0, "edge")
             else:
-                mask, method, depth, conf = self._transfer(obj, source, frame)
-                if method not in ("vo", "homography") and self._flow is not None:
-                    carried = flowed.get(obj.instance_id)
-                    mask = carried.mask if carried is not None else np.zeros_like(obj.mask)
-                    method = "flow"
+                assert matched is not None
+                mask, method, depth, conf = self._transfer(obj, source, frame, matched)
             self.confidence[obj.instance_id] = conf
             out.append((depth, replace(obj, mask=mask, method=method)))
-        masks = self._occlude(out)
-        if frame is not None and frame.index != self._source_index and masks:
-            fresh = self.vo.map.first_frame[frame.rows] == frame.index
-            self._label(frame, label_image(masks, frame.gray.shape), only=fresh)
+        with self.vo.clock.stage("masks"):
+            masks = self._occlude(out)
+            if frame is not None:
+                for m in masks:
+                    shown = self._shown.get(m.instance_id)
+                    if shown is None or shown.frame < frame.index or m.method != "flow":
+                        self._shown[m.instance_id] = ShownMask(frame.index, m.mask)
+            if frame is not None and frame.index != self._source_index and masks:
+                fresh = self.vo.map.first_frame[frame.rows] == frame.index
+                if fresh.any():
+                    self._label(frame, label_points(masks, frame.xy[fresh]), only=fresh)
         return [m for m in masks if m.mask.any()]
 
     def keyframe_signals(self) -> TrackerSignals:
@@ -199,57 +221,195 @@ class VoMaskTracker:
         """Mask-aware selection (III-A): extra corners inside each object, as the sparse
         background grid leaves small objects with too few features to carry their masks."""
         kernel = np.ones((2 * CONTOUR_BAND_PX + 1,) * 2, np.uint8)
+        h, w = frame.gray.shape
+        taken = np.zeros((h, w), np.uint8)
+        px = np.clip(np.round(frame.xy).astype(int), 0, [w - 1, h - 1])
+        taken[px[:, 1], px[:, 0]] = 255
+        spacing = np.ones((2 * OBJECT_FEATURE_SPACING_PX + 1,) * 2, np.uint8)
+        taken = cv2.dilate(taken, spacing)
         for obj in self._sources:
             allowed = cv2.erode(obj.mask.astype(np.uint8), kernel) * 255
-            for x, y in np.round(frame.xy).astype(int):
-                cv2.circle(allowed, (int(x), int(y)), OBJECT_FEATURE_SPACING_PX, 0, -1)
+            allowed[taken > 0] = 0
             xy = self._object_detector.detect(frame.gray, allowed, OBJECT_FEATURES)
             self.vo.add_features(frame.index, xy)
 
     def _label(self, frame: VoFrame, labels: np.ndarray, only: np.ndarray | None = None) -> None:
-        h, w = labels.shape
-        px = np.clip(np.round(frame.xy).astype(int), 0, [w - 1, h - 1])
-        valid = self.vo.map.valid(frame.rows, frame.uids)
-        if only is not None:
-            valid &= only
-        self.vo.map.label[frame.rows[valid]] = labels[px[valid, 1], px[valid, 0]]
+        """Set the map labels of ``frame``'s features: (N,) ``labels`` of all of them, or of
+        those ``only`` (an (N,) bool) picks."""
+        picks = np.arange(len(frame.rows)) if only is None else np.nonzero(only)[0]
+        valid = self.vo.map.valid(frame.rows[picks], frame.uids[picks])
+        self.vo.map.label[frame.rows[picks[valid]]] = labels[valid]
 
-    def _transfer(
-        self, obj: TrackedMask, source: VoFrame, frame: VoFrame
-    ) -> tuple[np.ndarray, str, float, ObjectConfidence]:
+    @staticmethod
+    def _matched_features(
+        source: VoFrame | None, frame: VoFrame | None
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Indices (into source, into frame) of the features both frames share (same track)."""
+        if source is None or frame is None:
+            return None
+        _, src_i, dst_i = np.intersect1d(source.uids, frame.uids, return_indices=True)
+        return src_i, dst_i
+
+    def _contours(self, obj: TrackedMask) -> SourceContours | None:
+        """The source object's contours (traced once per edge result), extended beyond the
+        image border where the mask touches it."""
+        if obj.instance_id not in self._contour_cache:
+            border = BORDER_EXTENSION_PX if touches_border(obj.mask) else 0
+            self._contour_cache[obj.instance_id] = source_contours(obj.mask, border)
+        return self._contour_cache[obj.instance_id]
+
+    def _core(self, obj: TrackedMask) -> np.ndarray:
+        """``core_mask`` of a source object (computed once per edge result)."""
+        core = self._cores.get(obj.instance_id)
+        if core is None:
+            core = self._cores[obj.instance_id] = core_mask(obj.mask)
+        return core
+
+    def _object_depths(self, obj: TrackedMask, source: VoFrame) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (K, 2) and depths (K,) in the source camera of the object's features that
+        carry its depth: those with a 3D point well inside the mask (an LK window at the
+        contour follows the occluding edge, and its point lands at the wrong depth), all
+        in-mask ones when too few are (under CORE_SHARE of them); depths far from those of
+        their neighbours are dropped."""
         h, w = obj.mask.shape
         px = np.clip(np.round(source.xy).astype(int), 0, [w - 1, h - 1])
         inside = np.nonzero(obj.mask[px[:, 1], px[:, 0]])[0]
-        now = {int(u): i for i, u in enumerate(frame.uids)}
-        pairs = [(i, now[int(source.uids[i])]) for i in inside if int(source.uids[i]) in now]
-        src_i = np.array([p[0] for p in pairs], np.int64)
-        dst_i = np.array([p[1] for p in pairs], np.int64)
-        posed = source.T_cw is not None and frame.T_cw is not None and source.epoch == frame.epoch
-        if posed and len(inside):
-            depth = self.vo.depth_of(source, inside)
-            has = np.isfinite(depth) & (depth > 0)
-            error = np.nan
-            if len(src_i):
-                xyz = self.vo.map.xyz[source.rows[src_i]]
-                seen = np.isfinite(xyz[:, 0])
-                if seen.sum() >= MIN_OBJECT_POINTS:
-                    errs = reprojection_errors(
-                        frame.T_cw, self.camera.K, xyz[seen], frame.xy[dst_i[seen]]
-                    )
-                    error = float(np.median(errs))
-            static = np.isnan(error) or error <= STATIC_REPROJECTION_PX
-            if has.sum() >= MIN_OBJECT_POINTS and static:
-                projected = project_mask(
-                    obj.mask, source.T_cw, frame.T_cw, source.xy[inside[has]], depth[has],
-                    self.camera,
+        if not len(inside):
+            return np.zeros((0, 2)), np.zeros(0)
+        depth = self.vo.depth_of(source, inside)
+        has = np.isfinite(depth) & (depth > 0)
+        core = has & (self._core(obj)[px[inside, 1], px[inside, 0]] > 0)
+        # A thin object has few points that deep inside; bunched, they cannot give a long or
+        # slanted object its depth along it, so then all in-mask points are used.
+        enough = max(MIN_OBJECT_POINTS, CORE_SHARE * has.sum())
+        use = core if core.sum() >= enough else has
+        xy, z = source.xy[inside[use]].astype(np.float64), depth[use]
+        if len(z) > DEPTH_NEIGHBOURS:
+            # A point far from the depth of its image neighbours is an outlier (a slanted or
+            # long object changes depth smoothly along it, so no global median is used).
+            sq = (xy * xy).sum(1)
+            d2 = sq[:, None] + sq[None, :] - 2.0 * (xy @ xy.T)
+            np.fill_diagonal(d2, np.inf)
+            nearest = np.argpartition(d2, DEPTH_NEIGHBOURS - 1, axis=1)[:, :DEPTH_NEIGHBOURS]
+            local = np.median(z[nearest], axis=1)
+            agree = np.abs(np.log(z / local)) <= DEPTH_OUTLIER_LOG
+            if agree.sum() >= MIN_OBJECT_POINTS:
+                xy, z = xy[agree], z[agree]
+        return xy, z
+
+    def _object_motion(
+        self, instance_id: int, source: VoFrame, frame: VoFrame, src_i: np.ndarray,
+        dst_i: np.ndarray,
+    ) -> tuple[np.ndarray, float, int] | None:  # fmt: skip
+        """The object's own rigid motion from the source camera to ``frame``'s (paper Eq. 6):
+        PnP on its points (source-camera coordinates) and where they are tracked now.
+
+        Returns (4, 4) source camera -> current camera for the object, the RMS reprojection
+        error (px) and the inliers; None when the camera's motion already explains the
+        points (a static object: median error <= STATIC_REPROJECTION_PX; also when there are
+        too few points to tell). A moving object without a consistent fit returns a zero
+        support (its points are no rigid body seen from here: the 2D transfer takes it); its
+        PnP is not tried again until the next edge result (points triangulated while it moved
+        do not become consistent later, and the PnP is the costliest step of a frame).
+        """
+        assert source.T_cw is not None and frame.T_cw is not None
+        xyz = self.vo.map.xyz[source.rows[src_i]]
+        valid = self.vo.map.valid(source.rows[src_i], source.uids[src_i]) & np.isfinite(xyz[:, 0])
+        if valid.sum() < MIN_OBJECT_POINTS:
+            return None
+        camera_motion = frame.T_cw @ invert(source.T_cw)
+        points = transform(source.T_cw, xyz[valid])
+        uv = frame.xy[dst_i[valid]]
+        errors = reprojection_errors(camera_motion, self.camera.K, points, uv)
+        if np.median(errors) <= STATIC_REPROJECTION_PX:
+            return None
+        if valid.sum() >= MIN_OBJECT_PNP_POINTS and instance_id not in self._not_rigid:
+            result = solve_pose(
+                points, uv, self.camera.K, prior=camera_motion, threshold_px=RIGID_PX,
+                min_inliers=MIN_OBJECT_PNP_POINTS, iterations=OBJECT_PNP_ITERATIONS,
+            )  # fmt: skip
+            if result is not None and result.inliers.mean() >= RIGID_INLIER_SHARE:
+                return result.T_cw, result.rms_px, int(result.inliers.sum())
+            self._not_rigid.add(instance_id)
+        return camera_motion, float(np.median(errors)), 0
+
+    def _transfer(
+        self, obj: TrackedMask, source: VoFrame, frame: VoFrame,
+        matched: tuple[np.ndarray, np.ndarray],
+    ) -> tuple[np.ndarray, str, float, ObjectConfidence]:  # fmt: skip
+        """The object's mask on ``frame``, its method, depth (inf: unknown) and support."""
+        clock = self.vo.clock
+        with clock.stage("objects"):
+            h, w = obj.mask.shape
+            src_all, dst_all = matched
+            px = np.clip(np.round(source.xy[src_all]).astype(int), 0, [w - 1, h - 1])
+            pick = obj.mask[px[:, 1], px[:, 0]]
+            src_i, dst_i = src_all[pick], dst_all[pick]
+            core = self._core(obj)[px[pick, 1], px[pick, 0]] > 0
+            # Tracks at the contour may follow the background or the occluding edge: the 2D
+            # fits use the ones well inside when there are enough.
+            fit_src, fit_dst = (src_i[core], dst_i[core]) if core.sum() >= 8 else (src_i, dst_i)
+            plan = self._plan_3d(obj, source, frame, src_i, dst_i)
+        error = plan[1] if plan is not None else np.nan
+        if plan is not None and plan[0] is not None:
+            to_frame, _, static, xy, z = plan
+            with clock.stage("masks"):
+                contours = self._contours(obj)
+                projected = (
+                    None if contours is None
+                    else project_contours(contours, to_frame, xy, z, self.camera)
                 )  # fmt: skip
-                if projected is not None:
-                    conf = ObjectConfidence(int(has.sum()), error, "vo")
-                    return projected.mask, "vo", projected.depth, conf
-        mask, method = transfer_2d(
-            obj.mask, source.xy[src_i].reshape(-1, 2), frame.xy[dst_i].reshape(-1, 2)
-        )
-        return mask, method, np.inf, ObjectConfidence(len(src_i), np.nan, method)
+            if projected is not None:
+                method = "vo" if static else "vo-object"
+                conf = ObjectConfidence(len(z), error, method)
+                return projected.mask, method, projected.depth, conf
+        with clock.stage("objects"):
+            rigid = fit_homography(
+                source.xy[fit_src].reshape(-1, 2), frame.xy[fit_dst].reshape(-1, 2),
+                share=RIGID_INLIER_SHARE, threshold_px=RIGID_PX,
+            )  # fmt: skip
+        with clock.stage("masks"):
+            if rigid is not None:
+                conf = ObjectConfidence(len(src_i), error, "homography")
+                return warp_mask(obj.mask, rigid), "homography", np.inf, conf
+            shown = self._shown.get(obj.instance_id)
+            previous = self.vo.frames.get(shown.frame) if shown is not None else None
+            same_size = previous is not None and previous.gray.shape == frame.gray.shape
+            if self._flow is not None and shown is not None and previous is not None and same_size:
+                # The flow box reaches as far as the object's tracks move in a few frames.
+                speed = np.linalg.norm(self.vo.map.velocity[frame.rows[dst_i]], axis=1)
+                reach = FLOW_REACH_FRAMES * float(np.median(speed)) if len(speed) else np.inf
+                margin = None if not np.isfinite(reach) else int(FLOW_MIN_MARGIN_PX + reach)
+                soft = self._flow.warp(previous.gray, frame.gray, shown.soft, margin)
+                self._shown[obj.instance_id] = ShownMask(frame.index, soft)
+                conf = ObjectConfidence(len(src_i), error, "flow")
+                return soft >= 0.5, "flow", np.inf, conf
+            mask, method = transfer_2d(
+                obj.mask, source.xy[fit_src].reshape(-1, 2), frame.xy[fit_dst].reshape(-1, 2)
+            )
+        return mask, method, np.inf, ObjectConfidence(len(src_i), error, method)
+
+    def _plan_3d(
+        self, obj: TrackedMask, source: VoFrame, frame: VoFrame, src_i: np.ndarray,
+        dst_i: np.ndarray,
+    ) -> tuple[np.ndarray | None, float, bool, np.ndarray, np.ndarray] | None:  # fmt: skip
+        """How to carry the object through 3D: (4, 4) source camera -> current camera motion
+        to project it by (None: it cannot be), the reprojection error (px, nan: unknown),
+        whether it is static, and the (K, 2) pixels and (K,) depths of its depth features.
+        None when the two frames are not both localised in one map."""
+        posed = source.T_cw is not None and frame.T_cw is not None and source.epoch == frame.epoch
+        if not posed:
+            return None
+        assert source.T_cw is not None and frame.T_cw is not None
+        moved = self._object_motion(obj.instance_id, source, frame, src_i, dst_i)
+        static = moved is None
+        if moved is not None:
+            to_frame, error, support = moved
+        else:
+            to_frame, error, support = frame.T_cw @ invert(source.T_cw), np.nan, 0
+        xy, z = self._object_depths(obj, source)
+        usable = len(z) >= MIN_OBJECT_POINTS and (support > 0 or static)
+        return (to_frame if usable else None), error, static, xy, z
 
     @staticmethod
     def _occlude(items: list[tuple[float, TrackedMask]]) -> list[TrackedMask]:

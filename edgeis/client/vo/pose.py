@@ -72,18 +72,19 @@ def refine_pose(
         delta = -np.linalg.solve(H, J.T @ (ww * res))
         update = to_matrix(delta[3:], delta[:3])
         T = update @ T
-        if np.linalg.norm(delta) < 1e-8:
+        if np.linalg.norm(delta) < 1e-6:  # 1e-6 rad and 1e-6 median depths: converged
             break
     return T
 
 
 def solve_pose(
     xyz: np.ndarray, uv: np.ndarray, K: np.ndarray, *, prior: np.ndarray | None = None,
-    threshold_px: float = 3.0, min_inliers: int = 12,
+    threshold_px: float = 3.0, min_inliers: int = 12, iterations: int = 100,
 ) -> PoseResult | None:  # fmt: skip
     """Camera pose from (N, 3) world points seen at (N, 2) pixels; None when unsupported.
 
-    ``prior`` (a (4, 4) T_cw, e.g. a constant-velocity guess) seeds RANSAC's iterative solver.
+    ``prior`` (a (4, 4) T_cw, e.g. a constant-velocity guess) seeds RANSAC's iterative solver,
+    which draws ``iterations`` samples (twice that without a prior).
     """
     if len(xyz) < max(6, min_inliers):
         return None
@@ -93,12 +94,12 @@ def solve_pose(
         rvec0 = cv2.Rodrigues(prior[:3, :3])[0]
         tvec0 = prior[:3, 3].reshape(3, 1).copy()
         ok, rvec, tvec, idx = cv2.solvePnPRansac(
-            obj, img, K, None, rvec0, tvec0, True, 100, threshold_px, 0.99,
+            obj, img, K, None, rvec0, tvec0, True, iterations, threshold_px, 0.99,
             flags=cv2.SOLVEPNP_ITERATIVE,
         )  # fmt: skip
     else:
         ok, rvec, tvec, idx = cv2.solvePnPRansac(
-            obj, img, K, None, iterationsCount=200, reprojectionError=threshold_px,
+            obj, img, K, None, iterationsCount=2 * iterations, reprojectionError=threshold_px,
             confidence=0.99, flags=cv2.SOLVEPNP_EPNP,
         )  # fmt: skip
     if not ok or idx is None or len(idx) < min_inliers:

@@ -1,12 +1,14 @@
 """The per-frame VO loop (III-B): features, tracks, camera pose, new points, a bounded map.
 
 Each frame: the previous frame's features are followed by LK (``features.track_lk``),
-extending their tracks, and new ORB corners fill the places without one; the camera pose is
-solved by PnP RANSAC on the background tracks that have 3D points and refined (``pose``);
-tracks seen from two poses with enough parallax get 3D points (monocular scale follows from the
-initial pair); stale tracks are culled. Before the
-map exists (or after tracking is lost) the initialiser waits for a frame with enough parallax to
-a reference frame and starts the map from that pair (``initializer``).
+extending their tracks, and new corners (found at half resolution) fill the places without
+one; the camera pose is solved by PnP RANSAC on the background tracks that have 3D points and
+refined (``pose``); tracks seen from two poses with enough parallax get 3D points (monocular
+scale follows from the initial pair); stale tracks are culled. Before the map exists (or after
+tracking is lost) the initialiser waits for a frame with enough parallax to a reference frame
+(parallax a homography cannot explain: a pure rotation gives no depth and lets the essential
+matrix confuse rotation with translation), starts the map from that pair (``initializer``) and
+poses the frames it waited through.
 """
 
 from __future__ import annotations
@@ -18,27 +20,51 @@ import cv2
 import numpy as np
 
 from edgeis.client.vo.camera import PinholeCamera, transform
-from edgeis.client.vo.features import FeatureParams, OrbExtractor, track_lk
+from edgeis.client.vo.features import (
+    LK_SCALE,
+    FeatureParams,
+    OrbExtractor,
+    lk_image,
+    track_lk,
+)
 from edgeis.client.vo.frame import VoFrame
 from edgeis.client.vo.initializer import initialise, triangulate
 from edgeis.client.vo.map import UNLABELLED, TrackMap
 from edgeis.client.vo.pose import solve_pose
+from edgeis.client.vo.timing import StageClock
 
 
 @dataclass(frozen=True)
 class TrackingParams:
     """min_spacing_px: new corners keep this far from tracked ones (pixels); init_parallax_px:
-    median track displacement that starts the map; init_min_tracks: tracks shared with the reference
-    frame needed to try; lost_after: failed frames before the map is dropped; history: frames
-    kept (pinned frames are kept regardless); triangulate_min_angle_deg: parallax of new points."""
+    median track displacement that starts the map; init_residual_px: and the median distance of
+    the tracks from the best homography of the pair (parallax that a rotation cannot explain);
+    init_min_tracks: tracks shared with the reference frame needed to try; init_all_tracks:
+    also start from object tracks when the background shows no parallax; lost_after: failed
+    frames before the map is dropped; history: frames kept (pinned frames are kept regardless);
+    triangulate_min_angle_deg: parallax of new points; top_up_share: new corners are detected
+    once this share of ``features.target`` is missing."""
 
     min_spacing_px: int = 8
+    top_up_share: float = 0.2
     init_parallax_px: float = 14.0
+    init_residual_px: float = 3.0
+    init_all_tracks: bool = False
     init_min_tracks: int = 80
     lost_after: int = 3
     history: int = 60
     triangulate_min_angle_deg: float = 1.5
     features: FeatureParams = field(default_factory=FeatureParams)
+
+
+def homography_residual(uv0: np.ndarray, uv1: np.ndarray) -> float:
+    """Median pixel distance of (N, 2) ``uv1`` from (N, 2) ``uv0`` mapped by their RANSAC
+    homography (inf when none fits)."""
+    H, _ = cv2.findHomography(uv0, uv1, cv2.RANSAC, 3.0, maxIters=200)
+    if H is None:
+        return float("inf")
+    mapped = cv2.perspectiveTransform(uv0.reshape(-1, 1, 2).astype(np.float64), H).reshape(-1, 2)
+    return float(np.median(np.linalg.norm(mapped - uv1, axis=1)))
 
 
 class VisualOdometry:
@@ -57,39 +83,50 @@ class VisualOdometry:
         self._failures = 0
         self.epoch = 0
         self.last: VoFrame | None = None
+        self.clock = StageClock()
 
     def process(self, index: int, gray: np.ndarray) -> VoFrame:
         """Track frame ``index`` (newer than every frame before); returns its record."""
+        with self.clock.stage("features"):
+            frame, prev = self._track_features(index, gray)
+        self._remember(frame)
+        with self.clock.stage("pose"):
+            if self.initialised:
+                self._localise(frame, prev)
+            if not self.initialised:
+                self._try_initialise(frame)
+            if frame.T_cw is not None:
+                self._triangulate_new(frame)
+            self.map.cull(index)
+        self.last = frame
+        return frame
+
+    def _track_features(self, index: int, gray: np.ndarray) -> tuple[VoFrame, VoFrame | None]:
+        """The record of frame ``index``: the previous frame's features followed by LK, new
+        corners where they are missing; and the previous frame's record."""
         prev = self.last
+        small = lk_image(gray)
         xy = np.zeros((0, 2), np.float32)
         rows = uids = np.zeros(0, np.int64)
         if prev is not None and len(prev.xy) and prev.gray.shape == gray.shape:
             keep = self.map.valid(prev.rows, prev.uids)
-            moved, ok = track_lk(prev.gray, gray, prev.xy[keep])
+            moved, ok = track_lk(prev.small, small, prev.xy[keep])
             xy, rows, uids = moved[ok], prev.rows[keep][ok], prev.uids[keep][ok]
             self.map.observe(index, rows, xy)
         missing = self.p.features.target - len(xy)
-        if missing > self.p.features.target // 10:
-            free = np.full(gray.shape, 255, np.uint8)
-            for x, y in np.round(xy).astype(int):
-                cv2.circle(free, (int(x), int(y)), self.p.min_spacing_px, 0, -1)
-            new = self.extractor.detect(gray, free, missing)
+        if missing > self.p.features.target * self.p.top_up_share:
+            # Corners are found at half resolution (a quarter of the cost); LK refines tracks
+            # at full resolution from there.
+            half = small[1]
+            free = self._free_mask(half.shape, xy * LK_SCALE, self.p.min_spacing_px // 2)
+            new = self.extractor.detect(half, free, missing) / LK_SCALE
             new_rows, new_uids = self.map.new_tracks(index, new)
             xy = np.concatenate([xy, new[: len(new_rows)]])
             rows = np.concatenate([rows, new_rows])
             uids = np.concatenate([uids, new_uids])
         desc = np.zeros((len(xy), 32), np.uint8)
-        frame = VoFrame(index=index, xy=xy, desc=desc, rows=rows, uids=uids, gray=gray)
-        self._remember(frame)
-        if self.initialised:
-            self._localise(frame, prev)
-        if not self.initialised:
-            self._try_initialise(frame)
-        if frame.T_cw is not None:
-            self._triangulate_new(frame)
-        self.map.cull(index)
-        self.last = frame
-        return frame
+        frame = VoFrame(index=index, xy=xy, desc=desc, rows=rows, uids=uids, gray=gray, small=small)
+        return frame, prev
 
     def add_features(self, index: int, xy: np.ndarray) -> int:
         """Start tracks at (N, 2) pixels of stored frame ``index`` and carry them by LK through
@@ -105,7 +142,7 @@ class VisualOdometry:
         self._append(frame, xy, rows, uids)
         previous = frame
         for later in [f for i, f in self.frames.items() if i > index]:
-            moved, ok = track_lk(previous.gray, later.gray, xy)
+            moved, ok = track_lk(previous.small, later.small, xy)
             xy, rows, uids = moved[ok], rows[ok], uids[ok]
             if len(xy) == 0:
                 break
@@ -113,6 +150,19 @@ class VisualOdometry:
             self._append(later, xy, rows, uids)
             previous = later
         return len(xy)
+
+    @staticmethod
+    def _free_mask(shape: tuple[int, int], xy: np.ndarray, s: int) -> np.ndarray:
+        """(H, W) uint8, 255 where a new corner may start: grid cells of ``s`` pixels holding
+        no feature of (N, 2) ``xy`` (and their neighbours clear of it)."""
+        h, w = shape
+        cells = np.full((-(-h // s), -(-w // s)), 255, np.uint8)
+        if len(xy):
+            c = np.clip((xy // s).astype(int), 0, [cells.shape[1] - 1, cells.shape[0] - 1])
+            cells[c[:, 1], c[:, 0]] = 0
+            cells = cv2.erode(cells, np.ones((3, 3), np.uint8))
+        size = (cells.shape[1] * s, cells.shape[0] * s)
+        return cv2.resize(cells, size, interpolation=cv2.INTER_NEAREST)[:h, :w]
 
     @staticmethod
     def _append(frame: VoFrame, xy: np.ndarray, rows: np.ndarray, uids: np.ndarray) -> None:
@@ -157,13 +207,11 @@ class VisualOdometry:
         i0, i1 = (np.array(x, np.int64) for x in zip(*pairs, strict=True))
         labels = self.map.label[frame.rows[i1]]
         background = (labels == 0) | (labels == UNLABELLED)
-        i0, i1 = i0[background], i1[background]
-        uv0, uv1 = ref.xy[i0], frame.xy[i1]
-        if len(uv0) < self.p.init_min_tracks:
+        picked = self._initial_pair(ref, frame, i0, i1, background)
+        if picked is None:
             return
-        if np.median(np.linalg.norm(uv1 - uv0, axis=1)) < self.p.init_parallax_px:
-            return
-        result = initialise(self.camera.K, uv0, uv1)
+        i0, i1 = picked
+        result = initialise(self.camera.K, ref.xy[i0], frame.xy[i1])
         if result is None:
             return
         ref.T_cw = np.eye(4)
@@ -174,6 +222,49 @@ class VisualOdometry:
         frame.inliers = int(good.sum())
         self.initialised = True
         self._failures = 0
+        self._pose_between(ref.index, frame.index)
+
+    def _initial_pair(
+        self, ref: VoFrame, frame: VoFrame, i0: np.ndarray, i1: np.ndarray,
+        background: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
+        """The shared tracks (indices into ``ref`` and ``frame``) to start the map from, or None
+        while the pair has too little parallax.
+
+        Background tracks (paper III-A). With ``init_all_tracks``, when they alone show no
+        parallax beyond a homography (a far background while the camera turns) but all tracks
+        do (the parallax is on nearer objects), all of them, counting on the essential-matrix
+        RANSAC to take moving objects' tracks for outliers. Off by default: on DAVIS "dog" the
+        parallax of the running dog started a wrong map (mean IoU 0.83 -> 0.74).
+        """
+        choices = [background, np.ones_like(background)] if self.p.init_all_tracks else [background]
+        for use in choices:
+            uv0, uv1 = ref.xy[i0[use]], frame.xy[i1[use]]
+            if len(uv0) < self.p.init_min_tracks:
+                continue
+            if np.median(np.linalg.norm(uv1 - uv0, axis=1)) < self.p.init_parallax_px:
+                return None
+            # Under the threshold the motion is (nearly) a rotation: E would confuse rotation
+            # and translation.
+            if homography_residual(uv0, uv1) >= self.p.init_residual_px:
+                return i0[use], i1[use]
+        return None
+
+    def _pose_between(self, first: int, last: int) -> None:
+        """Poses, by PnP on the new map, of the stored frames strictly between ``first`` and
+        ``last`` (the frames the initialiser waited through), so an edge result on one of
+        them can be carried through 3D too."""
+        for index, frame in self.frames.items():
+            if not first < index < last or frame.T_cw is not None:
+                continue
+            valid = self.map.valid(frame.rows, frame.uids)
+            xyz = self.map.xyz[frame.rows]
+            labels = self.map.label[frame.rows]
+            use = valid & np.isfinite(xyz[:, 0]) & ((labels == 0) | (labels == UNLABELLED))
+            result = solve_pose(xyz[use], frame.xy[use], self.camera.K)
+            if result is not None:
+                frame.T_cw, frame.epoch = result.T_cw, self.epoch
+                frame.inliers = int(result.inliers.sum())
 
     def _triangulate_new(self, frame: VoFrame) -> None:
         """3D points for tracks of ``frame`` without one, from their first observation."""
