@@ -77,6 +77,8 @@ def start_server(
         args.segmenter,
         "--log-level",
         "warning",
+        "--torch-threads",
+        "1",  # the devices share this host: the model takes one core, not all of them
         *extra,
     ]
     if args.weights is not None:

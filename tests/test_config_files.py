@@ -22,7 +22,7 @@ def test_deploy_server_config_loads():
 def test_deploy_client_config_loads():
     config = load_client_config(DEPLOY / "client.toml")
     assert config.zenoh.mode == "peer" and not config.zenoh.gossip_scouting
-    assert config.tracker == "hold"
+    assert config.tracker == "edgeis"
 
 
 def test_unknown_keys_are_named():

@@ -52,7 +52,7 @@ class ClientConfig:
     server_wait_s: float = 10.0
     jpeg_quality: int = 90
     max_in_flight: int = 1
-    tracker: str = "hold"
+    tracker: str = "edgeis"
     policy: str = "best-effort"
     keyframe: KeyframeConfig = field(default_factory=KeyframeConfig)
     codec: str = "jpeg-tiles"

@@ -22,7 +22,8 @@ class SegmenterConfig:
     weights: Mask R-CNN checkpoint path; None = the model bundled with the package
     (``edgeis/server/weights/compact-fpn.pt``). arch: Mask R-CNN architecture (None = the one the
     checkpoint names). device: torch device. half: fp16 on CUDA. score_threshold: detections
-    below it are dropped. accelerate: use the devices' priors (paper IV).
+    below it are dropped. accelerate: use the devices' priors (paper IV). torch_threads: CPU
+    threads of the model process (None = torch's default, every core).
     oracle_latency_ms / oracle_per_image_ms: the oracle's modelled latency per batch / per frame.
     oracle_class_names: class names the oracle reports (those of the synthetic scenes by default).
     """
@@ -34,6 +35,7 @@ class SegmenterConfig:
     half: bool = False
     score_threshold: float = 0.5
     accelerate: bool = False
+    torch_threads: int | None = None
     oracle_latency_ms: float = 0.0
     oracle_per_image_ms: float = 0.0
     oracle_class_names: tuple[str, ...] = ("background", "box", "cylinder", "pipe", "tank")
@@ -41,6 +43,8 @@ class SegmenterConfig:
     def __post_init__(self) -> None:
         if self.name not in SEGMENTERS:
             raise ValueError(f"unknown segmenter {self.name!r}; known: {SEGMENTERS}")
+        if self.torch_threads is not None and self.torch_threads < 1:
+            raise ValueError(f"torch_threads must be >= 1, got {self.torch_threads}")
 
 
 @dataclass(frozen=True, kw_only=True)

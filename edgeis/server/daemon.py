@@ -34,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--weights", type=Path, help="Mask R-CNN checkpoint file")
     parser.add_argument("--arch", help="Mask R-CNN architecture")
     parser.add_argument("--device", help="torch device, e.g. cpu or cuda")
+    parser.add_argument(
+        "--torch-threads", type=int, help="CPU threads of the model (default: torch's choice)"
+    )
     parser.add_argument("--half", action=argparse.BooleanOptionalAction, default=None)
     parser.add_argument(
         "--accelerate",
@@ -69,6 +72,7 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
             "weights": args.weights,
             "arch": args.arch,
             "device": args.device,
+            "torch_threads": args.torch_threads,
             "half": args.half,
             "accelerate": args.accelerate,
             "oracle_latency_ms": args.oracle_latency_ms,

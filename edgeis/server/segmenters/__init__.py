@@ -14,6 +14,10 @@ def build_segmenter(config: SegmenterConfig) -> Segmenter:
             latency_ms=config.oracle_latency_ms,
             per_image_ms=config.oracle_per_image_ms,
         )
+    import torch
+
+    if config.torch_threads is not None:  # process-wide: one model per server process
+        torch.set_num_threads(config.torch_threads)
     from edgeis.server.segmenters.maskrcnn import (
         MaskRCNNConfig,
         MaskRCNNSegmenter,
