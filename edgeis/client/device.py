@@ -139,46 +139,40 @@ class DeviceClient:
 
     async def run(self, seconds: float) -> ClientReport:
         """Capture for ``seconds`` (at most to the end of the source) and report."""
-        if self.on_device is not None:
-            return await self._run_on_device(seconds)
         async with contextlib.AsyncExitStack() as stack:
-            zenoh = self._zenoh
-            if zenoh is None:
-                settings = await self._through_network(stack, self.config.zenoh)
-                zenoh = await AsyncZenoh.open(settings)
-                stack.push_async_callback(zenoh.close)
+            directory: ServerDirectory | None = None
+            stub: EdgeStub | None = None
+            if self.on_device is None:
+                directory, stub = await self._connect(stack)
+            else:  # mobile-only: no zenoh session, the model on the device
+                self.recorder.server_id = "on-device"
             writer = OverlayWriter(
                 video_path=self.config.video_out, png_dir=self.config.png_dir, fps=self.fps
             )
             stack.callback(writer.close)
             stack.callback(self._executor.shutdown, wait=True)
-            directory = ServerDirectory(zenoh)
-            stub = EdgeStub(zenoh, timeout_s=self.config.request_timeout_s)
-            if self.config.server_id is None:
-                found = await directory.wait_for_server(self.config.server_wait_s)
-                if found is None:
-                    log.warning("%s: no edge server found; tracking locally", self.config.client_id)
+            if self._model_executor is not None:
+                stack.callback(self._model_executor.shutdown, wait=True)
             duration = min(seconds, len(self.source) / self.fps)
             async with asyncio.TaskGroup() as group:
                 await self._capture_loop(duration, group, directory, stub, writer)
             return self.recorder.report(duration)
 
-    async def _run_on_device(self, seconds: float) -> ClientReport:
-        """``run`` for the mobile-only system: no zenoh session, the model on the device."""
-        writer = OverlayWriter(
-            video_path=self.config.video_out, png_dir=self.config.png_dir, fps=self.fps
-        )
-        try:
-            duration = min(seconds, len(self.source) / self.fps)
-            async with asyncio.TaskGroup() as group:
-                await self._capture_loop(duration, group, None, None, writer)
-            self.recorder.server_id = "on-device"
-            return self.recorder.report(duration)
-        finally:
-            writer.close()
-            self._executor.shutdown(wait=True)
-            assert self._model_executor is not None
-            self._model_executor.shutdown(wait=True)
+    async def _connect(self, stack: contextlib.AsyncExitStack) -> tuple[ServerDirectory, EdgeStub]:
+        """The zenoh session (closed by ``stack``), the server directory and the edge stub;
+        waits for a server unless one is fixed by configuration."""
+        zenoh = self._zenoh
+        if zenoh is None:
+            settings = await self._through_network(stack, self.config.zenoh)
+            zenoh = await AsyncZenoh.open(settings)
+            stack.push_async_callback(zenoh.close)
+        directory = ServerDirectory(zenoh)
+        stub = EdgeStub(zenoh, timeout_s=self.config.request_timeout_s)
+        if self.config.server_id is None:
+            found = await directory.wait_for_server(self.config.server_wait_s)
+            if found is None:
+                log.warning("%s: no edge server found; tracking locally", self.config.client_id)
+        return directory, stub
 
     async def _through_network(
         self, stack: contextlib.AsyncExitStack, settings: ZenohSettings
