@@ -340,8 +340,7 @@ class DeviceClient:
             result = await loop.run_in_executor(
                 self._model_executor, self.on_device.segment, captured.frame
             )
-            found = [(d.class_id, d.score, d.mask) for d in result.detections[:MAX_INSTANCES]]
-            await loop.run_in_executor(self._executor, self.accept_masks, captured, found)
+            await loop.run_in_executor(self._executor, self.accept_masks, captured, result.found)
             self.recorder.answered(result.model_ms, 0, 0)
         finally:
             self.policy.finished()

@@ -15,8 +15,11 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from edgeis.datasets import Frame
 from edgeis.protocol import Prior
+from edgeis.protocol.limits import MAX_INSTANCES
 from edgeis.server.config import SegmenterConfig
 from edgeis.server.segmenters import Detection, SegmentationTask, Segmenter, build_segmenter
 
@@ -27,6 +30,12 @@ class OnDeviceResult:
 
     detections: list[Detection]
     model_ms: float
+
+    @property
+    def found(self) -> list[tuple[int, float, np.ndarray]]:
+        """(class id, score, (H, W) bool mask) of the detections, as many as a reply may carry
+        (``MAX_INSTANCES``): what ``DeviceClient.accept_masks`` takes."""
+        return [(d.class_id, d.score, d.mask) for d in self.detections[:MAX_INSTANCES]]
 
 
 class OnDeviceModel:

@@ -202,23 +202,18 @@ class SimulatedDevice:
         while self._in_flight and self._in_flight[0].back_s <= now:
             done = self._in_flight.popleft()
             start = max(self._device_free_s, done.back_s)
-            if done.masks is not None:  # a model run on the device
-                _, cost = _timed(
-                    self.config.timing, self.config.timing.accept_ms,
-                    device.accept_masks, done.captured, done.masks,
-                )  # fmt: skip
-                device.recorder.busy(start, cost)
-                self._device_free_s = start + cost
-                device.recorder.answered((done.back_s - done.sent_s) * 1e3, 0, 0)
-            elif done.reply is None:
+            if done.reply is None and done.masks is None:
                 device.recorder.failed("RequestTimeout")
                 self._device_free_s = max(self._device_free_s, done.back_s)
-            else:
-                reply = done.reply
+            else:  # an edge reply, or the masks of a model run on the device
+                accept, result = (
+                    (device.accept_reply, done.reply)
+                    if done.masks is None
+                    else (device.accept_masks, done.masks)
+                )
                 _, cost = _timed(
-                    self.config.timing, self.config.timing.accept_ms,
-                    device.accept_reply, done.captured, reply,
-                )  # fmt: skip
+                    self.config.timing, self.config.timing.accept_ms, accept, done.captured, result
+                )
                 device.recorder.busy(start, cost)
                 self._device_free_s = start + cost
                 device.recorder.answered(
@@ -277,8 +272,7 @@ class SimulatedDevice:
         sent_s = self._device_free_s
         start_s = max(sent_s, self._server_free_s)
         self._server_free_s = start_s + self.model_s
-        result = self.device.on_device.segment(captured.frame)
-        masks = [(d.class_id, d.score, d.mask) for d in result.detections]
+        masks = self.device.on_device.segment(captured.frame).found
         self._in_flight.append(
             _InFlight(captured, sent_s, self._server_free_s, None, 0, 0, masks=masks)
         )
