@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+import numpy as np
 import torch
 
 from edgeis.datasets import open_source
@@ -21,6 +23,9 @@ from edgeis.training.split import (
     is_held_out,
 )
 
+if TYPE_CHECKING:  # the server's segmenters (and zenoh behind their config) load only when used
+    from edgeis.server.segmenters import Segmenter
+
 
 def outputs_to_predictions(
     output: dict[str, torch.Tensor], *, score_threshold: float = 0.5, mask_threshold: float = 0.5
@@ -32,6 +37,23 @@ def outputs_to_predictions(
     return [Prediction(int(c), m) for c, m in zip(labels, masks, strict=True) if m.any()]
 
 
+def score_frames(
+    predict: Callable[[np.ndarray, int], list[Prediction]],
+    specs: Sequence[str],
+    frames: Sequence[int],
+) -> dict[str, float | int]:
+    """Mean mask IoU, false rates and counts of ``predict(image (H, W, 3) uint8 BGR, frame
+    index)`` against the ground truth of ``frames`` of each spec."""
+    accumulator = MetricAccumulator()
+    for spec in specs:
+        source = open_source(spec)
+        for index in frames:
+            frame = source.frame(index)
+            assert frame.truth is not None, f"{spec} has no ground truth"
+            accumulator.add(match_instances(predict(frame.image, index), frame.truth))
+    return accumulator.summary()
+
+
 @torch.inference_mode()
 def held_out_score(
     model: torch.nn.Module,
@@ -41,21 +63,31 @@ def held_out_score(
     score_threshold: float = 0.5,
 ) -> dict[str, float | int]:
     """Mean mask IoU, false rates and counts of ``model`` on ``frames`` of each spec."""
+
+    def predict(image: np.ndarray, index: int) -> list[Prediction]:
+        output = model([image_tensor(image)])[0]
+        return outputs_to_predictions(output, score_threshold=score_threshold)
+
     was_training = model.training
     model.eval()
-    accumulator = MetricAccumulator()
     try:
-        for spec in specs:
-            source = open_source(spec)
-            for index in frames:
-                frame = source.frame(index)
-                assert frame.truth is not None, f"{spec} has no ground truth"
-                output = model([image_tensor(frame.image)])[0]
-                predictions = outputs_to_predictions(output, score_threshold=score_threshold)
-                accumulator.add(match_instances(predictions, frame.truth))
+        return score_frames(predict, specs, frames)
     finally:
         model.train(was_training)
-    return accumulator.summary()
+
+
+def score_segmenter(
+    segmenter: Segmenter, specs: Sequence[str], frames: Sequence[int]
+) -> dict[str, float | int]:
+    """Held-out scores of a server segmenter, called as the server calls it (its own resize,
+    weights precision and score threshold)."""
+    from edgeis.server.segmenters import SegmentationTask
+
+    def predict(image: np.ndarray, index: int) -> list[Prediction]:
+        (found,) = segmenter.segment([SegmentationTask(image=image, frame_id=index)])
+        return [Prediction(d.class_id, d.mask) for d in found]
+
+    return score_frames(predict, specs, frames)
 
 
 def score_checkpoint(
@@ -63,20 +95,10 @@ def score_checkpoint(
 ) -> dict[str, float | int]:
     """Held-out scores of a segmenter checkpoint, run exactly as the server runs it
     (``MaskRCNNSegmenter``: its resize, fp16 weights, score threshold)."""
-    from edgeis.server.segmenters import SegmentationTask
     from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig, MaskRCNNSegmenter
 
-    segmenter = MaskRCNNSegmenter(MaskRCNNConfig(weights=weights, score_threshold=score_threshold))
-    accumulator = MetricAccumulator()
-    for spec in specs:
-        source = open_source(spec)
-        for index in frames:
-            frame = source.frame(index)
-            assert frame.truth is not None, f"{spec} has no ground truth"
-            (found,) = segmenter.segment([SegmentationTask(image=frame.image, frame_id=index)])
-            predictions = [Prediction(d.class_id, d.mask) for d in found]
-            accumulator.add(match_instances(predictions, frame.truth))
-    return accumulator.summary()
+    config = MaskRCNNConfig(weights=weights, score_threshold=score_threshold)
+    return score_segmenter(MaskRCNNSegmenter(config), specs, frames)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
