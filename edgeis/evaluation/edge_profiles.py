@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 CIIA_LATENCY_FACTOR = 0.52
+CIIA_PAPER_SOURCE = "paper Fig. 14: -48%"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -46,7 +47,7 @@ class EdgeProfile:
     model_ms: float
     source: str
     ciia_factor: float = CIIA_LATENCY_FACTOR
-    ciia_source: str = "paper Fig. 14: -48%"
+    ciia_source: str = CIIA_PAPER_SOURCE
 
     def latency_ms(self, *, accelerated: bool) -> float:
         """Model time of one frame, ms, with or without CIIA."""
@@ -106,7 +107,7 @@ def with_ciia(profile: EdgeProfile, spec: str) -> EdgeProfile:
     ``bench:PATH`` (``+pruning`` total ms / ``vanilla`` total ms of a ``bench edge`` JSON)."""
     if spec == "paper":
         return dataclasses.replace(
-            profile, ciia_factor=CIIA_LATENCY_FACTOR, ciia_source="paper Fig. 14: -48%"
+            profile, ciia_factor=CIIA_LATENCY_FACTOR, ciia_source=CIIA_PAPER_SOURCE
         )
     if not spec.startswith("bench:"):
         raise ValueError(f"unknown CIIA factor {spec!r}: give 'paper' or 'bench:PATH'")
