@@ -7,7 +7,9 @@ import pytest
 
 from edgeis.camera import CameraIntrinsics
 from edgeis.client.tracker import TRACKERS, TrackedMask, build_tracker
+from edgeis.client.trackers.flow import FlowTracker
 from edgeis.client.trackers.kcf import KcfTracker
+from edgeis.client.trackers.replay import HISTORY_FRAMES
 from edgeis.evaluation.metrics import iou
 
 H, W = 240, 320
@@ -83,6 +85,19 @@ def test_late_update_and_degenerate_frames(name: str) -> None:
     empty = edge(np.zeros((H, W), bool), 10)
     tracker.update(10, black, [empty])
     assert not any(m.mask.any() for m in tracker.predict(11, black))
+
+
+def test_replay_history_is_bounded_by_frame_indices_not_by_count() -> None:
+    """A device that skips frames (indices 16 apart) keeps only the grey frames of the last
+    ``HISTORY_FRAMES`` indices, so its memory is bounded in camera time, not frames processed."""
+    base = textured(6)
+    patch = textured(7)[:60, :60]
+    tracker = FlowTracker()
+    for step in range(40):
+        tracker.predict(16 * step, scene(step % 8, base, patch)[0])
+    kept = sorted(tracker._grays)
+    assert kept[-1] == 16 * 39 and kept[0] > 16 * 39 - HISTORY_FRAMES
+    assert len(kept) == -(-HISTORY_FRAMES // 16)
 
 
 def test_kcf_tracks_a_shifting_patch() -> None:

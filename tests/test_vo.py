@@ -83,6 +83,22 @@ def test_vo_follows_the_synthetic_camera() -> None:
     assert vo.map.size <= vo.map.capacity
 
 
+def test_frame_records_are_kept_for_a_span_of_frame_indices() -> None:
+    """Frames processed 16 indices apart: records older than ``history`` indices are dropped
+    (the pinned one is kept), so a slow device holds fewer records, not older ones."""
+    source = SyntheticSource("easy", seed=1, motion="slow", frames=400)
+    vo = VisualOdometry(PinholeCamera(source.intrinsics), TrackingParams(history=60))
+    vo.pinned = {16}
+    for step in range(1, 25):
+        vo.process(16 * step, cv2.cvtColor(source.frame(16 * step).image, cv2.COLOR_BGR2GRAY))
+    newest = 16 * 24
+    kept = set(vo.frames)
+    recent = {i for i in kept if i > newest - 60}
+    assert recent == {newest - 16 * k for k in range(4)}
+    assert kept - recent <= {16} | ({vo._reference} if vo._reference is not None else set())
+    assert 16 in kept
+
+
 def test_contour_projection_of_a_plane_is_exact() -> None:
     """A square on the plane z = 4 m, camera moved 0.3 m right: the mask shifts by f * 0.3 / 4."""
     camera = PinholeCamera(K_SMALL)

@@ -9,7 +9,6 @@ carried over the delay.
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -18,7 +17,7 @@ import numpy as np
 
 from edgeis.client.tracker import TrackedMask
 
-HISTORY_FRAMES = 90  # 3 s at 30 fps: longer than any useful edge round trip
+HISTORY_FRAMES = 90  # frame indices: 3 s at 30 fps, longer than any useful edge round trip
 
 
 @dataclass
@@ -50,7 +49,7 @@ class ReplayTracker:
     method = "replay"
 
     def __init__(self, history: int = HISTORY_FRAMES) -> None:
-        self._grays: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._grays: dict[int, np.ndarray] = {}
         self._history = history
         self._objects: list[ObjectState] = []
         self._frame = -1  # newest frame the objects are carried to
@@ -89,9 +88,9 @@ class ReplayTracker:
 
     def _remember(self, frame_index: int, gray: np.ndarray) -> None:
         self._grays[frame_index] = gray
-        self._grays.move_to_end(frame_index)
-        while len(self._grays) > self._history:
-            self._grays.popitem(last=False)
+        oldest = max(self._grays) - self._history
+        for index in [i for i in self._grays if i <= oldest]:
+            del self._grays[index]
 
     def _advance(self, frame_index: int) -> None:
         """Step every object from ``self._frame`` to ``frame_index``."""

@@ -41,7 +41,9 @@ class TrackingParams:
     the tracks from the best homography of the pair (parallax that a rotation cannot explain);
     init_min_tracks: tracks shared with the reference frame needed to try; init_all_tracks:
     also start from object tracks when the background shows no parallax; lost_after: failed
-    frames before the map is dropped; history: frames kept (pinned frames are kept regardless);
+    frames before the map is dropped; history: how far back frames are kept, in frame indices
+    (camera frames, so a device that skips frames keeps fewer records, not older ones; pinned
+    frames and the reference are kept regardless);
     triangulate_min_angle_deg: parallax of new points; top_up_share: new corners are detected
     once this share of ``features.target`` is missing."""
 
@@ -303,13 +305,12 @@ class VisualOdometry:
 
     def _remember(self, frame: VoFrame) -> None:
         self.frames[frame.index] = frame
-        excess = len(self.frames) - self.p.history
+        oldest = frame.index - self.p.history
         for index in list(self.frames):
-            if excess <= 0:
-                break
+            if index > oldest:
+                break  # ordered by index
             if index not in self.pinned and index != self._reference:
                 del self.frames[index]
-                excess -= 1
 
     def depth_of(self, frame: VoFrame, picks: np.ndarray) -> np.ndarray:
         """(len(picks),) depth in ``frame``'s camera of its features ``picks`` (nan: no point)."""
