@@ -10,6 +10,7 @@ from edgeis.camera import CameraIntrinsics
 from edgeis.client.tracker import TrackedMask
 from edgeis.client.vo.camera import PinholeCamera
 from edgeis.client.vo.fallback import transfer_2d
+from edgeis.client.vo.frame import VoFrame
 from edgeis.client.vo.initializer import initialise
 from edgeis.client.vo.mask_prediction import project_mask
 from edgeis.client.vo.mask_tracker import VoMaskTracker
@@ -97,6 +98,40 @@ def test_frame_records_are_kept_for_a_span_of_frame_indices() -> None:
     assert recent == {newest - 16 * k for k in range(4)}
     assert kept - recent <= {16} | ({vo._reference} if vo._reference is not None else set())
     assert 16 in kept
+
+
+def _frame_record(index: int, xy: np.ndarray, gray: np.ndarray) -> VoFrame:
+    uids = np.arange(len(xy), dtype=np.int64)
+    return VoFrame(index=index, xy=xy.astype(np.float32), desc=np.zeros((len(xy), 32), np.uint8),
+                   rows=uids, uids=uids, gray=gray, small=(gray, gray[::2, ::2]))  # fmt: skip
+
+
+def test_flow_across_a_gap_is_pre_aligned_by_the_shared_tracks() -> None:
+    """A late edge result: the mask is 8 frames old and its object moved (32, -12) px. The
+    tracks inside the mask give the shift, so the mask and image handed to the flow already sit
+    where the object is now; on consecutive frames, and with tracks outside the mask only,
+    nothing moves."""
+    rng = np.random.default_rng(3)
+    gray = rng.integers(0, 255, (240, 320), dtype=np.uint8)
+    mask = np.zeros((240, 320), bool)
+    mask[80:160, 100:180] = True
+    inside = np.column_stack([rng.uniform(105, 175, 30), rng.uniform(85, 155, 30)])
+    shift = np.array([32.0, -12.0])
+    tracker = VoMaskTracker(CameraIntrinsics.guess(320, 240))
+    old = _frame_record(10, inside, gray)
+    now = _frame_record(18, inside + shift, gray)
+    moved_gray, moved = tracker._align_across_gap(old, now, mask)
+    expected = np.zeros_like(mask)
+    expected[68:148, 132:212] = True
+    assert iou(moved >= 0.5, expected) > 0.97
+    assert np.array_equal(moved_gray[100:120, 150:170], gray[112:132, 118:138])
+    next_frame = _frame_record(11, inside + shift, gray)
+    _, unmoved = tracker._align_across_gap(old, next_frame, mask)
+    assert np.array_equal(unmoved, mask)
+    far = inside + 200.0
+    late = _frame_record(18, far + shift, gray)
+    _, unmoved = tracker._align_across_gap(_frame_record(10, far, gray), late, mask)
+    assert np.array_equal(unmoved, mask)
 
 
 def test_contour_projection_of_a_plane_is_exact() -> None:

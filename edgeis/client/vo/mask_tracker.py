@@ -35,7 +35,7 @@ from edgeis.client.tracker import TrackedMask
 from edgeis.client.trackers.flow import RoiFlowWarp
 from edgeis.client.trackers.replay import to_gray
 from edgeis.client.vo.camera import PinholeCamera, invert, transform
-from edgeis.client.vo.fallback import fit_homography, transfer_2d, warp_mask
+from edgeis.client.vo.fallback import MIN_HOMOGRAPHY_MATCHES, fit_homography, transfer_2d, warp_mask
 from edgeis.client.vo.features import FeatureParams, OrbExtractor
 from edgeis.client.vo.frame import VoFrame
 from edgeis.client.vo.labels import (
@@ -66,6 +66,7 @@ RIGID_INLIER_SHARE = 0.9
 RIGID_PX = 1.0
 FLOW_REACH_FRAMES = 4.0  # the flow box spans this many frames of the object's motion ...
 FLOW_MIN_MARGIN_PX = 32  # ... beyond this margin
+GAP_ALIGN_PX = 3.0  # RANSAC threshold of the similarity that pre-aligns flow across a gap
 
 
 @dataclass(frozen=True)
@@ -378,9 +379,11 @@ class VoMaskTracker:
             if self._flow is not None and shown is not None and previous is not None and same_size:
                 # The flow box reaches as far as the object's tracks move in a few frames.
                 speed = np.linalg.norm(self.vo.map.velocity[frame.rows[dst_i]], axis=1)
-                reach = FLOW_REACH_FRAMES * float(np.median(speed)) if len(speed) else np.inf
+                speed_px = float(np.median(speed)) if len(speed) else np.inf
+                reach = FLOW_REACH_FRAMES * speed_px
                 margin = None if not np.isfinite(reach) else int(FLOW_MIN_MARGIN_PX + reach)
-                soft = self._flow.warp(previous.gray, frame.gray, shown.soft, margin)
+                prev_gray, prev_soft = self._align_across_gap(previous, frame, shown.soft)
+                soft = self._flow.warp(prev_gray, frame.gray, prev_soft, margin)
                 self._shown[obj.instance_id] = ShownMask(frame.index, soft)
                 conf = ObjectConfidence(len(src_i), error, "flow")
                 return soft >= 0.5, "flow", np.inf, conf
@@ -388,6 +391,34 @@ class VoMaskTracker:
                 obj.mask, source.xy[fit_src].reshape(-1, 2), frame.xy[fit_dst].reshape(-1, 2)
             )
         return mask, method, np.inf, ObjectConfidence(len(src_i), error, method)
+
+    def _align_across_gap(
+        self, previous: VoFrame, frame: VoFrame, soft: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``previous``'s grey image and the (H, W) soft (float32) or bool mask on it, as float32,
+        pre-aligned to
+        ``frame`` when frames lie between them (an edge result that arrived late, or frames the
+        device skipped): dense flow only follows a few frames of motion, so the tracks the two
+        frames share inside the mask give a similarity first (RANSAC, GAP_ALIGN_PX) and the flow
+        refines what is left. Unchanged on consecutive frames or with too few shared tracks."""
+        if frame.index - previous.index <= 1:
+            return previous.gray, soft
+        _, a, b = np.intersect1d(previous.uids, frame.uids, return_indices=True)
+        h, w = soft.shape
+        px = np.clip(np.round(previous.xy[a]).astype(int), 0, [w - 1, h - 1])
+        inside = soft[px[:, 1], px[:, 0]] >= 0.5
+        if inside.sum() < MIN_HOMOGRAPHY_MATCHES:
+            return previous.gray, soft
+        A, _ = cv2.estimateAffinePartial2D(
+            previous.xy[a][inside].astype(np.float32), frame.xy[b][inside].astype(np.float32),
+            method=cv2.RANSAC, ransacReprojThreshold=GAP_ALIGN_PX,
+        )  # fmt: skip
+        if A is None:
+            return previous.gray, soft
+        size = (w, h)
+        gray = cv2.warpAffine(previous.gray, A, size, borderMode=cv2.BORDER_REPLICATE)
+        moved = cv2.warpAffine(soft.astype(np.float32), A, size, borderMode=cv2.BORDER_REPLICATE)
+        return gray, moved
 
     def _plan_3d(
         self, obj: TrackedMask, source: VoFrame, frame: VoFrame, src_i: np.ndarray,
