@@ -379,8 +379,7 @@ class VoMaskTracker:
             if self._flow is not None and shown is not None and previous is not None and same_size:
                 # The flow box reaches as far as the object's tracks move in a few frames.
                 speed = np.linalg.norm(self.vo.map.velocity[frame.rows[dst_i]], axis=1)
-                speed_px = float(np.median(speed)) if len(speed) else np.inf
-                reach = FLOW_REACH_FRAMES * speed_px
+                reach = FLOW_REACH_FRAMES * float(np.median(speed)) if len(speed) else np.inf
                 margin = None if not np.isfinite(reach) else int(FLOW_MIN_MARGIN_PX + reach)
                 prev_gray, prev_soft = self._align_across_gap(previous, frame, shown.soft)
                 soft = self._flow.warp(prev_gray, frame.gray, prev_soft, margin)
@@ -395,12 +394,12 @@ class VoMaskTracker:
     def _align_across_gap(
         self, previous: VoFrame, frame: VoFrame, soft: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``previous``'s grey image and the (H, W) soft (float32) or bool mask on it, as float32,
-        pre-aligned to
-        ``frame`` when frames lie between them (an edge result that arrived late, or frames the
-        device skipped): dense flow only follows a few frames of motion, so the tracks the two
-        frames share inside the mask give a similarity first (RANSAC, GAP_ALIGN_PX) and the flow
-        refines what is left. Unchanged on consecutive frames or with too few shared tracks."""
+        """``previous``'s (H, W) uint8 grey image and the (H, W) soft (float32) or bool mask on it,
+        pre-aligned to ``frame`` when frames lie between them (an edge result that arrived late,
+        or frames the device skipped; the mask is then float32): dense flow only follows a few
+        frames of motion, so the tracks the two frames share inside the mask give a similarity
+        first (RANSAC, GAP_ALIGN_PX) and the flow refines what is left. Unchanged on consecutive
+        frames or with fewer than MIN_HOMOGRAPHY_MATCHES shared tracks inside the mask."""
         if frame.index - previous.index <= 1:
             return previous.gray, soft
         _, a, b = np.intersect1d(previous.uids, frame.uids, return_indices=True)
