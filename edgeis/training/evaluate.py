@@ -102,13 +102,17 @@ def score_checkpoint(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m edgeis.training.evaluate --weights PATH [--seeds 2-9] [--frames 6]``: a wider
-    held-out score than the periodic one, over every preset and camera motion."""
+    """``python -m edgeis.training.evaluate --weights PATH [--seeds 2-9] [--frames 6]
+    [--score-threshold 0.5]``: a wider held-out score than the periodic one, over every preset
+    and camera motion."""
     parser = argparse.ArgumentParser(prog="python -m edgeis.training.evaluate")
     parser.add_argument("--weights", type=Path, required=True)
     parser.add_argument("--seeds", default="2-9", help="held-out scene seeds, FIRST-LAST")
     parser.add_argument("--frames", type=int, default=6, help="frames per scene, evenly spread")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument(
+        "--score-threshold", type=float, default=0.5, help="detections below it are dropped"
+    )
     args = parser.parse_args(argv)
     first, last = (int(x) for x in args.seeds.split("-"))
     if not all(is_held_out(seed) for seed in (first, last)) or first > last:
@@ -121,8 +125,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ]
     step = FRAMES_PER_SEQUENCE // args.frames
     frames = [step // 2 + step * n for n in range(args.frames)]
-    summary = score_checkpoint(args.weights, specs, frames)
-    header = {"weights": str(args.weights), "scenes": len(specs), "frames_per_scene": args.frames}
+    if not 0.0 <= args.score_threshold <= 1.0:
+        raise SystemExit(f"--score-threshold {args.score_threshold}: give a score in 0..1")
+    summary = score_checkpoint(args.weights, specs, frames, score_threshold=args.score_threshold)
+    header = {
+        "weights": str(args.weights),
+        "scenes": len(specs),
+        "frames_per_scene": args.frames,
+        "score_threshold": args.score_threshold,
+    }
     print(json.dumps({**header, **summary}, indent=2))
     return 0
 
