@@ -21,6 +21,13 @@ CONTOUR_BAND_PX = 3  # features this close to a mask contour are neither object 
 CORE_MARGIN_PX = int(LK_WINDOW[0] / LK_SCALE) // 2 + 1
 
 
+def pixel_indices(xy: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """(N, 2) int (column, row) of (N, 2) float pixels ``xy``, rounded and clipped into an image
+    of ``shape`` (H, W, ...)."""
+    h, w = shape[:2]
+    return np.clip(np.round(xy).astype(int), 0, [w - 1, h - 1])
+
+
 def label_image(masks: Sequence[TrackedMask], shape: tuple[int, int]) -> np.ndarray:
     """(H, W) int32: instance id inside each eroded mask, AMBIGUOUS on contours, 0 elsewhere."""
     labels = np.zeros(shape, np.int32)
@@ -42,7 +49,7 @@ def label_points(masks: Sequence[TrackedMask], xy: np.ndarray) -> np.ndarray:
     if not len(xy) or not masks:
         return labels
     h, w = masks[0].mask.shape
-    px = np.clip(np.round(xy).astype(int), 0, [w - 1, h - 1])
+    px = pixel_indices(xy, (h, w))
     band = np.zeros(len(xy), bool)
     kernel = np.ones((2 * CONTOUR_BAND_PX + 1,) * 2, np.uint8)
     pad = CONTOUR_BAND_PX + 1

@@ -42,6 +42,7 @@ from edgeis.client.vo.labels import (
     CONTOUR_BAND_PX,
     core_mask,
     label_points,
+    pixel_indices,
     touches_border,
 )
 from edgeis.client.vo.mask_prediction import SourceContours, project_contours, source_contours
@@ -204,10 +205,10 @@ class VoMaskTracker:
             return np.ones(int(picks.sum()), bool)
         h, w = frame.gray.shape
         free = np.full((h, w), 255, np.uint8)
-        px = np.clip(np.round(frame.xy[anchors]).astype(int), 0, [w - 1, h - 1])
+        px = pixel_indices(frame.xy[anchors], (h, w))
         free[px[:, 1], px[:, 0]] = 0
         distance = cv2.distanceTransform(free, cv2.DIST_L2, 3)
-        at = np.clip(np.round(frame.xy[picks]).astype(int), 0, [w - 1, h - 1])
+        at = pixel_indices(frame.xy[picks], (h, w))
         return distance[at[:, 1], at[:, 0]] > NEW_CONTENT_RADIUS_PX
 
     # -- internals ----------------------------------------------------------------------------
@@ -224,7 +225,7 @@ class VoMaskTracker:
         kernel = np.ones((2 * CONTOUR_BAND_PX + 1,) * 2, np.uint8)
         h, w = frame.gray.shape
         taken = np.zeros((h, w), np.uint8)
-        px = np.clip(np.round(frame.xy).astype(int), 0, [w - 1, h - 1])
+        px = pixel_indices(frame.xy, (h, w))
         taken[px[:, 1], px[:, 0]] = 255
         spacing = np.ones((2 * OBJECT_FEATURE_SPACING_PX + 1,) * 2, np.uint8)
         taken = cv2.dilate(taken, spacing)
@@ -272,8 +273,7 @@ class VoMaskTracker:
         contour follows the occluding edge, and its point lands at the wrong depth), all
         in-mask ones when too few are (under CORE_SHARE of them); depths far from those of
         their neighbours are dropped."""
-        h, w = obj.mask.shape
-        px = np.clip(np.round(source.xy).astype(int), 0, [w - 1, h - 1])
+        px = pixel_indices(source.xy, obj.mask.shape)
         inside = np.nonzero(obj.mask[px[:, 1], px[:, 0]])[0]
         if not len(inside):
             return np.zeros((0, 2)), np.zeros(0)
@@ -341,9 +341,8 @@ class VoMaskTracker:
         """The object's mask on ``frame``, its method, depth (inf: unknown) and support."""
         clock = self.vo.clock
         with clock.stage("objects"):
-            h, w = obj.mask.shape
             src_all, dst_all = matched
-            px = np.clip(np.round(source.xy[src_all]).astype(int), 0, [w - 1, h - 1])
+            px = pixel_indices(source.xy[src_all], obj.mask.shape)
             pick = obj.mask[px[:, 1], px[:, 0]]
             src_i, dst_i = src_all[pick], dst_all[pick]
             core = self._core(obj)[px[pick, 1], px[pick, 0]] > 0
@@ -402,9 +401,10 @@ class VoMaskTracker:
         frames or with fewer than MIN_HOMOGRAPHY_MATCHES shared tracks inside the mask."""
         if frame.index - previous.index <= 1:
             return previous.gray, soft
-        _, a, b = np.intersect1d(previous.uids, frame.uids, return_indices=True)
-        h, w = soft.shape
-        px = np.clip(np.round(previous.xy[a]).astype(int), 0, [w - 1, h - 1])
+        shared = self._matched_features(previous, frame)
+        assert shared is not None
+        a, b = shared
+        px = pixel_indices(previous.xy[a], soft.shape)
         inside = soft[px[:, 1], px[:, 0]] >= 0.5
         if inside.sum() < MIN_HOMOGRAPHY_MATCHES:
             return previous.gray, soft
@@ -414,7 +414,7 @@ class VoMaskTracker:
         )  # fmt: skip
         if A is None:
             return previous.gray, soft
-        size = (w, h)
+        size = (soft.shape[1], soft.shape[0])
         gray = cv2.warpAffine(previous.gray, A, size, borderMode=cv2.BORDER_REPLICATE)
         moved = cv2.warpAffine(soft.astype(np.float32), A, size, borderMode=cv2.BORDER_REPLICATE)
         return gray, moved
