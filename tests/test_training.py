@@ -73,5 +73,5 @@ def test_checkpoint_scoring_refuses_training_seeds(tmp_path):
 
     with pytest.raises(SystemExit, match="held-out seeds"):
         evaluate_main(["--weights", str(tmp_path / "w.pt"), "--seeds", "998-1003"])
-    with pytest.raises(SystemExit, match="score in 0..1"):
+    with pytest.raises(SystemExit, match=r"score in 0\.\.1"):
         evaluate_main(["--weights", str(tmp_path / "w.pt"), "--score-threshold", "1.5"])

@@ -44,12 +44,12 @@ def test_late_edge_results_are_carried(shared_data: Path) -> None:
 def test_cli_writes_the_json_shape(tmp_path: Path) -> None:
     out = tmp_path / "r.json"
     code = main(
-        ["transfer-eval", "--dataset", "synthetic:easy:frames=12", "--trackers", "hold,eaar",
+        ["transfer-eval", "--dataset", "synthetic:easy:frames=12", "--trackers", "hold,eaar,bound",
          "--interval", "5", "--json", str(out)]
     )  # fmt: skip
     assert code == 0
     rows = json.loads(out.read_text())["results"]
-    assert [r["tracker"] for r in rows] == ["hold", "eaar"]
+    assert [r["tracker"] for r in rows] == ["hold", "eaar", "bound"]
     for row in rows:
         assert {"sequence", "tracker", "interval", "mean_iou", "false_rate_075", "frames"} <= set(
             row

@@ -34,6 +34,7 @@ from edgeis.evaluation.metrics import (
     match_instances,
 )
 from edgeis.evaluation.pose_eval import PoseResult, evaluate_poses
+from edgeis.evaluation.transfer_bound import BOUND_NAME, SeenBound
 
 SWEEP_MAX_INTERVAL = 30
 
@@ -193,7 +194,11 @@ def add_transfer_eval_arguments(parser: argparse.ArgumentParser) -> None:
         help="synthetic:<preset>[:opts] | davis:<root>[:<seq>,...] | kitti:<dir> (repeatable)",
     )  # fmt: skip
     parser.add_argument("--interval", type=int, default=10, help="frames between edge results")
-    parser.add_argument("--trackers", default="edgeis,eaar,edgeduet,flow,hold")
+    parser.add_argument(
+        "--trackers", default="edgeis,eaar,edgeduet,flow,hold",
+        help=f"comma-separated; also {BOUND_NAME!r}: the part of each object the edge frame saw "
+        "(ground truth; synthetic scenes only), which bounds any transfer",
+    )  # fmt: skip
     parser.add_argument("--delay", type=int, default=0, help="frames until an edge result lands")
     parser.add_argument("--frames", type=int, help="at most this many frames per sequence")
     parser.add_argument("--focal", type=float, help="focal length in pixels given to trackers")
@@ -207,9 +212,10 @@ def add_transfer_eval_arguments(parser: argparse.ArgumentParser) -> None:
 def transfer_eval(args: argparse.Namespace) -> int:
     """Run the command; print one line per sequence and tracker."""
     names = [n.strip() for n in args.trackers.split(",") if n.strip()]
+    known = (*TRACKERS, BOUND_NAME)
     for name in names:
-        if name not in TRACKERS:
-            raise ValueError(f"unknown tracker {name!r}; known: {', '.join(TRACKERS)}")
+        if name not in known:
+            raise ValueError(f"unknown tracker {name!r}; known: {', '.join(known)}")
     interval = SWEEP_MAX_INTERVAL if args.sweep else args.interval
     specs = [s for d in args.dataset for s in expand_datasets(d)]
     results: list[TransferResult] = []
@@ -231,7 +237,10 @@ def transfer_eval(args: argparse.Namespace) -> int:
             )
             continue
         for name in names:
-            tracker = build_tracker(name, intrinsics=with_focal(source, args.focal))
+            tracker: MaskTracker = (
+                SeenBound(source) if name == BOUND_NAME
+                else build_tracker(name, intrinsics=with_focal(source, args.focal))
+            )  # fmt: skip
             result = evaluate_transfer(
                 source, tracker, interval=interval, delay=args.delay, frames=args.frames
             )

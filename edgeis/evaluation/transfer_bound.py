@@ -1,0 +1,101 @@
+"""The ``bound`` of ``edgeis transfer-eval``: how much of each object a transfer could know.
+
+A tracker carries the masks of the last edge result; parts of an object that the edge frame did
+not see (outside its image, behind another object) it can only guess. ``SeenBound`` shows, on
+each frame, exactly the pixels of each object that the edge frame saw: every pixel of the
+object now is taken back to the edge frame by the ground truth (depth, camera pose, the
+object's own pose) and kept when the edge frame shows that object there (within one pixel, for
+rounding). Its IoU is the share
+of the object the edge frame saw, so it bounds every tracker that does not invent unseen
+content (the ``edgeis`` tracker extends masks cut by the image border, so it can pass the bound
+a little there). It reads the ground truth of the source, so it exists only for sources that
+have depth and poses (the synthetic scenes) and is an evaluation tool, never a device tracker.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from edgeis.client.tracker import TrackedMask
+from edgeis.datasets import FrameSource, GroundTruth
+
+BOUND_NAME = "bound"
+
+
+class SeenBound:
+    """``MaskTracker`` interface over ``source``'s ground truth (see the module docstring)."""
+
+    name = BOUND_NAME
+
+    def __init__(self, source: FrameSource) -> None:
+        self._source = source
+        k = source.intrinsics
+        self._K = np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
+        self._key: tuple[int, GroundTruth, frozenset[int]] | None = None
+
+    def update(self, frame_index: int, image: np.ndarray, masks: Sequence[TrackedMask]) -> None:
+        """Take frame ``frame_index`` as the edge frame, for the instances of ``masks``."""
+        truth = self._truth(frame_index)
+        self._key = (frame_index, truth, frozenset(m.instance_id for m in masks))
+
+    def predict(self, frame_index: int, image: np.ndarray) -> list[TrackedMask]:
+        """Each object of the last edge result, restricted to the pixels the edge frame saw."""
+        if self._key is None:
+            return []
+        key_index, key, ids = self._key
+        now = self._truth(frame_index)
+        out = []
+        for instance_id in sorted(ids):
+            ys, xs = np.nonzero(now.instance_map == instance_id)
+            seen = self._seen_in_key(now, key, instance_id, xs, ys)
+            mask = np.zeros(now.shape, bool)
+            mask[ys[seen], xs[seen]] = True
+            out.append(
+                TrackedMask(
+                    instance_id=instance_id, class_id=int(key.classes[instance_id]), score=1.0,
+                    mask=mask, source_frame=key_index, method=BOUND_NAME,
+                )
+            )  # fmt: skip
+        return out
+
+    def _truth(self, frame_index: int) -> GroundTruth:
+        truth = self._source.frame(frame_index).truth
+        if truth is None or truth.depth is None or truth.T_cw is None:
+            raise ValueError(
+                f"{self._source.ref}: the transfer bound needs ground-truth depth and camera "
+                "poses, which this source does not have (use a synthetic: scene)"
+            )
+        return truth
+
+    def _seen_in_key(
+        self, now: GroundTruth, key: GroundTruth, instance_id: int, xs: np.ndarray, ys: np.ndarray
+    ) -> np.ndarray:
+        """(N,) bool: which of the object's N pixels (xs, ys) now the edge frame saw as it."""
+        assert now.depth is not None and now.T_cw is not None and key.T_cw is not None
+        z = now.depth[ys, xs].astype(np.float64)
+        rays = np.linalg.solve(self._K, np.stack([xs, ys, np.ones_like(xs)]).astype(np.float64))
+        points = np.vstack([rays * z, np.ones(len(xs))])  # (4, N) in the current camera
+        to_key = key.T_cw @ self._object_motion(now, key, instance_id) @ np.linalg.inv(now.T_cw)
+        in_key = (to_key @ points)[:3]
+        h, w = key.shape
+        front = in_key[2] > 1e-6
+        uv = (self._K @ in_key)[:2] / np.where(front, in_key[2], 1.0)
+        u, v = np.round(uv).astype(int)
+        inside = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        # Rounding to the nearest key pixel would drop pixels at the contour: a pixel lands
+        # within one pixel of its true place, so the object's key mask is grown by one.
+        shown = cv2.dilate((key.instance_map == instance_id).view(np.uint8), np.ones((3, 3)))
+        seen = np.zeros(len(xs), bool)
+        seen[inside] = shown[v[inside], u[inside]] > 0
+        return seen
+
+    @staticmethod
+    def _object_motion(now: GroundTruth, key: GroundTruth, instance_id: int) -> np.ndarray:
+        """(4, 4) world-frame motion taking the object from where it is now to where it was
+        in the edge frame (identity without object poses: a static scene)."""
+        if instance_id in now.object_poses and instance_id in key.object_poses:
+            return key.object_poses[instance_id] @ np.linalg.inv(now.object_poses[instance_id])
+        return np.eye(4)

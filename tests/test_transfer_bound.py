@@ -1,0 +1,84 @@
+"""The transfer bound: each object restricted to the pixels the edge frame saw of it."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from edgeis.datasets import Frame, SyntheticSource
+from edgeis.evaluation.transfer_bound import SeenBound
+from edgeis.evaluation.transfer_eval import edge_masks
+
+
+class EditedSource:
+    """``source`` with frame ``index``'s ground truth replaced by ``edit(truth)``."""
+
+    def __init__(self, source: SyntheticSource, index: int, edit) -> None:
+        self.source, self.index, self.edit = source, index, edit
+        self.intrinsics, self.ref = source.intrinsics, source.ref
+
+    def frame(self, index: int) -> Frame:
+        frame = self.source.frame(index)
+        if index != self.index:
+            return frame
+        return dataclasses.replace(frame, truth=self.edit(frame.truth))
+
+
+@pytest.fixture(scope="module")
+def scene() -> SyntheticSource:
+    return SyntheticSource("medium", seed=0, motion="medium", frames=12)
+
+
+def test_on_the_edge_frame_the_bound_is_the_truth(scene: SyntheticSource) -> None:
+    truth = scene.frame(0).truth
+    bound = SeenBound(scene)
+    bound.update(0, scene.frame(0).image, edge_masks(truth, 0))
+    shown = bound.predict(0, scene.frame(0).image)
+    assert shown and all(np.array_equal(m.mask, truth.mask(m.instance_id)) for m in shown)
+
+
+def test_later_masks_are_the_seen_part_of_the_truth(scene: SyntheticSource) -> None:
+    bound = SeenBound(scene)
+    key = scene.frame(0).truth
+    bound.update(0, scene.frame(0).image, edge_masks(key, 0))
+    now = scene.frame(9).truth
+    shares = []
+    for m in bound.predict(9, scene.frame(9).image):
+        truth = now.mask(m.instance_id)
+        assert not (m.mask & ~truth).any()  # never more than the object
+        if truth.sum() > 500:
+            shares.append(m.mask.sum() / truth.sum())
+    # The camera moves: most of each object was seen, not all of every one.
+    assert shares and np.median(shares) > 0.8 and min(shares) < 0.999
+
+
+def test_what_the_edge_frame_did_not_see_is_left_out(scene: SyntheticSource) -> None:
+    truth = scene.frame(0).truth
+    target = max(truth.visible_ids(), key=lambda k: truth.mask(k).sum())
+    _, xs = np.nonzero(truth.mask(target))
+    middle = int(np.median(xs))
+    hidden = truth.mask(target) & (np.arange(truth.shape[1])[None, :] < middle)
+
+    def hide(t):
+        labels = t.instance_map.copy()
+        labels[hidden] = 0  # as if another surface covered the object's left part
+        return dataclasses.replace(t, instance_map=labels)
+
+    edited = EditedSource(scene, 0, hide)
+    bound = SeenBound(edited)
+    bound.update(0, scene.frame(0).image, edge_masks(truth, 0))
+    shown = {m.instance_id: m.mask for m in bound.predict(1, scene.frame(1).image)}
+    now = scene.frame(1).truth.mask(target)
+    seen = shown[target]
+    assert seen.sum() < 0.7 * now.sum()
+    # What is kept lies right of the hidden part (the camera moves a few pixels a frame).
+    assert np.nonzero(seen)[1].min() >= middle - 20
+
+
+def test_sources_without_depth_are_refused(scene: SyntheticSource) -> None:
+    flat = EditedSource(scene, 0, lambda t: dataclasses.replace(t, depth=None))
+    bound = SeenBound(flat)
+    with pytest.raises(ValueError, match="needs ground-truth depth"):
+        bound.update(0, scene.frame(0).image, [])
