@@ -254,6 +254,31 @@ def test_degenerate_feature_sets_give_no_wild_warp() -> None:
     assert fit_homography(src, src * 2.0) is None  # area x4: refused
 
 
+def test_mask_warp_is_the_full_image_warp() -> None:
+    """warp_mask warps only where the mask lands; the result is the full-image warp's, also for
+    a mask cut by the border (which goes on beyond it) and for one moved out of view."""
+    from edgeis.client.vo.fallback import warp_mask
+
+    rng = np.random.default_rng(3)
+    boxes = [(300, 200, 80, 60), (0, 150, 90, 100), (560, 0, 80, 70), (250, 380, 100, 100)]
+    for x, y, bw, bh in boxes:
+        mask = np.zeros((480, 640), bool)
+        mask[y : y + bh, x : x + bw] = True
+        for _ in range(5):
+            H = np.eye(3) + np.diag([rng.normal(0, 0.04), rng.normal(0, 0.04), 0.0])
+            H[:2, 2] = rng.normal(0, 25, 2)
+            H[0, 1], H[1, 0] = rng.normal(0, 0.03, 2)
+            full = cv2.warpPerspective(
+                mask.astype(np.uint8), H, (640, 480), flags=cv2.INTER_NEAREST,
+                borderMode=cv2.BORDER_REPLICATE,
+            ).astype(bool)  # fmt: skip
+            assert np.array_equal(warp_mask(mask, H), full)
+    mask = np.zeros((480, 640), bool)
+    mask[200:260, 300:380] = True
+    gone = np.array([[1.0, 0.0, 900.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    assert not warp_mask(mask, gone).any()
+
+
 def test_contour_band_labels_match_the_full_image_labels() -> None:
     from edgeis.client.vo.labels import label_image, label_points
 

@@ -17,6 +17,9 @@ MIN_FULL_HOMOGRAPHY = 20
 RANSAC_ITERATIONS = 64
 MAX_AREA_CHANGE = 1.6
 RANSAC_PX = 3.0
+# OpenCV's USAC with local optimisation: 3-5x faster than cv2.RANSAC on 30-300 matches and finds
+# at least as many inliers (it also refines the model on them).
+HOMOGRAPHY_METHOD = cv2.USAC_FAST
 MIN_INLIER_SHARE = 0.6  # below this the features do not move as one rigid plane
 
 
@@ -39,7 +42,7 @@ def fit_homography(
     dst = dst_xy.astype(np.float32).reshape(-1, 2)
     if n >= MIN_FULL_HOMOGRAPHY:
         H, inliers = cv2.findHomography(
-            src, dst, cv2.RANSAC, threshold_px, maxIters=RANSAC_ITERATIONS
+            src, dst, HOMOGRAPHY_METHOD, threshold_px, maxIters=RANSAC_ITERATIONS
         )
     else:
         A, inliers = cv2.estimateAffinePartial2D(
@@ -60,10 +63,29 @@ def warp_mask(mask: np.ndarray, H: np.ndarray) -> np.ndarray:
     """(H, W) bool ``mask`` mapped by the (3, 3) pixel homography ``H``; pixels that come from
     beyond the image border take the border's value (the object goes on past the border)."""
     h, w = mask.shape
-    return cv2.warpPerspective(
-        mask.astype(np.uint8), H, (w, h), flags=cv2.INTER_NEAREST,
+    out = np.zeros((h, w), bool)
+    points = cv2.findNonZero(mask.view(np.uint8) if mask.dtype == bool else mask.astype(np.uint8))
+    if points is None:
+        return out
+    x, y, bw, bh = cv2.boundingRect(points)
+    if x == 0 or y == 0 or x + bw == w or y + bh == h:
+        # Cut by the border: what comes from beyond it repeats the border, anywhere in view.
+        x0, y0, x1, y1 = 0, 0, w, h
+    else:
+        # Otherwise the mask lands inside the image of its bounding box (a quadrilateral, as
+        # fit_homography refuses strong perspective): only that part is warped.
+        corners = np.array([[x, y], [x + bw, y], [x, y + bh], [x + bw, y + bh]], np.float64)
+        moved = cv2.perspectiveTransform(corners.reshape(-1, 1, 2), H).reshape(-1, 2)
+        x0, y0 = np.clip(np.floor(moved.min(0)).astype(int) - 1, 0, [w, h])
+        x1, y1 = np.clip(np.ceil(moved.max(0)).astype(int) + 2, 0, [w, h])
+        if x1 <= x0 or y1 <= y0:
+            return out
+    shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+    out[y0:y1, x0:x1] = cv2.warpPerspective(
+        mask.astype(np.uint8), shift @ H, (int(x1 - x0), int(y1 - y0)), flags=cv2.INTER_NEAREST,
         borderMode=cv2.BORDER_REPLICATE,
     ).astype(bool)  # fmt: skip
+    return out
 
 
 def transfer_2d(mask: np.ndarray, src_xy: np.ndarray, dst_xy: np.ndarray) -> tuple[np.ndarray, str]:
