@@ -155,6 +155,7 @@ def run_devices(endpoint: str, args: argparse.Namespace, workdir: Path) -> list[
                 seconds=args.seconds,
                 network=args.network,
                 json_path=path,
+                extra=["--preload"],
             )
         )
         for n, path in enumerate(paths)

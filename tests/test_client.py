@@ -148,6 +148,29 @@ async def test_mobile_only_runs_the_model_on_the_device_and_sends_nothing():
     assert report.mean_iou > 0.3  # the oracle's masks, held while the camera moves
 
 
+class SlowCamera(SquareScene):
+    """SquareScene whose frames take 45 ms each to produce (longer than a frame period)."""
+
+    def frame(self, index: int) -> Frame:
+        time.sleep(0.045)
+        return super().frame(index)
+
+
+@pytest.mark.parametrize("preload", [False, True])
+async def test_preloaded_frames_cost_the_device_loop_nothing(preload: bool):
+    config = ClientConfig(
+        client_id="dev-pre", zenoh=ZenohSettings.for_client(free_endpoint()), server_wait_s=0.0,
+        preload=preload,
+    )  # fmt: skip
+    device = DeviceClient(config, source=SlowCamera())
+    report = await device.run(1.0)
+    assert report.frames + report.dropped == 30
+    if preload:  # every camera frame is processed, from memory
+        assert report.frames >= 25 and len(device.source) == 30
+    else:  # the 45 ms frame source makes the device drop frames
+        assert report.frames <= 24
+
+
 async def test_overlay_video_and_pngs_are_written(tmp_path):
     config = ClientConfig(
         client_id="dev-2",

@@ -71,6 +71,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="--on-device oracle: modelled model time per frame (ms)",
     )  # fmt: skip
     parser.add_argument("--on-device-weights", type=Path, help="--on-device maskrcnn checkpoint")
+    parser.add_argument(
+        "--preload", action="store_true", default=None,
+        help="read the run's frames into memory before it starts (as a camera delivers them "
+        "for free; a synthetic frame otherwise costs the device ~17 ms to render)",
+    )  # fmt: skip
     parser.add_argument("--log-level", default="warning")
     add_zenoh_arguments(parser)
     return parser
@@ -95,6 +100,7 @@ def config_from_args(args: argparse.Namespace) -> ClientConfig:
         "network_seed",
         "video_out",
         "png_dir",
+        "preload",
     )
     changes = {n: getattr(args, n) for n in names if getattr(args, n) is not None}
     if args.on_device is not None:

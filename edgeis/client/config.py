@@ -39,7 +39,9 @@ class ClientConfig:
     between device and edge ("none" = direct). network_seed: seed of the emulated link.
     video_out / png_dir: overlay outputs. on_device: a segmenter the device runs itself instead
     of offloading (the mobile-only system, ``edgeis.client.on_device``; table ``[on_device]``,
-    the server's ``[segmenter]`` keys); None = offload to the edge.
+    the server's ``[segmenter]`` keys); None = offload to the edge. preload: read the run's
+    frames into memory before its clock starts (``edgeis.datasets.preload``: a camera delivers
+    frames for free, and rendering or decoding them would be charged to the device's loop).
     """
 
     client_id: str = "device-0"
@@ -62,6 +64,7 @@ class ClientConfig:
     video_out: Path | None = None
     png_dir: Path | None = None
     on_device: SegmenterConfig | None = None
+    preload: bool = False
 
     def __post_init__(self) -> None:
         validate_name("client_id", self.client_id)

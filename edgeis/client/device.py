@@ -21,6 +21,7 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
+import math
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -40,6 +41,7 @@ from edgeis.client.report import ClientRecorder, ClientReport
 from edgeis.client.tracker import MaskTracker, TrackedMask, build_tracker
 from edgeis.codecs import CodecError
 from edgeis.datasets import Frame, FrameSource, open_source
+from edgeis.datasets.preload import PreloadedSource
 from edgeis.encoding.encoders import FrameEncoder, build_encoder
 from edgeis.encoding.partition import RegionObject, new_content_boxes, partition_tiles
 from edgeis.encoding.replies import prior_for
@@ -154,6 +156,9 @@ class DeviceClient:
             if self._model_executor is not None:
                 stack.callback(self._model_executor.shutdown, wait=True)
             duration = min(seconds, len(self.source) / self.fps)
+            if self.config.preload:
+                frames = max(1, min(len(self.source), math.ceil(duration * self.fps)))
+                self.source = PreloadedSource(self.source, frames)
             async with asyncio.TaskGroup() as group:
                 await self._capture_loop(duration, group, directory, stub, writer)
             return self.recorder.report(duration)

@@ -99,7 +99,8 @@ def run_live(config: EvalConfig, system: SystemSpec, source: str, workdir: Path)
         path = workdir / f"{system.name}.json"
         command = device_command(
             0, endpoint, source=source, seconds=config.seconds, network=config.network,
-            json_path=path, extra=system.client_flags(on_device_ms=_mobile_ms(config, system)),
+            json_path=path,
+            extra=["--preload", *system.client_flags(on_device_ms=_mobile_ms(config, system))],
         )  # fmt: skip
         (report,) = wait_devices([subprocess.Popen(command)], [path])
     finally:
