@@ -156,9 +156,11 @@ class DeviceClient:
             if self._model_executor is not None:
                 stack.callback(self._model_executor.shutdown, wait=True)
             duration = min(seconds, len(self.source) / self.fps)
-            if self.config.preload:
+            if self.config.preload:  # on the device thread: the event loop keeps serving
                 frames = max(1, min(len(self.source), math.ceil(duration * self.fps)))
-                self.source = PreloadedSource(self.source, frames)
+                self.source = await asyncio.get_running_loop().run_in_executor(
+                    self._executor, PreloadedSource, self.source, frames
+                )
             async with asyncio.TaskGroup() as group:
                 await self._capture_loop(duration, group, directory, stub, writer)
             return self.recorder.report(duration)
