@@ -87,3 +87,16 @@ def test_device_targets_use_the_profile_round_trip_and_model_time():
     assert not late.meets_age and not slow.meets_fps
     stage = StageResult(clients=2, seconds=10.0, devices=(good, late), servers=(), load_average=1.0)
     assert stage.saturated and stage.to_dict()["devices_meeting_targets"] == 1
+
+
+def test_device_flags_pass_on_to_every_client():
+    import argparse
+
+    from edgeis.loadtest.command import add_loadtest_arguments, config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_loadtest_arguments(parser)
+    args = parser.parse_args(["--mix", "wifi-5ghz:1", "--tracker", "flow", "--preload"])
+    assert config_from_args(args).client_flags == ("--tracker", "flow", "--preload")
+    plain = parser.parse_args(["--mix", "wifi-5ghz:1"])
+    assert config_from_args(plain).client_flags == ()

@@ -92,6 +92,11 @@ def add_loadtest_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", help="offload policy (edgeis-client --policy)")
     parser.add_argument("--fps", type=float, help="device capture rate (default: the source's)")
     parser.add_argument(
+        "--preload", action="store_true",
+        help="devices read their frames into memory first (edgeis-client --preload; about "
+        "1.2 MB a frame per device)",
+    )  # fmt: skip
+    parser.add_argument(
         "--warmup", type=float, default=5.0, help="unreported warm-up stage (s, 0 = none)"
     )
     parser.add_argument("--json", type=Path, help="write every stage's results here")
@@ -103,6 +108,8 @@ def config_from_args(args: argparse.Namespace) -> LoadTestConfig:
     for name in ("tracker", "policy", "fps"):
         if getattr(args, name):
             flags += [f"--{name}", str(getattr(args, name))]
+    if args.preload:
+        flags.append("--preload")
     return LoadTestConfig(
         stages=stages,
         mix=parse_mix(args.mix),
