@@ -17,9 +17,10 @@ MIN_FULL_HOMOGRAPHY = 20
 RANSAC_ITERATIONS = 64
 MAX_AREA_CHANGE = 1.6
 RANSAC_PX = 3.0
-# OpenCV's USAC with local optimisation: 3-5x faster than cv2.RANSAC on 30-300 matches and finds
-# at least as many inliers (it also refines the model on them).
-HOMOGRAPHY_METHOD = cv2.USAC_FAST
+# cv2.RANSAC, not the 3-5x faster cv2.USAC_FAST: USAC finds more inliers, so more deforming
+# objects pass the rigid test of the mask tracker (DAVIS camel 0.902 -> 0.883, cows 0.895 -> 0.879
+# with it, mean 0.804 -> 0.801; a stricter 0.95 inlier share did not win that back).
+HOMOGRAPHY_METHOD = cv2.RANSAC
 MIN_INLIER_SHARE = 0.6  # below this the features do not move as one rigid plane
 
 
