@@ -133,3 +133,22 @@ def test_roi_flow_follows_a_translation_and_an_object_entering_the_view() -> Non
     entered[80:140, :36] = True
     carried = warp.warp(np.ascontiguousarray(frame_a), np.ascontiguousarray(frame_b), cut) >= 0.5
     assert iou(carried, entered) > 0.9
+
+
+def test_edgeis_2d_carries_every_object_in_2d() -> None:
+    """On a static scene the VO carries objects through 3D ("vo"); the 2D variant runs the same
+    VO but carries them by homography or flow only, and as well."""
+    from edgeis.datasets import SyntheticSource
+    from edgeis.evaluation.transfer_eval import evaluate_transfer
+
+    source = SyntheticSource("easy", seed=0, motion="medium", frames=40)
+    full = evaluate_transfer(
+        source, build_tracker("edgeis", intrinsics=source.intrinsics), interval=10
+    )
+    flat = evaluate_transfer(
+        source, build_tracker("edgeis-2d", intrinsics=source.intrinsics), interval=10
+    )
+    assert full.methods.get("vo", 0) > 0
+    assert flat.tracker == "edgeis-2d"
+    assert not {"vo", "vo-object"} & set(flat.methods)
+    assert flat.mean_iou > full.mean_iou - 0.05

@@ -80,7 +80,7 @@ class HoldLastMask:
         ]
 
 
-TRACKERS = ("hold", "flow", "eaar", "edgeduet", "edgeis")
+TRACKERS = ("hold", "flow", "eaar", "edgeduet", "edgeis", "edgeis-2d")
 
 
 def build_tracker(name: str, *, intrinsics: CameraIntrinsics) -> MaskTracker:
@@ -103,4 +103,8 @@ def build_tracker(name: str, *, intrinsics: CameraIntrinsics) -> MaskTracker:
         from edgeis.client.vo.mask_tracker import VoMaskTracker
 
         return VoMaskTracker(intrinsics)
+    if name == "edgeis-2d":
+        from edgeis.client.vo.mask_tracker import VoMaskTracker
+
+        return VoMaskTracker(intrinsics, transfer_3d=False)
     raise ValueError(f"unknown tracker {name!r}; known: {TRACKERS}")

@@ -100,9 +100,12 @@ class VoMaskTracker:
         params: TrackingParams | None = None,
         *,
         flow_fallback: bool = True,
+        transfer_3d: bool = True,
     ) -> None:
         """``flow_fallback``: objects the VO cannot carry take dense flow around them (else the
-        sparse 2D fallback of ``fallback``)."""
+        sparse 2D fallback of ``fallback``). ``transfer_3d``: carry objects through 3D where the
+        VO can (else every object goes the 2D way: homography, then flow; the VO still runs for
+        the tracks and the keyframe signals)."""
         self.camera = PinholeCamera(intrinsics)
         self.vo = VisualOdometry(self.camera, params)
         self._sources: list[TrackedMask] = []
@@ -113,6 +116,9 @@ class VoMaskTracker:
         self._not_rigid: set[int] = set()  # objects whose own PnP failed since the edge result
         self.confidence: dict[int, ObjectConfidence] = {}
         self._flow = RoiFlowWarp() if flow_fallback else None
+        self._transfer_3d = transfer_3d
+        if not transfer_3d:
+            self.name = "edgeis-2d"
         self._object_detector = OrbExtractor(
             FeatureParams(target=OBJECT_FEATURES, grid=(4, 4), detect=600, fast_threshold=5)
         )
@@ -428,7 +434,7 @@ class VoMaskTracker:
         whether it is static, and the (K, 2) pixels and (K,) depths of its depth features.
         None when the two frames are not both localised in one map."""
         posed = source.T_cw is not None and frame.T_cw is not None and source.epoch == frame.epoch
-        if not posed:
+        if not posed or not self._transfer_3d:
             return None
         assert source.T_cw is not None and frame.T_cw is not None
         moved = self._object_motion(obj.instance_id, source, frame, src_i, dst_i)
