@@ -324,3 +324,20 @@ def test_initial_pair_uses_object_parallax_when_the_background_is_far() -> None:
     assert only_far is None
     default = VisualOdometry(PinholeCamera(K_SMALL))
     assert default._initial_pair(ref, cur, i, i, background) is None
+
+
+def test_corners_looked_for_in_a_box_are_the_whole_image_ones() -> None:
+    """OrbExtractor.detect with a box finds the corners a whole-image search finds under the
+    same mask, in whole-image positions and buckets."""
+    from edgeis.client.vo.features import FeatureParams, OrbExtractor
+
+    rng = np.random.default_rng(5)
+    gray = cv2.GaussianBlur(rng.integers(0, 255, (240, 320), dtype=np.uint8), (3, 3), 0)
+    detector = OrbExtractor(FeatureParams(target=60, grid=(4, 4), detect=600, fast_threshold=5))
+    mask = np.zeros((240, 320), np.uint8)
+    mask[60:130, 200:300] = 255
+    whole = detector.detect(gray, mask, 60)
+    box = (192, 52, 308, 138)
+    boxed = detector.detect(gray, mask[52:138, 192:308], 60, box=box)
+    assert len(whole) >= 12  # 4 per bucket of the 4 x 4 image grid, over the 4 it covers
+    assert np.array_equal(whole, boxed)

@@ -65,21 +65,35 @@ class OrbExtractor:
             return np.zeros((0, 2), np.float32), np.zeros((0, 32), np.uint8)
         return np.array([k.pt for k in kept], np.float32), desc
 
-    def detect(self, gray: np.ndarray, mask: np.ndarray | None, limit: int) -> np.ndarray:
-        """(N, 2) float32 positions of <= ``limit`` bucketed ORB corners where ``mask`` != 0."""
-        keypoints = self._bucketed(gray, mask, limit)
-        return np.array([k.pt for k in keypoints], np.float32).reshape(-1, 2)
+    def detect(
+        self, gray: np.ndarray, mask: np.ndarray | None, limit: int,
+        box: tuple[int, int, int, int] | None = None,
+    ) -> np.ndarray:  # fmt: skip
+        """(N, 2) float32 positions of <= ``limit`` bucketed ORB corners where ``mask`` != 0.
 
-    def _bucketed(self, gray: np.ndarray, mask: np.ndarray | None, limit: int) -> list:
-        """The strongest FAST corners, at most ``limit / cells`` per grid cell."""
+        box: (x0, y0, x1, y1), end exclusive: corners are looked for only inside it (``mask``
+        then covers the box), at a cost in proportion to its area; positions, the image-border
+        margin and the bucket grid stay those of the whole (H, W) image."""
+        keypoints = self._bucketed(gray, mask, limit, box)
+        xy = np.array([k.pt for k in keypoints], np.float32).reshape(-1, 2)
+        return xy if box is None else xy + np.float32(box[:2])
+
+    def _bucketed(
+        self, gray: np.ndarray, mask: np.ndarray | None, limit: int,
+        box: tuple[int, int, int, int] | None = None,
+    ) -> list:  # fmt: skip
+        """The strongest FAST corners, at most ``limit / cells`` per grid cell (positions in
+        ``box`` when one is given)."""
         if limit <= 0:
             return []
-        keypoints = self._fast.detect(gray, mask)
+        x0, y0 = (0, 0) if box is None else box[:2]
+        crop = gray if box is None else gray[box[1] : box[3], box[0] : box[2]]
+        keypoints = self._fast.detect(crop, mask)
         if not keypoints:
             return []
         h, w = gray.shape
         cols, rows = self.p.grid
-        xy = np.array([k.pt for k in keypoints], np.float32)
+        xy = np.array([k.pt for k in keypoints], np.float32) + np.float32([x0, y0])
         margin = LK_WINDOW[0] // 2 + 1  # LK needs its window inside the (half) image
         inner = (xy[:, 0] >= margin) & (xy[:, 0] < w - margin)
         inner &= (xy[:, 1] >= margin) & (xy[:, 1] < h - margin)

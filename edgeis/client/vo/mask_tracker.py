@@ -67,7 +67,10 @@ RIGID_INLIER_SHARE = 0.9
 RIGID_PX = 1.0
 FLOW_REACH_FRAMES = 4.0  # the flow box spans this many frames of the object's motion ...
 FLOW_MIN_MARGIN_PX = 32  # ... beyond this margin
-GAP_ALIGN_PX = 3.0  # RANSAC threshold of the similarity that pre-aligns flow across a gap
+GAP_ALIGN_PX = 3.0
+# Object corners are looked for in the object's box grown by this (>= the LK border margin plus
+# FAST's radius, so the corners are those a whole-image search finds).
+OBJECT_CROP_PAD_PX = 8  # RANSAC threshold of the similarity that pre-aligns flow across a gap
 
 
 @dataclass(frozen=True)
@@ -227,7 +230,9 @@ class VoMaskTracker:
 
     def _add_object_features(self, frame: VoFrame) -> None:
         """Mask-aware selection (III-A): extra corners inside each object, as the sparse
-        background grid leaves small objects with too few features to carry their masks."""
+        background grid leaves small objects with too few features to carry their masks.
+        Each object's corners are looked for in its box only (a whole-image FAST pass per
+        object cost 5 ms each)."""
         kernel = np.ones((2 * CONTOUR_BAND_PX + 1,) * 2, np.uint8)
         h, w = frame.gray.shape
         taken = np.zeros((h, w), np.uint8)
@@ -236,9 +241,17 @@ class VoMaskTracker:
         spacing = np.ones((2 * OBJECT_FEATURE_SPACING_PX + 1,) * 2, np.uint8)
         taken = cv2.dilate(taken, spacing)
         for obj in self._sources:
-            allowed = cv2.erode(obj.mask.astype(np.uint8), kernel) * 255
-            allowed[taken > 0] = 0
-            xy = self._object_detector.detect(frame.gray, allowed, OBJECT_FEATURES)
+            points = cv2.findNonZero(obj.mask.astype(np.uint8))
+            if points is None:
+                continue
+            x, y, bw, bh = cv2.boundingRect(points)
+            x0, y0 = max(0, x - OBJECT_CROP_PAD_PX), max(0, y - OBJECT_CROP_PAD_PX)
+            x1, y1 = min(w, x + bw + OBJECT_CROP_PAD_PX), min(h, y + bh + OBJECT_CROP_PAD_PX)
+            allowed = cv2.erode(obj.mask[y0:y1, x0:x1].astype(np.uint8), kernel) * 255
+            allowed[taken[y0:y1, x0:x1] > 0] = 0
+            xy = self._object_detector.detect(
+                frame.gray, allowed, OBJECT_FEATURES, box=(x0, y0, x1, y1)
+            )
             self.vo.add_features(frame.index, xy)
 
     def _label(self, frame: VoFrame, labels: np.ndarray, only: np.ndarray | None = None) -> None:
