@@ -232,7 +232,8 @@ class VoMaskTracker:
         """Mask-aware selection (III-A): extra corners inside each object, as the sparse
         background grid leaves small objects with too few features to carry their masks.
         Each object's corners are looked for in its box only (a whole-image FAST pass per
-        object cost 5 ms each)."""
+        object cost 5 ms each), and all of them are carried through the frames after a late
+        result's together."""
         kernel = np.ones((2 * CONTOUR_BAND_PX + 1,) * 2, np.uint8)
         h, w = frame.gray.shape
         taken = np.zeros((h, w), np.uint8)
@@ -240,6 +241,7 @@ class VoMaskTracker:
         taken[px[:, 1], px[:, 0]] = 255
         spacing = np.ones((2 * OBJECT_FEATURE_SPACING_PX + 1,) * 2, np.uint8)
         taken = cv2.dilate(taken, spacing)
+        found = []
         for obj in self._sources:
             points = cv2.findNonZero(obj.mask.astype(np.uint8))
             if points is None:
@@ -249,10 +251,13 @@ class VoMaskTracker:
             x1, y1 = min(w, x + bw + OBJECT_CROP_PAD_PX), min(h, y + bh + OBJECT_CROP_PAD_PX)
             allowed = cv2.erode(obj.mask[y0:y1, x0:x1].astype(np.uint8), kernel) * 255
             allowed[taken[y0:y1, x0:x1] > 0] = 0
-            xy = self._object_detector.detect(
-                frame.gray, allowed, OBJECT_FEATURES, box=(x0, y0, x1, y1)
+            found.append(
+                self._object_detector.detect(
+                    frame.gray, allowed, OBJECT_FEATURES, box=(x0, y0, x1, y1)
+                )
             )
-            self.vo.add_features(frame.index, xy)
+        if found:  # one LK pass per later frame for all objects' corners (a late result)
+            self.vo.add_features(frame.index, np.concatenate(found))
 
     def _label(self, frame: VoFrame, labels: np.ndarray, only: np.ndarray | None = None) -> None:
         """Set the map labels of ``frame``'s features: (N,) ``labels`` of all of them, or of
