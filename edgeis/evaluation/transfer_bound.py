@@ -42,7 +42,8 @@ class SeenBound:
         self._key = (frame_index, truth, frozenset(m.instance_id for m in masks))
 
     def predict(self, frame_index: int, image: np.ndarray) -> list[TrackedMask]:
-        """Each object of the last edge result, restricted to the pixels the edge frame saw."""
+        """Each object of the last edge result, restricted to the pixels the edge frame saw
+        (objects with none of them are left out, as trackers leave out empty masks)."""
         if self._key is None:
             return []
         key_index, key, ids = self._key
@@ -51,6 +52,8 @@ class SeenBound:
         for instance_id in sorted(ids):
             ys, xs = np.nonzero(now.instance_map == instance_id)
             seen = self._seen_in_key(now, key, instance_id, xs, ys)
+            if not seen.any():  # out of view, or nothing of it seen: shown as no mask
+                continue
             mask = np.zeros(now.shape, bool)
             mask[ys[seen], xs[seen]] = True
             out.append(

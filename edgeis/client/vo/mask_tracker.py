@@ -67,10 +67,10 @@ RIGID_INLIER_SHARE = 0.9
 RIGID_PX = 1.0
 FLOW_REACH_FRAMES = 4.0  # the flow box spans this many frames of the object's motion ...
 FLOW_MIN_MARGIN_PX = 32  # ... beyond this margin
-GAP_ALIGN_PX = 3.0
+GAP_ALIGN_PX = 3.0  # RANSAC threshold of the similarity that pre-aligns flow across a gap
 # Object corners are looked for in the object's box grown by this (>= the LK border margin plus
 # FAST's radius, so the corners are those a whole-image search finds).
-OBJECT_CROP_PAD_PX = 8  # RANSAC threshold of the similarity that pre-aligns flow across a gap
+OBJECT_CROP_PAD_PX = 8
 
 
 @dataclass(frozen=True)
