@@ -10,7 +10,8 @@ contour-instructed acceleration (CIIA). What each approximates:
   of small objects is not implemented: an approximation).
 * ``best-effort``: send every frame when idle, motion-vector tracking (the paper's baseline).
 * ablations: ``edgeis-no-mamt`` (motion vectors instead of VO), ``edgeis-no-ciia`` (the full
-  model time), ``edgeis-no-cfrs`` (whole-frame JPEG).
+  model time), ``edgeis-no-cfrs`` (whole-frame JPEG); ``edgeis-2d``: the VO tracker carrying
+  every object in 2D (``--tracker edgeis-2d``).
 
 * ``mobile-only``: the model on the device (``edgeis.client.on_device``): it runs whenever the
   device's accelerator is free, the device shows its latest masks unmoved ("hold") in between,
@@ -60,6 +61,8 @@ SYSTEMS: dict[str, SystemSpec] = {
         SystemSpec(name="edgeis-no-ciia", tracker="edgeis", policy="keyframe",
                    codec="jpeg-tiles", accelerated=False),
         SystemSpec(name="edgeis-no-cfrs", tracker="edgeis", policy="keyframe", codec="jpeg",
+                   accelerated=True),
+        SystemSpec(name="edgeis-2d", tracker="edgeis-2d", policy="keyframe", codec="jpeg-tiles",
                    accelerated=True),
     )
 }  # fmt: skip
