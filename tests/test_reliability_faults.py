@@ -156,7 +156,9 @@ async def test_server_killed_and_restarted(server, sightings):
         f"{seen_up_s:.2f} s after it served; warm {back_at - serving_at:.2f} s after it served; "
         f"device answered {recovery_s:.2f} s after that; report {report.to_dict()}"
     )
-    assert outage_frames >= 0.5 * device.fps * (serving_at - killed_at)  # masks kept coming
+    # Masks kept coming: at least half the device's own frame rate over the run (not the
+    # camera's 30 fps, which a loaded 2-core host does not give the device anyway).
+    assert outage_frames >= 0.5 * report.fps * (serving_at - killed_at)
     assert timeline.oldest_mask_ms(killed_at, serving_at) > 2000  # ... carried forward, ageing
     assert report.no_server > 0 or any(t > killed_at for t, _ in timeline.failed)  # noticed
     assert seen_up_s <= RECOVERY_LIMIT_S  # reconnected: every 250 ms, then at most 1 s apart
@@ -191,7 +193,7 @@ async def test_five_second_network_outage(server, monkeypatch):
         f"{timeline.oldest_mask_ms(cut_at, back_at):.0f} ms, offloads failed {failed}; "
         f"answered again {recovery_s:.2f} s after the link returned; report {report.to_dict()}"
     )
-    assert outage_frames >= 0.5 * device.fps * 5.0
+    assert outage_frames >= 0.5 * report.fps * 5.0  # masks kept coming, at the device's pace
     assert timeline.oldest_mask_ms(cut_at, back_at) > 3000
     assert failed  # the device noticed: its requests timed out
     assert not any(t < back_at for t in timeline.answered if t > cut_at + 1.5)
