@@ -34,24 +34,31 @@ class SeenBound:
         self._source = source
         k = source.intrinsics
         self._K = np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
-        self._key: tuple[int, GroundTruth, frozenset[int]] | None = None
+        # The edge frame: index, truth, and per instance its mask grown by one pixel.
+        self._key: tuple[int, GroundTruth, dict[int, np.ndarray]] | None = None
 
     def update(self, frame_index: int, image: np.ndarray, masks: Sequence[TrackedMask]) -> None:
         """Take frame ``frame_index`` as the edge frame, for the instances of ``masks``."""
         truth = self._truth(frame_index)
-        self._key = (frame_index, truth, frozenset(m.instance_id for m in masks))
+        # Rounding to the nearest key pixel would drop pixels at the contour: a pixel lands
+        # within one pixel of its true place, so each object's key mask is grown by one.
+        grown = {
+            m.instance_id: cv2.dilate(truth.mask(m.instance_id).view(np.uint8), np.ones((3, 3)))
+            for m in masks
+        }
+        self._key = (frame_index, truth, grown)
 
     def predict(self, frame_index: int, image: np.ndarray) -> list[TrackedMask]:
         """Each object of the last edge result, restricted to the pixels the edge frame saw
         (objects with none of them are left out, as trackers leave out empty masks)."""
         if self._key is None:
             return []
-        key_index, key, ids = self._key
+        key_index, key, grown = self._key
         now = self._truth(frame_index)
         out = []
-        for instance_id in sorted(ids):
+        for instance_id in sorted(grown):
             ys, xs = np.nonzero(now.instance_map == instance_id)
-            seen = self._seen_in_key(now, key, instance_id, xs, ys)
+            seen = self._seen_in_key(now, key, instance_id, grown[instance_id], xs, ys)
             if not seen.any():  # out of view, or nothing of it seen: shown as no mask
                 continue
             mask = np.zeros(now.shape, bool)
@@ -74,9 +81,11 @@ class SeenBound:
         return truth
 
     def _seen_in_key(
-        self, now: GroundTruth, key: GroundTruth, instance_id: int, xs: np.ndarray, ys: np.ndarray
-    ) -> np.ndarray:
-        """(N,) bool: which of the object's N pixels (xs, ys) now the edge frame saw as it."""
+        self, now: GroundTruth, key: GroundTruth, instance_id: int, shown: np.ndarray,
+        xs: np.ndarray, ys: np.ndarray,
+    ) -> np.ndarray:  # fmt: skip
+        """(N,) bool: which of the object's N pixels (xs, ys) now the edge frame saw as it
+        (``shown``: its (H, W) uint8 key mask, grown by one pixel)."""
         assert now.depth is not None and now.T_cw is not None and key.T_cw is not None
         z = now.depth[ys, xs].astype(np.float64)
         rays = np.linalg.solve(self._K, np.stack([xs, ys, np.ones_like(xs)]).astype(np.float64))
@@ -88,9 +97,6 @@ class SeenBound:
         uv = (self._K @ in_key)[:2] / np.where(front, in_key[2], 1.0)
         u, v = np.round(uv).astype(int)
         inside = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-        # Rounding to the nearest key pixel would drop pixels at the contour: a pixel lands
-        # within one pixel of its true place, so the object's key mask is grown by one.
-        shown = cv2.dilate((key.instance_map == instance_id).view(np.uint8), np.ones((3, 3)))
         seen = np.zeros(len(xs), bool)
         seen[inside] = shown[v[inside], u[inside]] > 0
         return seen

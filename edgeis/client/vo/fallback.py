@@ -10,6 +10,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from edgeis.client.vo.labels import padded_box
+
 MIN_HOMOGRAPHY_MATCHES = 8
 MIN_HOMOGRAPHY_INLIERS = 6
 MIN_FULL_HOMOGRAPHY = 20
@@ -65,17 +67,17 @@ def warp_mask(mask: np.ndarray, H: np.ndarray) -> np.ndarray:
     beyond the image border take the border's value (the object goes on past the border)."""
     h, w = mask.shape
     out = np.zeros((h, w), bool)
-    points = cv2.findNonZero(mask.view(np.uint8) if mask.dtype == bool else mask.astype(np.uint8))
-    if points is None:
+    box = padded_box(mask, 0)
+    if box is None:
         return out
-    x, y, bw, bh = cv2.boundingRect(points)
-    if x == 0 or y == 0 or x + bw == w or y + bh == h:
+    x0, y0, x1, y1 = box
+    if x0 == 0 or y0 == 0 or x1 == w or y1 == h:
         # Cut by the border: what comes from beyond it repeats the border, anywhere in view.
         x0, y0, x1, y1 = 0, 0, w, h
     else:
         # Otherwise the mask lands inside the image of its bounding box (a quadrilateral, as
         # fit_homography refuses strong perspective): only that part is warped.
-        corners = np.array([[x, y], [x + bw, y], [x, y + bh], [x + bw, y + bh]], np.float64)
+        corners = np.array([[x0, y0], [x1, y0], [x0, y1], [x1, y1]], np.float64)
         moved = cv2.perspectiveTransform(corners.reshape(-1, 1, 2), H).reshape(-1, 2)
         x0, y0 = np.clip(np.floor(moved.min(0)).astype(int) - 1, 0, [w, h])
         x1, y1 = np.clip(np.ceil(moved.max(0)).astype(int) + 2, 0, [w, h])

@@ -57,7 +57,7 @@ class OrbExtractor:
 
     def extract(self, gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 2) float32 pixel positions and (N, 32) uint8 descriptors of (H, W) uint8 ``gray``."""
-        keypoints = self._bucketed(gray, None, self.p.target)
+        keypoints, _ = self._bucketed(gray, None, self.p.target)
         if not keypoints:
             return np.zeros((0, 2), np.float32), np.zeros((0, 32), np.uint8)
         kept, desc = self._orb.compute(gray, keypoints)
@@ -74,23 +74,23 @@ class OrbExtractor:
         box: (x0, y0, x1, y1), end exclusive: corners are looked for only inside it (``mask``
         then covers the box), at a cost in proportion to its area; positions, the image-border
         margin and the bucket grid stay those of the whole (H, W) image."""
-        keypoints = self._bucketed(gray, mask, limit, box)
-        xy = np.array([k.pt for k in keypoints], np.float32).reshape(-1, 2)
-        return xy if box is None else xy + np.float32(box[:2])
+        return self._bucketed(gray, mask, limit, box)[1]
 
     def _bucketed(
         self, gray: np.ndarray, mask: np.ndarray | None, limit: int,
         box: tuple[int, int, int, int] | None = None,
-    ) -> list:  # fmt: skip
-        """The strongest FAST corners, at most ``limit / cells`` per grid cell (positions in
-        ``box`` when one is given)."""
+    ) -> tuple[list, np.ndarray]:  # fmt: skip
+        """The strongest FAST corners, at most ``limit / cells`` per grid cell, and their
+        (N, 2) float32 positions in the whole image (the keypoints' own are in ``box`` when
+        one is given)."""
+        none: tuple[list, np.ndarray] = ([], np.zeros((0, 2), np.float32))
         if limit <= 0:
-            return []
+            return none
         x0, y0 = (0, 0) if box is None else box[:2]
         crop = gray if box is None else gray[box[1] : box[3], box[0] : box[2]]
         keypoints = self._fast.detect(crop, mask)
         if not keypoints:
-            return []
+            return none
         h, w = gray.shape
         cols, rows = self.p.grid
         xy = np.array([k.pt for k in keypoints], np.float32) + np.float32([x0, y0])
@@ -99,7 +99,7 @@ class OrbExtractor:
         inner &= (xy[:, 1] >= margin) & (xy[:, 1] < h - margin)
         keypoints = [k for k, ok in zip(keypoints, inner, strict=True) if ok]
         if not keypoints:
-            return []
+            return none
         xy = xy[inner]
         response = np.array([k.response for k in keypoints], np.float32)
         cell = (np.minimum(xy[:, 1] * rows / h, rows - 1).astype(int) * cols) + np.minimum(
@@ -112,7 +112,7 @@ class OrbExtractor:
         rank = np.arange(len(order)) - starts
         chosen = order[rank < per_cell]
         chosen = chosen[np.argsort(-response[chosen])][:limit]
-        return [keypoints[i] for i in chosen]
+        return [keypoints[i] for i in chosen], xy[chosen]
 
 
 def hamming_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:

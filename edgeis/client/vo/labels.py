@@ -28,6 +28,17 @@ def pixel_indices(xy: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     return np.clip(np.round(xy).astype(int), 0, [w - 1, h - 1])
 
 
+def padded_box(mask: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
+    """(x0, y0, x1, y1) pixel box (end exclusive) of (H, W) ``mask``'s non-zero pixels grown by
+    ``pad`` on each side and clipped to the image; None for an empty mask."""
+    points = cv2.findNonZero(mask.view(np.uint8) if mask.dtype == bool else mask.astype(np.uint8))
+    if points is None:
+        return None
+    h, w = mask.shape
+    x, y, bw, bh = cv2.boundingRect(points)
+    return max(0, x - pad), max(0, y - pad), min(w, x + bw + pad), min(h, y + bh + pad)
+
+
 def label_image(masks: Sequence[TrackedMask], shape: tuple[int, int]) -> np.ndarray:
     """(H, W) int32: instance id inside each eroded mask, AMBIGUOUS on contours, 0 elsewhere."""
     labels = np.zeros(shape, np.int32)
@@ -54,12 +65,10 @@ def label_points(masks: Sequence[TrackedMask], xy: np.ndarray) -> np.ndarray:
     kernel = np.ones((2 * CONTOUR_BAND_PX + 1,) * 2, np.uint8)
     pad = CONTOUR_BAND_PX + 1
     for m in masks:
-        points = cv2.findNonZero(m.mask.astype(np.uint8))
-        if points is None:
+        box = padded_box(m.mask, pad)
+        if box is None:
             continue
-        x, y, bw, bh = cv2.boundingRect(points)
-        x0, y0 = max(0, x - pad), max(0, y - pad)
-        x1, y1 = min(w, x + bw + pad), min(h, y + bh + pad)
+        x0, y0, x1, y1 = box
         near = (px[:, 0] >= x0) & (px[:, 0] < x1) & (px[:, 1] >= y0) & (px[:, 1] < y1)
         if not near.any():
             continue

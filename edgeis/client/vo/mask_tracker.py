@@ -42,6 +42,7 @@ from edgeis.client.vo.labels import (
     CONTOUR_BAND_PX,
     core_mask,
     label_points,
+    padded_box,
     pixel_indices,
     touches_border,
 )
@@ -243,19 +244,13 @@ class VoMaskTracker:
         taken = cv2.dilate(taken, spacing)
         found = []
         for obj in self._sources:
-            points = cv2.findNonZero(obj.mask.astype(np.uint8))
-            if points is None:
+            box = padded_box(obj.mask, OBJECT_CROP_PAD_PX)
+            if box is None:
                 continue
-            x, y, bw, bh = cv2.boundingRect(points)
-            x0, y0 = max(0, x - OBJECT_CROP_PAD_PX), max(0, y - OBJECT_CROP_PAD_PX)
-            x1, y1 = min(w, x + bw + OBJECT_CROP_PAD_PX), min(h, y + bh + OBJECT_CROP_PAD_PX)
+            x0, y0, x1, y1 = box
             allowed = cv2.erode(obj.mask[y0:y1, x0:x1].astype(np.uint8), kernel) * 255
             allowed[taken[y0:y1, x0:x1] > 0] = 0
-            found.append(
-                self._object_detector.detect(
-                    frame.gray, allowed, OBJECT_FEATURES, box=(x0, y0, x1, y1)
-                )
-            )
+            found.append(self._object_detector.detect(frame.gray, allowed, OBJECT_FEATURES, box))
         if found:  # one LK pass per later frame for all objects' corners (a late result)
             self.vo.add_features(frame.index, np.concatenate(found))
 
