@@ -32,3 +32,31 @@ def test_agreement_matches_within_class() -> None:
     assert agreement(reference, [Prediction(2, b), Prediction(1, a)]) == [1.0, 1.0]
     assert agreement(reference, [Prediction(2, a)]) == [0.0, 0.0]
     assert agreement([], [Prediction(1, a)]) == []
+
+
+def test_bench_edge_writes_the_issue_json_shape(tmp_path) -> None:
+    import argparse
+    import json
+
+    from edgeis.server.bench_edge import add_bench_arguments, run_bench
+
+    parser = argparse.ArgumentParser()
+    add_bench_arguments(parser)
+    out = tmp_path / "edge.json"
+    args = parser.parse_args(
+        ["edge", "--weights", "default", "--source", "synthetic:easy:seed=3", "--frames", "2",
+         "--batch-rounds", "1", "--json", str(out)]
+    )  # fmt: skip
+    assert run_bench(args) == 0
+    result = json.loads(out.read_text())
+    names = [v["name"] for v in result["variants"]]
+    assert names == ["vanilla", "+anchors", "+pruning", "+backbone"]
+    vanilla, anchors = result["variants"][:2]
+    assert vanilla["iou_vs_vanilla"] == 1.0 and vanilla["rpn_cells_share"] == 1.0
+    assert 0.0 < anchors["rpn_cells_share"] < 1.0  # easy: a few objects leave most cells out
+    for variant in result["variants"]:
+        for key in ("rpn_ms", "heads_ms", "total_ms", "rois", "iou_vs_gt"):
+            assert isinstance(variant[key], float) and variant[key] >= 0.0, key
+    assert [b["batch"] for b in result["batching"]] == [1, 2, 4, 8]
+    assert all(b["frames_per_s"] > 0 for b in result["batching"])
+    assert result["device"].startswith("cpu")

@@ -136,6 +136,18 @@ def test_priors_covering_whole_objects_find_them(models, images) -> None:
     assert float(iou.max()) > 0.9
     assert int(found["labels"][iou.argmax()]) == label
     assert times.rois < 300
+    assert 0 < times.rpn_cells < times.rpn_cells_total
+
+
+def test_stock_rpn_counts_every_cell(models, images) -> None:
+    _, accelerated = models
+    times = StageTimes()
+    with torch.no_grad():
+        accelerated.infer(images, [None, None], times, VANILLA)
+        batch, _ = accelerated.transform(images)
+        features = accelerated.backbone(batch.tensors)
+    cells = sum(m.shape[-2] * m.shape[-1] for m in features.values())
+    assert times.rpn_cells == times.rpn_cells_total == 2 * cells
 
 
 def test_backbone_restriction_keeps_boxes_in_frame_coordinates(models, images) -> None:
@@ -169,9 +181,8 @@ def test_vanilla_config_ignores_priors(models, images) -> None:
     prior = ImagePriors.build([(1, (0.0, 0.0, 10.0, 10.0))])
     with torch.no_grad():
         expected = vanilla(images[:1])[0]
-        got = accelerated.infer(images[:1], [None], StageTimes(), VANILLA)[0]
+        got = accelerated.infer(images[:1], [prior], StageTimes(), VANILLA)[0]
     assert torch.equal(expected["boxes"], got["boxes"])
-    del prior
 
 
 def test_pruning_rules() -> None:

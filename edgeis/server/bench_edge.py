@@ -4,8 +4,10 @@ Variants, each cumulative over the previous one: ``vanilla`` (stock Mask R-CNN),
 (IV-A dynamic anchor placement), ``+pruning`` (IV-B RoI pruning), ``+backbone`` (beyond the
 paper: backbone restricted to the regions' crop). Per variant: median RPN, second-stage ("heads":
 box and mask heads with RoI pooling) and total ms per frame, mean RoIs entering the box head,
-and mean mask IoU of its output against the vanilla output and against ground truth. Then
-throughput of the ``+pruning`` model for batch sizes 1, 2, 4, 8 over the same frames.
+the share of feature-map cells the RPN head evaluated (``rpn_cells_share``: what the priors
+leave to compute, of the maps it ran on; 1.0 for the stock RPN), and mean mask IoU of its output
+against the vanilla output and against ground truth. Then throughput of the ``+pruning`` model
+for batch sizes 1, 2, 4, 8 over the same frames.
 IoU against vanilla: every vanilla detection (score >= 0.5) is matched one-to-one within its class
 to the variant's (Hungarian, as ``edgeis.evaluation.metrics``); unmatched ones count 0.
 
@@ -141,7 +143,9 @@ def run_variants(
     images = [image_tensor(f.image) for f in frames]
     for _, config in VARIANTS:  # warm-up
         model.infer(images[:1], priors[:1], StageTimes(), config)
-    times = {name: {"rpn": [], "heads": [], "total": [], "rois": []} for name, _ in VARIANTS}
+    times = {
+        name: {"rpn": [], "heads": [], "total": [], "rois": [], "cells": []} for name, _ in VARIANTS
+    }
     vs_vanilla: dict[str, list[float]] = {name: [] for name, _ in VARIANTS}
     vs_gt = {name: MetricAccumulator() for name, _ in VARIANTS}
     for index, (frame, image, prior) in enumerate(zip(frames, images, priors, strict=True)):
@@ -158,6 +162,7 @@ def run_variants(
                     ("heads", stage.heads_ms),
                     ("total", elapsed),
                     ("rois", float(stage.rois)),
+                    ("cells", stage.rpn_cells / stage.rpn_cells_total),
                 ):
                     times[name][key].append(value)
                 if repeat == 0:
@@ -173,6 +178,7 @@ def run_variants(
             "heads_ms": statistics.median(times[name]["heads"]),
             "total_ms": statistics.median(times[name]["total"]),
             "rois": float(np.mean(times[name]["rois"])),
+            "rpn_cells_share": float(np.mean(times[name]["cells"])),
             "iou_vs_vanilla": (
                 float(np.mean(vs_vanilla[name])) if vs_vanilla[name] else float("nan")
             ),
@@ -251,6 +257,7 @@ def bench_edge(args: argparse.Namespace) -> int:
             f"{row['name']:>10}  rpn {row['rpn_ms']:7.1f} ms ({ratios['rpn_ms']:.2f})  "
             f"heads {row['heads_ms']:7.1f} ms ({ratios['heads_ms']:.2f})  "
             f"total {row['total_ms']:7.1f} ms ({ratios['total_ms']:.2f})  rois {row['rois']:6.1f}  "
+            f"cells {row['rpn_cells_share']:.2f}  "
             f"IoU vs vanilla {row['iou_vs_vanilla']:.3f}  vs GT {row['iou_vs_gt']:.3f}"
         )
     single = batching[0]["frames_per_s"]

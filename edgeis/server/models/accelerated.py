@@ -46,13 +46,16 @@ VANILLA = AccelerationConfig(anchors=False, pruning=False, backbone=False)
 
 @dataclass
 class StageTimes:
-    """Accumulated wall time per stage, ms, and RoIs that entered the box head."""
+    """Accumulated wall time per stage, ms; RoIs that entered the box head; feature-map cells
+    the RPN head evaluated, and all cells of the maps it ran on (those of the crop, for an image
+    whose backbone was restricted; the stock RPN evaluates every cell)."""
 
     backbone_ms: float = 0.0
     rpn_ms: float = 0.0
     heads_ms: float = 0.0
     rois: int = 0
     rpn_cells: int = 0
+    rpn_cells_total: int = 0
 
 
 class _Clock:
@@ -173,6 +176,8 @@ class AcceleratedMaskRCNN(GeneralizedRCNN):
         clock = _Clock(batch.tensors.device)
         features = self.backbone(batch.tensors)
         times.backbone_ms += clock.lap()
+        map_cells = sum(int(m.shape[-2]) * int(m.shape[-1]) for m in features.values())
+        times.rpn_cells_total += map_cells * len(batch.image_sizes)
         if config.anchors or config.pruning:
             used = regions if config.anchors else [None] * len(regions)
             proposals = self.rpn.propose(batch, features, used, config.placement)
@@ -181,6 +186,7 @@ class AcceleratedMaskRCNN(GeneralizedRCNN):
         else:
             boxes, _ = self.rpn(batch, features)
             scores = None
+            times.rpn_cells += map_cells * len(batch.image_sizes)
         times.rpn_ms += clock.lap()
         if config.pruning and scores is not None:
             boxes = self.roi_heads.prune(boxes, scores, regions, config.roi_pruning)
