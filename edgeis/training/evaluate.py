@@ -101,6 +101,25 @@ def score_checkpoint(
     return score_segmenter(MaskRCNNSegmenter(config), specs, frames)
 
 
+def scene_specs(seeds: str) -> list[str]:
+    """Held-out scene specs for ``seeds`` ("FIRST-LAST", below 1000): every preset, each seed's
+    camera motion drawn as the wider evaluation draws it. Raises SystemExit on bad seeds."""
+    first, last = (int(x) for x in seeds.split("-"))
+    if not all(is_held_out(seed) for seed in (first, last)) or first > last:
+        raise SystemExit(f"--seeds {seeds}: give held-out seeds (below 1000), FIRST <= LAST")
+    return [
+        f"synthetic:{preset}:seed={seed}:motion={MOTIONS[seed % len(MOTIONS)]}"
+        for preset in PRESETS
+        for seed in range(first, last + 1)
+    ]
+
+
+def spread_frames(count: int) -> list[int]:
+    """``count`` frame indices evenly spread over a synthetic sequence."""
+    step = FRAMES_PER_SEQUENCE // count
+    return [step // 2 + step * n for n in range(count)]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m edgeis.training.evaluate --weights PATH [--seeds 2-9] [--frames 6]
     [--score-threshold 0.5]``: a wider held-out score than the periodic one, over every preset
@@ -114,17 +133,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--score-threshold", type=float, default=0.5, help="detections below it are dropped"
     )
     args = parser.parse_args(argv)
-    first, last = (int(x) for x in args.seeds.split("-"))
-    if not all(is_held_out(seed) for seed in (first, last)) or first > last:
-        raise SystemExit(f"--seeds {args.seeds}: give held-out seeds (below 1000), FIRST <= LAST")
+    specs = scene_specs(args.seeds)
+    if not 1 <= args.frames <= FRAMES_PER_SEQUENCE:
+        raise SystemExit(f"--frames {args.frames}: give 1..{FRAMES_PER_SEQUENCE}")
     torch.set_num_threads(args.threads)
-    specs = [
-        f"synthetic:{preset}:seed={seed}:motion={MOTIONS[seed % len(MOTIONS)]}"
-        for preset in PRESETS
-        for seed in range(first, last + 1)
-    ]
-    step = FRAMES_PER_SEQUENCE // args.frames
-    frames = [step // 2 + step * n for n in range(args.frames)]
+    frames = spread_frames(args.frames)
     if not 0.0 <= args.score_threshold <= 1.0:
         raise SystemExit(f"--score-threshold {args.score_threshold}: give a score in 0..1")
     summary = score_checkpoint(args.weights, specs, frames, score_threshold=args.score_threshold)

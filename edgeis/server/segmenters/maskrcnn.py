@@ -16,13 +16,16 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 from torchvision.models.detection import MaskRCNN_ResNet50_FPN_Weights, maskrcnn_resnet50_fpn
 
 from edgeis.server.segmenters.base import Detection, SegmentationTask
+
+if TYPE_CHECKING:
+    from edgeis.server.models.priors import ImagePriors
 
 CHECKPOINT_FORMAT = "edgeis-maskrcnn/1"
 ARCHITECTURES = ("resnet50-fpn", "compact-fpn")
@@ -156,24 +159,38 @@ class MaskRCNNSegmenter:
             model = AcceleratedMaskRCNN.from_model(model, AccelerationConfig())
         self._model = model.to(self._device, self._dtype).eval()
 
-    @torch.inference_mode()
+    @property
+    def model(self) -> torch.nn.Module:
+        """The torchvision model the segmenter runs (eval mode, on its device)."""
+        return self._model
+
     def segment(self, tasks: Sequence[SegmentationTask]) -> list[list[Detection]]:
-        images = [
-            torch.from_numpy(np.ascontiguousarray(task.image[:, :, ::-1]))
-            .to(self._device)
-            .permute(2, 0, 1)
-            .to(self._dtype)
-            / 255.0
-            for task in tasks
-        ]
+        priors = None
         if self._config.accelerate:
             from edgeis.server.models.priors import ImagePriors
 
             priors = [ImagePriors.from_task(task) for task in tasks]
-            outputs = self._model(images, priors=priors)
-        else:
-            outputs = self._model(images)
+        outputs = self.raw_outputs([task.image for task in tasks], priors)
         return [self._detections(output) for output in outputs]
+
+    @torch.inference_mode()
+    def raw_outputs(
+        self, images: Sequence[np.ndarray], priors: Sequence[ImagePriors | None] | None = None
+    ) -> list[dict[str, torch.Tensor]]:
+        """torchvision's output dicts for (H, W, 3) uint8 BGR ``images``: every detection the
+        model keeps, before the score and mask thresholds (``priors``: one per image, used by
+        the accelerated model only)."""
+        tensors = [
+            torch.from_numpy(np.ascontiguousarray(image[:, :, ::-1]))
+            .to(self._device)
+            .permute(2, 0, 1)
+            .to(self._dtype)
+            / 255.0
+            for image in images
+        ]
+        if self._config.accelerate and priors is not None:
+            return self._model(tensors, priors=priors)
+        return self._model(tensors)
 
     def _detections(self, output: dict[str, torch.Tensor]) -> list[Detection]:
         keep = output["scores"] >= self._config.score_threshold

@@ -1,0 +1,41 @@
+"""Threshold calibration on validation scenes (``python -m edgeis.training.tune``)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from edgeis.datasets import open_source
+from edgeis.server.segmenters.maskrcnn import (
+    MaskRCNNConfig,
+    MaskRCNNSegmenter,
+    default_weights_path,
+)
+from edgeis.training.evaluate import scene_specs, spread_frames
+from edgeis.training.tune import main, sweep
+
+
+def test_sweep_scores_every_setting_on_the_same_outputs() -> None:
+    torch.set_num_threads(1)
+    segmenter = MaskRCNNSegmenter(MaskRCNNConfig(weights=default_weights_path()))
+    frame = open_source("synthetic:easy:seed=101").frame(300)
+    rows = sweep(segmenter, [(frame.image, frame.truth)], [0.5, 0.7], [0.5], [0.3, 0.5, 0.9])
+    assert [(r["box_nms"], r["score_threshold"]) for r in rows] == [
+        (n, s) for n in (0.5, 0.7) for s in (0.3, 0.5, 0.9)
+    ]
+    for nms in (0.5, 0.7):
+        by_score = [r for r in rows if r["box_nms"] == nms]
+        positives = [r["false_positives"] for r in by_score]
+        assert positives == sorted(positives, reverse=True)  # a higher bar keeps fewer
+        assert by_score[0]["mean_iou"] >= by_score[-1]["mean_iou"] - 1e-9
+    assert all(r["objects"] == rows[0]["objects"] > 0 for r in rows)
+    assert segmenter.model.roi_heads.nms_thresh == 0.5  # restored
+
+
+def test_scene_specs_refuse_training_seeds() -> None:
+    assert len(scene_specs("100-101")) == 6
+    assert spread_frames(3) == [150, 450, 750]
+    with pytest.raises(SystemExit, match="held-out seeds"):
+        scene_specs("999-1000")
+    with pytest.raises(SystemExit, match="--frames 0"):
+        main(["--weights", str(default_weights_path()), "--frames", "0"])
