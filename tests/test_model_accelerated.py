@@ -12,6 +12,7 @@ from edgeis.server.models.accelerated import (
     AccelerationConfig,
     StageTimes,
 )
+from edgeis.server.models.anchor_placement import AnchorPlacementConfig
 from edgeis.server.models.compact import build_compact_maskrcnn
 from edgeis.server.models.priors import ImagePriors
 from edgeis.server.models.roi_pruning import RoIPruningConfig, fast_nms, prune_proposals
@@ -101,6 +102,26 @@ def test_windowed_rpn_evaluates_fewer_cells_and_matches_full_map_head(models, im
     torch.testing.assert_close(deltas, torch.cat(expected_deltas), atol=1e-5, rtol=1e-4)
     torch.testing.assert_close(anchors, torch.cat(expected_anchors))
     assert counts == [(24 + 2) * a, 9 * a, 0, 0, 0][: len(grids)]
+
+
+def test_priors_covering_most_cells_fall_back_to_the_stock_rpn(models, images) -> None:
+    _, accelerated = models
+    rpn = accelerated.rpn
+    batch, _ = accelerated.transform(images[:1])
+    features = accelerated.backbone(batch.tensors)
+    h, w = batch.image_sizes[0]
+    half = ImagePriors.build([(1, (0.0, 0.0, w / 2, float(h)))])
+    with torch.no_grad():
+        stock, _ = rpn(batch, features)
+        windowed = rpn.propose(batch, features, [half])
+        fallback = rpn.propose(
+            batch, features, [half], AnchorPlacementConfig(fallback_coverage=0.3)
+        )
+    total = sum(m.shape[-2] * m.shape[-1] for m in features.values())
+    assert 0.3 * total < windowed.cells[0] < total
+    assert fallback.cells == [total]
+    torch.testing.assert_close(fallback.boxes[0], stock[0])
+    assert fallback.scores[0].shape == (stock[0].shape[0],)
 
 
 def test_disjoint_windows_tile_the_union_exactly() -> None:

@@ -7,11 +7,12 @@ is the device's estimate, and a proposal comes from an anchor centred in its obj
 onto every FPN level; the union of the regions' cells is tiled by disjoint windows; the head's
 3x3 conv runs unpadded on each window cut with a one-cell halo (so window cells get the values
 the full map would give), the 1x1 predictors run once on all window cells, anchors are generated
-for those cells only, and the stock selection (per-level top-n, NMS, top-n) picks proposals, its
-top-n budgets scaled by the share of cells evaluated. A level whose windows cover most of it is
-evaluated whole; an image with no regions, or whose windows cover nearly everything, uses the
-whole map and the stock budgets. In training, or when no image has regions, ``forward`` is the
-stock RPN.
+for those cells only, and the stock selection (per-level top-n, NMS, top-n) picks proposals
+(with ``scale_budget``, its top-n budgets scaled by the share of cells evaluated). A level
+whose windows cover most of it is evaluated whole; an image with no regions, or whose windows
+cover more than ``fallback_coverage`` of all cells, is evaluated as the stock RPN evaluates it
+(dense convs on the whole maps) with the stock budgets. In training, or when no image has
+regions, ``forward`` is the stock RPN.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 from torchvision.models.detection.image_list import ImageList
-from torchvision.models.detection.rpn import RegionProposalNetwork
+from torchvision.models.detection.rpn import RegionProposalNetwork, concat_box_prediction_layers
 from torchvision.ops import boxes as box_ops
 
 from edgeis.server.models.priors import ImagePriors, padded_boxes
@@ -35,14 +36,18 @@ class AnchorPlacementConfig:
     at least pad_min_px). pad_cells: extra cells on each side on every level. level_fallback:
     share of a level's map above which that whole level is evaluated (one dense conv is cheaper
     than many windows). fallback_coverage: share of all cells above which the image uses the
-    stock RPN. scale_budget: scale the pre- and post-NMS top-n budgets by the share of cells
-    evaluated (the stock budgets are for anchors over the whole image)."""
+    stock RPN: beyond about 0.6 the windows' convs cost as much as the dense ones, and the
+    stock RPN's proposals agree better with vanilla (bundled model on this CPU, ``edgeis bench
+    edge`` on synthetic medium seed 7: at 0.95, RPN 1.07 x vanilla and mask IoU against vanilla
+    0.974; at 0.6, 0.99 x and 0.982; easy and hard unchanged or faster). scale_budget: scale
+    the pre- and post-NMS top-n budgets by the share of cells evaluated (the stock budgets are
+    for anchors over the whole image)."""
 
     pad_fraction: float = 0.05
     pad_min_px: float = 4.0
     pad_cells: int = 0
     level_fallback: float = 0.9
-    fallback_coverage: float = 0.95
+    fallback_coverage: float = 0.6
     scale_budget: bool = False
 
 
@@ -183,6 +188,20 @@ class PriorGuidedRPN(RegionProposalNetwork):
         deltas = deltas.view(a, 4, -1).permute(2, 0, 1).reshape(-1, 4)
         return logits, deltas, torch.cat(anchors), [c * a for c in counts]
 
+    def _whole_map_outputs(
+        self, images: ImageList, maps: list[Tensor], i: int
+    ) -> tuple[Tensor, Tensor, Tensor, list[int]]:
+        """``_image_outputs`` of image ``i`` over its whole maps, computed as the stock RPN
+        computes them (the head's dense convs, the anchor generator's grid): same values, same
+        order (level, cell row-major, anchor), and a fallback costs what the stock RPN costs."""
+        levels = [m[i : i + 1] for m in maps]
+        objectness, deltas = self.head(levels)
+        counts = [int(o[0].numel()) for o in objectness]
+        logits, deltas = concat_box_prediction_layers(objectness, deltas)
+        one = ImageList(images.tensors[i : i + 1], [images.image_sizes[i]])
+        anchors = self.anchor_generator(one, levels)[0]
+        return logits.reshape(-1), deltas, anchors, counts
+
     def _select(
         self,
         boxes: Tensor,
@@ -232,11 +251,13 @@ class PriorGuidedRPN(RegionProposalNetwork):
         for i, image_size in enumerate(images.image_sizes):
             windows = self.windows_for(regions[i], image_size, grids, strides, cfg)
             if windows is None:
-                windows = [[(0, g[0], 0, g[1])] for g in grids]
-            logits, deltas, anchors, counts = self._image_outputs(
-                [m[i] for m in maps], windows, strides
-            )
-            evaluated = sum(window_area(w) for w in windows)
+                logits, deltas, anchors, counts = self._whole_map_outputs(images, maps, i)
+                evaluated = total_cells
+            else:
+                logits, deltas, anchors, counts = self._image_outputs(
+                    [m[i] for m in maps], windows, strides
+                )
+                evaluated = sum(window_area(w) for w in windows)
             cells.append(evaluated)
             share = evaluated / total_cells if cfg.scale_budget else 1.0
             proposals = self.box_coder.decode_single(deltas, anchors)
