@@ -37,5 +37,7 @@ def test_scene_specs_refuse_training_seeds() -> None:
     assert spread_frames(3) == [150, 450, 750]
     with pytest.raises(SystemExit, match="held-out seeds"):
         scene_specs("999-1000")
+    with pytest.raises(SystemExit, match="FIRST-LAST"):
+        scene_specs("7")
     with pytest.raises(SystemExit, match="--frames 0"):
         main(["--weights", str(default_weights_path()), "--frames", "0"])

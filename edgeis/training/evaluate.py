@@ -104,7 +104,10 @@ def score_checkpoint(
 def scene_specs(seeds: str) -> list[str]:
     """Held-out scene specs for ``seeds`` ("FIRST-LAST", below 1000): every preset, each seed's
     camera motion drawn as the wider evaluation draws it. Raises SystemExit on bad seeds."""
-    first, last = (int(x) for x in seeds.split("-"))
+    parts = seeds.split("-")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise SystemExit(f"--seeds {seeds!r}: give FIRST-LAST, e.g. 2-9")
+    first, last = int(parts[0]), int(parts[1])
     if not all(is_held_out(seed) for seed in (first, last)) or first > last:
         raise SystemExit(f"--seeds {seeds}: give held-out seeds (below 1000), FIRST <= LAST")
     return [
