@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import argparse
+import json
+
 import numpy as np
 
 from edgeis.datasets import GroundTruth
 from edgeis.evaluation.metrics import Prediction, agreement
-from edgeis.server.bench_edge import PriorNoise, perturbed_priors
+from edgeis.server.bench_edge import (
+    PriorNoise,
+    add_bench_arguments,
+    perturbed_priors,
+    run_bench,
+)
 
 
 def test_perturbed_priors_follow_the_truth() -> None:
@@ -35,11 +43,6 @@ def test_agreement_matches_within_class() -> None:
 
 
 def test_bench_edge_writes_the_issue_json_shape(tmp_path) -> None:
-    import argparse
-    import json
-
-    from edgeis.server.bench_edge import add_bench_arguments, run_bench
-
     parser = argparse.ArgumentParser()
     add_bench_arguments(parser)
     out = tmp_path / "edge.json"

@@ -50,11 +50,11 @@ def sweep(
     threshold is restored afterwards."""
     heads = segmenter.model.roi_heads
     original = heads.nms_thresh
+    settings = list(itertools.product(mask_thresholds, score_thresholds))
     rows = []
     try:
         for nms in box_nms:
             heads.nms_thresh = nms
-            settings = list(itertools.product(mask_thresholds, score_thresholds))
             accumulators = {setting: MetricAccumulator() for setting in settings}
             for image, truth in scenes:
                 output = segmenter.raw_outputs([image])[0]
