@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -11,19 +13,29 @@ from edgeis.client.tracker import TrackedMask
 from edgeis.client.vo.camera import PinholeCamera
 from edgeis.client.vo.fallback import transfer_2d
 from edgeis.client.vo.frame import VoFrame
-from edgeis.client.vo.initializer import initialise
+from edgeis.client.vo.initializer import initialise, initialise_planar
 from edgeis.client.vo.mask_prediction import project_mask
 from edgeis.client.vo.mask_tracker import VoMaskTracker
 from edgeis.client.vo.pose import solve_pose, to_matrix
 from edgeis.client.vo.tracking import TrackingParams, VisualOdometry
 from edgeis.datasets import SyntheticSource
 from edgeis.evaluation.metrics import iou
+from edgeis.evaluation.transfer_eval import edge_masks
 
 K_SMALL = CameraIntrinsics(fx=500.0, fy=500.0, cx=320.0, cy=240.0, width=640, height=480)
 
 
 def angle_deg(R: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+
+
+def pose_errors_deg(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
+    """Rotation error and translation direction error (degrees) of a (4, 4) estimate (the
+    translation is compared up to scale)."""
+    t_est, t_true = T_est[:3, 3], T_true[:3, 3]
+    cos = t_est @ t_true / (np.linalg.norm(t_est) * np.linalg.norm(t_true))
+    direction = float(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+    return angle_deg(T_est[:3, :3].T @ T_true[:3, :3]), direction
 
 
 def random_points(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -54,13 +66,92 @@ def test_two_view_initialisation_up_to_scale() -> None:
     T1 = to_matrix(np.array([0.0, 0.05, 0.0]), np.array([-0.4, 0.0, 0.05]))
     result = initialise(K_SMALL.matrix, project(np.eye(4), xyz), project(T1, xyz))
     assert result is not None
-    assert angle_deg(result.T_cw[:3, :3].T @ T1[:3, :3]) < 0.1
-    t_true = T1[:3, 3] / np.linalg.norm(T1[:3, 3])
-    t_est = result.T_cw[:3, 3] / np.linalg.norm(result.T_cw[:3, 3])
-    assert np.degrees(np.arccos(np.clip(t_true @ t_est, -1, 1))) < 1.0
+    rotation_deg, direction_deg = pose_errors_deg(result.T_cw, T1)
+    assert rotation_deg < 0.1 and direction_deg < 1.0
     good = np.isfinite(result.xyz[:, 0])
     scale = np.median(xyz[good, 2]) / np.median(result.xyz[good, 2])
     assert np.allclose(result.xyz[good] * scale, xyz[good], atol=0.05)
+
+
+def relative_motion_errors(
+    source: SyntheticSource, posed: dict[int, np.ndarray]
+) -> tuple[float, float]:
+    """Rotation error and translation direction error (degrees) of the estimated motion
+    between the first and last of the ``posed`` frames (index -> T_cw)."""
+    a, b = min(posed), max(posed)
+    truth = source.T_cw(b) @ np.linalg.inv(source.T_cw(a))
+    return pose_errors_deg(posed[b] @ np.linalg.inv(posed[a]), truth)
+
+
+def floor_and_boxes(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(300, 3) points on a floor plane 1.5 below the camera, tilted away from it, and (120, 3)
+    points of objects standing on it (off the plane)."""
+    x, z = rng.uniform(-3, 3, 300), rng.uniform(3, 9, 300)
+    floor = np.column_stack([x, 1.5 - 0.05 * z, z])
+    boxes = np.column_stack(
+        [rng.uniform(-1, 1, 120), rng.uniform(0.0, 1.2, 120), rng.uniform(4, 6, 120)]
+    )
+    return floor, boxes
+
+
+def test_planar_initialisation_recovers_the_pose_of_a_floor_scene() -> None:
+    """A floor explains the background by a homography; the essential matrix is not unique
+    there, the homography's decomposition with the objects' tracks as witnesses is."""
+    rng = np.random.default_rng(2)
+    floor, boxes = floor_and_boxes(rng)
+    T1 = to_matrix(np.array([0.0, 0.06, 0.0]), np.array([-0.5, 0.02, 0.1]))
+    uv0, uv1 = project(np.eye(4), floor), project(T1, floor)
+    uv0 += rng.normal(0, 0.3, uv0.shape)
+    uv1 += rng.normal(0, 0.3, uv1.shape)
+    every0 = np.concatenate([uv0, project(np.eye(4), boxes)])
+    every1 = np.concatenate([uv1, project(T1, boxes)])
+    result = initialise_planar(K_SMALL.matrix, uv0, uv1, every0, every1)
+    assert result is not None
+    rotation_deg, direction_deg = pose_errors_deg(result.T_cw, T1)
+    assert rotation_deg < 0.3 and direction_deg < 3.0
+    good = np.isfinite(result.xyz[:, 0])
+    assert good.mean() > 0.9
+    scale = np.median(floor[good, 2]) / np.median(result.xyz[good, 2])
+    error = np.linalg.norm(result.xyz[good] * scale - floor[good], axis=1) / floor[good, 2]
+    assert np.median(error) < 0.02
+
+
+def test_planar_initialisation_refuses_a_pure_rotation() -> None:
+    rng = np.random.default_rng(3)
+    floor, boxes = floor_and_boxes(rng)
+    turn = to_matrix(np.array([0.02, 0.08, 0.0]), np.zeros(3))
+    every = np.concatenate([floor, boxes])
+    result = initialise_planar(
+        K_SMALL.matrix, project(np.eye(4), floor), project(turn, floor),
+        project(np.eye(4), every), project(turn, every),
+    )  # fmt: skip
+    assert result is None
+
+
+def test_mask_tracker_starts_its_map_on_a_planar_background_with_planar_initialisation() -> None:
+    """``medium`` seed 1: with the objects labelled by the first edge result every background
+    track lies on the floor (median homography residual about 1 px at 120 px of parallax), so
+    the essential-matrix path alone never starts the map."""
+    source = SyntheticSource("medium", seed=1, frames=30)
+    started = {}
+    for planar in (False, True):
+        tracker = VoMaskTracker(source.intrinsics)
+        tracker.vo.p = replace(tracker.vo.p, init_planar=planar)
+        posed = {}
+        for i in range(len(source)):
+            frame = source.frame(i)
+            tracker.predict(i, frame.image)
+            if i == 0:
+                tracker.update(i, frame.image, edge_masks(frame.truth, i))
+            record = tracker.vo.frames.get(i)
+            if record is not None and record.T_cw is not None:
+                posed[i] = record.T_cw
+        started[planar] = posed
+    assert not started[False]
+    posed = started[True]
+    assert len(posed) >= 20
+    rotation_deg, direction_deg = relative_motion_errors(source, posed)
+    assert rotation_deg < 1.5 and direction_deg < 10.0
 
 
 def test_vo_follows_the_synthetic_camera() -> None:
@@ -74,13 +165,8 @@ def test_vo_follows_the_synthetic_camera() -> None:
         if frame.T_cw is not None:
             posed[i] = frame.T_cw
     assert len(posed) >= 30 and vo.epoch == 0
-    a, b = min(posed), max(posed)
-    truth = source.T_cw(b) @ np.linalg.inv(source.T_cw(a))
-    est = posed[b] @ np.linalg.inv(posed[a])
-    assert angle_deg(truth[:3, :3].T @ est[:3, :3]) < 1.5
-    t1, t2 = truth[:3, 3], est[:3, 3]
-    cos = t1 @ t2 / (np.linalg.norm(t1) * np.linalg.norm(t2))
-    assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < 10.0
+    rotation_deg, direction_deg = relative_motion_errors(source, posed)
+    assert rotation_deg < 1.5 and direction_deg < 10.0
     assert vo.map.size <= vo.map.capacity
 
 

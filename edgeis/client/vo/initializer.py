@@ -1,6 +1,11 @@
 """Two-view initialisation (III-A): essential matrix by RANSAC on background matches, R and t,
 a two-view bundle adjustment of them, triangulation. The first frame is the world frame; the
-median scene depth is set to 1."""
+median scene depth is set to 1.
+
+A background that is one plane (a floor, a table top, a wall) fits a homography as well as an
+essential matrix, which then has no unique solution: ``initialise_planar`` decomposes the
+homography instead (as ORB-SLAM does) and picks among its solutions the one under which the most
+of all the shared tracks, the objects' included, triangulate."""
 
 from __future__ import annotations
 
@@ -62,22 +67,73 @@ def initialise(
     _, R, t, inl = cv2.recoverPose(E, uv0, uv1, K, mask=inl)
     T1 = np.eye(4)
     T1[:3, :3], T1[:3, 3] = R, t.ravel()
+    return _refined(K, T1, uv0, uv1, inl.ravel() > 0, min_points)
+
+
+PLANAR_RANSAC_PX = 2.0  # homography inlier threshold of the planar initialisation
+PLANAR_AMBIGUITY = 0.75  # the runner-up solution must explain under this share of the best's tracks
+
+
+def initialise_planar(
+    K: np.ndarray, uv0: np.ndarray, uv1: np.ndarray, witness0: np.ndarray,
+    witness1: np.ndarray, *, min_points: int = 50,
+) -> TwoViewResult | None:  # fmt: skip
+    """Relative pose and points from (N, 2) background matches that one plane explains.
+
+    The RANSAC homography of the matches is decomposed into its (up to four) rotations,
+    translations and plane normals; each candidate pose triangulates the (M, 2) ``witness0`` /
+    ``witness1`` matches (all tracks shared by the two views: points off the plane tell the
+    candidates apart, as only the true motion lets them triangulate in front of both cameras
+    with a small reprojection error). The best candidate must triangulate ``min_points`` and
+    the runner-up under PLANAR_AMBIGUITY of its count; otherwise (a pure rotation gives no
+    parallax, a weak pair two near-equal candidates) None. The pose is then refined like the
+    essential matrix's on the plane's inliers. ``xyz`` is for the background matches.
+    """
+    if len(uv0) < max(8, min_points):
+        return None
+    H, inl = cv2.findHomography(uv0, uv1, cv2.RANSAC, PLANAR_RANSAC_PX)
+    if H is None:
+        return None
+    _, rotations, translations, _ = cv2.decomposeHomographyMat(H, K)
+    candidates, counts = [], []
+    for R, t in zip(rotations, translations, strict=True):
+        T1 = np.eye(4)
+        T1[:3, :3], T1[:3, 3] = R, t.ravel()
+        candidates.append(T1)
+        xyz = triangulate(K, np.eye(4), T1, witness0, witness1)
+        counts.append(int(np.isfinite(xyz[:, 0]).sum()))
+    order = np.argsort(counts)[::-1]
+    best = counts[order[0]]
+    runner_up = counts[order[1]] if len(order) > 1 else 0
+    if best < min_points or runner_up >= PLANAR_AMBIGUITY * best:
+        return None
+    return _refined(K, candidates[order[0]], uv0, uv1, inl.ravel() > 0, min_points)
+
+
+def _refined(
+    K: np.ndarray, T1: np.ndarray, uv0: np.ndarray, uv1: np.ndarray, inliers: np.ndarray,
+    min_points: int,
+) -> TwoViewResult | None:  # fmt: skip
+    """The two-view result from a first estimate (4, 4) ``T1`` of the second view's pose and
+    the (N,) bool RANSAC ``inliers`` among (N, 2) matches ``uv0`` / ``uv1``: triangulation,
+    two-view bundle adjustment, triangulation again, scale set to median depth 1; None when
+    fewer than ``min_points`` triangulate."""
     xyz = triangulate(K, np.eye(4), T1, uv0, uv1)
-    xyz[inl.ravel() == 0] = np.nan
+    xyz[~inliers] = np.nan
     good = np.isfinite(xyz[:, 0])
     if good.sum() < min_points:
         return None
     T1, _ = refine_two_view(K, T1, uv0[good], uv1[good], xyz[good, 2])
     T1[:3, 3] /= max(np.linalg.norm(T1[:3, 3]), 1e-12)
     xyz = triangulate(K, np.eye(4), T1, uv0, uv1)
-    xyz[inl.ravel() == 0] = np.nan
-    good = int(np.isfinite(xyz[:, 0]).sum())
-    if good < min_points:
+    xyz[~inliers] = np.nan
+    count = int(np.isfinite(xyz[:, 0]).sum())
+    if count < min_points:
         return None
     scale = 1.0 / float(np.median(xyz[np.isfinite(xyz[:, 0]), 2]))
     xyz *= scale
     T1[:3, 3] *= scale
-    return TwoViewResult(T_cw=T1, xyz=xyz, good=good)
+    return TwoViewResult(T_cw=T1, xyz=xyz, good=count)
 
 
 def refine_two_view(

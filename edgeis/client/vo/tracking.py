@@ -7,8 +7,9 @@ refined (``pose``); tracks seen from two poses with enough parallax get 3D point
 scale follows from the initial pair); stale tracks are culled. Before the map exists (or after
 tracking is lost) the initialiser waits for a frame with enough parallax to a reference frame
 (parallax a homography cannot explain: a pure rotation gives no depth and lets the essential
-matrix confuse rotation with translation), starts the map from that pair (``initializer``) and
-poses the frames it waited through.
+matrix confuse rotation with translation; or, when a homography explains it, a planar
+background seen from two places), starts the map from that pair (``initializer``) and poses the
+frames it waited through.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from edgeis.client.vo.features import (
     track_lk,
 )
 from edgeis.client.vo.frame import VoFrame
-from edgeis.client.vo.initializer import initialise, triangulate
+from edgeis.client.vo.initializer import initialise, initialise_planar, triangulate
 from edgeis.client.vo.map import UNLABELLED, TrackMap
 from edgeis.client.vo.pose import solve_pose
 from edgeis.client.vo.timing import StageClock
@@ -38,9 +39,16 @@ from edgeis.client.vo.timing import StageClock
 class TrackingParams:
     """min_spacing_px: new corners keep this far from tracked ones (pixels); init_parallax_px:
     median track displacement that starts the map; init_residual_px: and the median distance of
-    the tracks from the best homography of the pair (parallax that a rotation cannot explain);
-    init_min_tracks: tracks shared with the reference frame needed to try; init_all_tracks:
-    also start from object tracks when the background shows no parallax; lost_after: failed
+    the tracks from the best homography of the pair over which the essential matrix starts the
+    map (parallax that a rotation or a plane cannot explain); init_min_tracks: tracks shared
+    with the reference frame needed to try; init_all_tracks: also start from object tracks when
+    the background shows no parallax; init_planar: under that residual, start from the
+    homography's decomposition (a planar background: a floor, a table top; without it such a
+    scene never starts the map; a rotation fails it for want of parallax). Off by default: the
+    map it starts carries objects by contour projection, which transferred masks worse than the
+    2D path it replaces (transfer-eval interval 10, medium and hard seeds 0-2: 0.905 -> 0.899;
+    DAVIS: 0.803 -> 0.790), though at less device time on planar scenes (medium seed 1: median
+    21.9 -> 17.8 ms); on for a device that needs poses on a table top. lost_after: failed
     frames before the map is dropped; history: how far back frames are kept, in frame indices
     (camera frames, so a device that skips frames keeps fewer records, not older ones; pinned
     frames and the reference are kept regardless);
@@ -52,6 +60,7 @@ class TrackingParams:
     init_parallax_px: float = 14.0
     init_residual_px: float = 3.0
     init_all_tracks: bool = False
+    init_planar: bool = False
     init_min_tracks: int = 80
     lost_after: int = 3
     history: int = 60
@@ -212,8 +221,13 @@ class VisualOdometry:
         picked = self._initial_pair(ref, frame, i0, i1, background)
         if picked is None:
             return
-        i0, i1 = picked
-        result = initialise(self.camera.K, ref.xy[i0], frame.xy[i1])
+        use0, use1, planar = picked
+        uv0, uv1 = ref.xy[use0], frame.xy[use1]
+        result = (
+            initialise_planar(self.camera.K, uv0, uv1, ref.xy[i0], frame.xy[i1]) if planar
+            else initialise(self.camera.K, uv0, uv1)
+        )  # fmt: skip
+        i0, i1 = use0, use1
         if result is None:
             return
         ref.T_cw = np.eye(4)
@@ -229,9 +243,9 @@ class VisualOdometry:
     def _initial_pair(
         self, ref: VoFrame, frame: VoFrame, i0: np.ndarray, i1: np.ndarray,
         background: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
-        """The shared tracks (indices into ``ref`` and ``frame``) to start the map from, or None
-        while the pair has too little parallax.
+    ) -> tuple[np.ndarray, np.ndarray, bool] | None:  # fmt: skip
+        """The shared tracks (indices into ``ref`` and ``frame``) to start the map from and
+        whether they lie on one plane, or None while the pair has too little parallax.
 
         Background tracks (paper III-A). With ``init_all_tracks``, when they alone show no
         parallax beyond a homography (a far background while the camera turns) but all tracks
@@ -246,10 +260,13 @@ class VisualOdometry:
                 continue
             if np.median(np.linalg.norm(uv1 - uv0, axis=1)) < self.p.init_parallax_px:
                 return None
-            # Under the threshold the motion is (nearly) a rotation: E would confuse rotation
-            # and translation.
+            # Under the threshold a homography explains the motion: a rotation (E would confuse
+            # rotation and translation) or a planar background (E is not unique), which the
+            # homography's decomposition starts from when it has parallax.
             if homography_residual(uv0, uv1) >= self.p.init_residual_px:
-                return i0[use], i1[use]
+                return i0[use], i1[use], False
+            if self.p.init_planar:
+                return i0[use], i1[use], True
         return None
 
     def _pose_between(self, first: int, last: int) -> None:
