@@ -13,6 +13,7 @@ import torch
 
 from edgeis.datasets import open_source
 from edgeis.evaluation.metrics import MetricAccumulator, Prediction, match_instances
+from edgeis.server.models.outputs import threshold_output
 from edgeis.training.data import image_tensor
 from edgeis.training.split import (
     FRAMES_PER_SEQUENCE,
@@ -30,11 +31,10 @@ if TYPE_CHECKING:  # the server's segmenters (and zenoh behind their config) loa
 def outputs_to_predictions(
     output: dict[str, torch.Tensor], *, score_threshold: float = 0.5, mask_threshold: float = 0.5
 ) -> list[Prediction]:
-    """One torchvision output dict -> predictions with (H, W) bool masks, empty masks dropped."""
-    keep = output["scores"] >= score_threshold
-    masks = (output["masks"][keep, 0] >= mask_threshold).cpu().numpy()
-    labels = output["labels"][keep].cpu().numpy()
-    return [Prediction(int(c), m) for c, m in zip(labels, masks, strict=True) if m.any()]
+    """One torchvision output dict -> predictions with (H, W) bool masks, empty masks dropped
+    (``threshold_output``, as the server's segmenter keeps them)."""
+    kept = threshold_output(output, score_threshold=score_threshold, mask_threshold=mask_threshold)
+    return [Prediction(int(c), m) for c, m in zip(kept.labels, kept.masks, strict=True)]
 
 
 def score_frames(

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from torchvision.models.detection import MaskRCNN_ResNet50_FPN_Weights, maskrcnn_resnet50_fpn
 
+from edgeis.server.models.outputs import threshold_output
 from edgeis.server.segmenters.base import Detection, SegmentationTask
 
 if TYPE_CHECKING:
@@ -193,12 +194,12 @@ class MaskRCNNSegmenter:
         return self._model(tensors)
 
     def _detections(self, output: dict[str, torch.Tensor]) -> list[Detection]:
-        keep = output["scores"] >= self._config.score_threshold
-        scores = output["scores"][keep].float().cpu().numpy()
-        labels = output["labels"][keep].cpu().numpy()
-        masks = (output["masks"][keep, 0] >= self._config.mask_threshold).cpu().numpy()
+        kept = threshold_output(
+            output,
+            score_threshold=self._config.score_threshold,
+            mask_threshold=self._config.mask_threshold,
+        )
         return [
             Detection(class_id=int(label), score=float(score), mask=mask)
-            for label, score, mask in zip(labels, scores, masks, strict=True)
-            if mask.any()
+            for label, score, mask in zip(kept.labels, kept.scores, kept.masks, strict=True)
         ]
