@@ -34,3 +34,10 @@ def test_unknown_keys_are_named():
         server_config_from_mapping({"segmenter": {"name": "maskrnn"}})
     with pytest.raises(ValueError, match="colour"):
         client_config_from_mapping({"colour": 1})
+
+
+def test_bad_model_resize_is_named():
+    with pytest.raises(ValueError, match="min_size must be >= 64 pixels, got 10"):
+        server_config_from_mapping({"segmenter": {"min_size": 10}})
+    with pytest.raises(ValueError, match="max_size 200 is below min_size 256"):
+        server_config_from_mapping({"segmenter": {"min_size": 256, "max_size": 200}})

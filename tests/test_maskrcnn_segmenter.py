@@ -72,3 +72,18 @@ def test_unknown_file_contents_are_rejected(tmp_path):
     torch.save({"hello": "world"}, path)
     with pytest.raises(CheckpointMismatch, match="neither"):
         MaskRCNNSegmenter(MaskRCNNConfig(weights=path))
+
+
+def test_server_resize_setting_reaches_the_model(checkpoint):
+    """``[segmenter] min_size`` / ``max_size`` (or ``--min-size``) replace the checkpoint's."""
+    from edgeis.server.config import server_config_from_mapping
+    from edgeis.server.segmenters import build_segmenter
+
+    config = server_config_from_mapping(
+        {"segmenter": {"weights": str(checkpoint), "min_size": 96, "max_size": 120}}
+    )
+    segmenter = build_segmenter(config.segmenter)
+    assert segmenter.model.transform.min_size == (96,)
+    assert segmenter.model.transform.max_size == 120
+    default = MaskRCNNSegmenter(MaskRCNNConfig(weights=checkpoint))
+    assert default.model.transform.min_size == (128,) and default.model.transform.max_size == 160

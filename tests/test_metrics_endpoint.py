@@ -142,6 +142,9 @@ def test_daemon_flags():
     )
     assert config_from_args(parser.parse_args(["--rate-limit", "5"])).rate_limit_per_s == 5.0
     assert config_from_args(parser.parse_args([])).metrics_port is None
+    sized = config_from_args(parser.parse_args(["--min-size", "320", "--max-size", "427"]))
+    assert (sized.segmenter.min_size, sized.segmenter.max_size) == (320, 427)
+    assert config_from_args(parser.parse_args([])).segmenter.min_size is None
 
 
 def test_json_log_lines_carry_structured_fields(capsys):

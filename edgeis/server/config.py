@@ -14,6 +14,9 @@ from edgeis.transport import ZenohSettings
 SEGMENTERS = ("oracle", "maskrcnn")
 
 
+MIN_RESIZE_PX = 64  # the smallest resize a Mask R-CNN config may ask for (its FPN strides reach 64)
+
+
 @dataclass(frozen=True, kw_only=True)
 class SegmenterConfig:
     """Which segmenter serves and its options.
@@ -22,8 +25,9 @@ class SegmenterConfig:
     weights: Mask R-CNN checkpoint path; None = the model bundled with the package
     (``edgeis/server/weights/compact-fpn.pt``). arch: Mask R-CNN architecture (None = the one the
     checkpoint names). device: torch device. half: fp16 on CUDA. score_threshold: detections
-    below it are dropped. accelerate: use the devices' priors (paper IV). torch_threads: CPU
-    threads of the model process (None = torch's default, every core).
+    below it are dropped. min_size / max_size: the model's internal resize of a frame's short /
+    long side (pixels; None = the checkpoint's). accelerate: use the devices' priors (paper IV).
+    torch_threads: CPU threads of the model process (None = torch's default, every core).
     oracle_latency_ms / oracle_per_image_ms: the oracle's modelled latency per batch / per frame.
     oracle_class_names: class names the oracle reports (those of the synthetic scenes by default).
     """
@@ -34,6 +38,8 @@ class SegmenterConfig:
     device: str = "cpu"
     half: bool = False
     score_threshold: float = 0.5
+    min_size: int | None = None
+    max_size: int | None = None
     accelerate: bool = False
     torch_threads: int | None = None
     oracle_latency_ms: float = 0.0
@@ -45,6 +51,13 @@ class SegmenterConfig:
             raise ValueError(f"unknown segmenter {self.name!r}; known: {SEGMENTERS}")
         if self.torch_threads is not None and self.torch_threads < 1:
             raise ValueError(f"torch_threads must be >= 1, got {self.torch_threads}")
+        for name in ("min_size", "max_size"):
+            value = getattr(self, name)
+            if value is not None and value < MIN_RESIZE_PX:
+                raise ValueError(f"{name} must be >= {MIN_RESIZE_PX} pixels, got {value}")
+        low, high = self.min_size, self.max_size
+        if low is not None and high is not None and high < low:
+            raise ValueError(f"max_size {self.max_size} is below min_size {self.min_size}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -38,6 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--torch-threads", type=int, help="CPU threads of the model (default: torch's choice)"
     )
     parser.add_argument("--half", action=argparse.BooleanOptionalAction, default=None)
+    parser.add_argument("--min-size", type=int, help="model resize, short side px (checkpoint's)")
+    parser.add_argument("--max-size", type=int, help="model resize, long side px (checkpoint's)")
     parser.add_argument(
         "--accelerate",
         action=argparse.BooleanOptionalAction,
@@ -74,6 +76,8 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
             "device": args.device,
             "torch_threads": args.torch_threads,
             "half": args.half,
+            "min_size": args.min_size,
+            "max_size": args.max_size,
             "accelerate": args.accelerate,
             "oracle_latency_ms": args.oracle_latency_ms,
             "oracle_per_image_ms": args.oracle_per_image_ms,

@@ -31,6 +31,8 @@ def build_segmenter(config: SegmenterConfig) -> Segmenter:
             device=config.device,
             half=config.half,
             score_threshold=config.score_threshold,
+            min_size=config.min_size,
+            max_size=config.max_size,
             accelerate=config.accelerate,
         )
     )
