@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 import torch
 
+from edgeis.server.segmenters.maskrcnn import default_weights_path, read_checkpoint
 from edgeis.training.checkpoint import atomic_save, load_training_state
+from edgeis.training.checkpoint import main as checkpoint_main
 from edgeis.training.data import DataConfig, SceneCache, training_batch
 from edgeis.training.loop import TrainConfig, learning_rate, train
 from edgeis.training.split import HELD_OUT_SPECS, TRAIN_SEEDS, is_held_out
@@ -75,3 +78,22 @@ def test_checkpoint_scoring_refuses_training_seeds(tmp_path):
         evaluate_main(["--weights", str(tmp_path / "w.pt"), "--seeds", "998-1003"])
     with pytest.raises(SystemExit, match=r"score in 0\.\.1"):
         evaluate_main(["--weights", str(tmp_path / "w.pt"), "--score-threshold", "1.5"])
+
+
+def test_checkpoint_resize_is_rewritten_and_the_rest_kept(tmp_path) -> None:
+    """``python -m edgeis.training.checkpoint`` writes the resize validation picked."""
+    source = default_weights_path()
+    before = read_checkpoint(source, None)
+    out = tmp_path / "resized.pt"
+    assert checkpoint_main(["--weights", str(source), "--out", str(out), "--min-size", "200"]) == 0
+    after = read_checkpoint(out, None)
+    assert after.min_size == 200
+    assert after.max_size == math.ceil(200 * before.max_size / before.min_size)
+    assert (after.arch, after.class_names) == (before.arch, before.class_names)
+    assert all(torch.equal(after.state_dict[k], v) for k, v in before.state_dict.items())
+    with pytest.raises(SystemExit, match="--min-size 20"):
+        checkpoint_main(["--weights", str(source), "--out", str(out), "--min-size", "20"])
+    not_ours = tmp_path / "plain.pt"
+    torch.save({"w": torch.zeros(2)}, not_ours)
+    with pytest.raises(ValueError, match="not an edgeIS checkpoint"):
+        checkpoint_main(["--weights", str(not_ours), "--out", str(out), "--min-size", "200"])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -11,6 +13,7 @@ from edgeis.server.segmenters.maskrcnn import (
     MaskRCNNSegmenter,
     default_weights_path,
 )
+from edgeis.training.evaluate import main as evaluate_main
 from edgeis.training.evaluate import scene_specs, spread_frames
 from edgeis.training.tune import main, sweep
 
@@ -32,6 +35,24 @@ def test_sweep_scores_every_setting_on_the_same_outputs() -> None:
     assert segmenter.model.roi_heads.nms_thresh == 0.5  # restored
 
 
+def test_sweep_over_resizes_runs_the_model_at_each_and_restores_its_own() -> None:
+    torch.set_num_threads(1)
+    segmenter = MaskRCNNSegmenter(MaskRCNNConfig(weights=default_weights_path()))
+    transform = segmenter.model.transform
+    own = (transform.min_size[0], transform.max_size)
+    frame = open_source("synthetic:easy:seed=101").frame(300)
+    scenes = [(frame.image, frame.truth)]
+    rows = sweep(segmenter, scenes, [0.5], [0.5], [0.5], sizes=[96, own[0]])
+    assert [(r["min_size"], r["max_size"]) for r in rows] == [
+        (96, math.ceil(96 * own[1] / own[0])),
+        own,
+    ]
+    (default,) = sweep(segmenter, scenes, [0.5], [0.5], [0.5])
+    assert default == rows[1]  # the model's own resize, swept or not
+    assert rows[0]["mean_iou"] < rows[1]["mean_iou"]  # 96 px loses the small objects
+    assert (transform.min_size[0], transform.max_size) == own  # restored
+
+
 def test_scene_specs_refuse_training_seeds() -> None:
     assert len(scene_specs("100-101")) == 6
     assert spread_frames(3) == [150, 450, 750]
@@ -41,3 +62,7 @@ def test_scene_specs_refuse_training_seeds() -> None:
         scene_specs("7")
     with pytest.raises(SystemExit, match="--frames 0"):
         main(["--weights", str(default_weights_path()), "--frames", "0"])
+    with pytest.raises(SystemExit, match="--min-size 10"):
+        evaluate_main(["--weights", str(default_weights_path()), "--min-size", "10"])
+    with pytest.raises(SystemExit):  # argparse: sizes are integers
+        main(["--weights", str(default_weights_path()), "--sizes", "256,x"])

@@ -4,10 +4,15 @@ Training state: ``{"format": TRAIN_FORMAT, "step": int, "model": state dict, "op
 dict, "torch_rng": tensor, "history": [...], "arch": str, "class_names": [...], "min_size": int,
 "max_size": int}``. The exported checkpoint is ``edgeis.server.segmenters.maskrcnn``'s
 ``CHECKPOINT_FORMAT`` with floating-point tensors stored as fp16 (loading converts them back).
+Its ``min_size`` / ``max_size`` are the resize the server applies; the training resize by
+default, replaced by the one validation picked (``python -m edgeis.training.tune --sizes``)
+with ``python -m edgeis.training.checkpoint --weights IN --out OUT --min-size N``.
 """
 
 from __future__ import annotations
 
+import argparse
+import math
 import os
 import tempfile
 from collections.abc import Sequence
@@ -16,7 +21,7 @@ from typing import Any
 
 import torch
 
-from edgeis.server.segmenters.maskrcnn import CHECKPOINT_FORMAT
+from edgeis.server.segmenters.maskrcnn import CHECKPOINT_FORMAT, read_checkpoint
 
 TRAIN_FORMAT = "edgeis-train/1"
 
@@ -69,3 +74,38 @@ def export_segmenter_checkpoint(
     }
     atomic_save(blob, path)
     return path.stat().st_size
+
+
+def with_resize(source: Path, out: Path, min_size: int, max_size: int) -> int:
+    """Write the edgeIS segmenter checkpoint ``source`` to ``out`` with the server's resize
+    replaced (short side ``min_size``, long side at most ``max_size`` pixels); returns bytes.
+    Raises ValueError when ``source`` is not an edgeIS checkpoint."""
+    blob = torch.load(source, map_location="cpu", weights_only=True)
+    if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{source} is not an edgeIS checkpoint ({CHECKPOINT_FORMAT})")
+    blob.update(min_size=min_size, max_size=max_size)
+    atomic_save(blob, out)
+    return out.stat().st_size
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m edgeis.training.checkpoint --weights IN --out OUT --min-size N [--max-size
+    N]``: the checkpoint with the resize the server should apply (the long side limit scaled
+    with the short side unless given)."""
+    parser = argparse.ArgumentParser(prog="python -m edgeis.training.checkpoint")
+    parser.add_argument("--weights", type=Path, required=True, help="edgeIS checkpoint")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--min-size", type=int, required=True, help="short side, pixels")
+    parser.add_argument("--max-size", type=int, help="long side limit, pixels")
+    args = parser.parse_args(argv)
+    checkpoint = read_checkpoint(args.weights, None)
+    max_size = args.max_size or math.ceil(args.min_size * checkpoint.max_size / checkpoint.min_size)
+    if not 64 <= args.min_size <= max_size:
+        raise SystemExit(f"--min-size {args.min_size}: give 64..{max_size} pixels")
+    size = with_resize(args.weights, args.out, args.min_size, max_size)
+    print(f"{args.out}: resize {args.min_size} / {max_size} px, {size} bytes")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

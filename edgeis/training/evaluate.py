@@ -91,13 +91,22 @@ def score_segmenter(
 
 
 def score_checkpoint(
-    weights: Path, specs: Sequence[str], frames: Sequence[int], *, score_threshold: float = 0.5
+    weights: Path,
+    specs: Sequence[str],
+    frames: Sequence[int],
+    *,
+    score_threshold: float = 0.5,
+    min_size: int | None = None,
+    max_size: int | None = None,
 ) -> dict[str, float | int]:
     """Held-out scores of a segmenter checkpoint, run exactly as the server runs it
-    (``MaskRCNNSegmenter``: its resize, fp16 weights, score threshold)."""
+    (``MaskRCNNSegmenter``: its resize unless ``min_size`` / ``max_size`` replace it, fp16
+    weights, score threshold)."""
     from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig, MaskRCNNSegmenter
 
-    config = MaskRCNNConfig(weights=weights, score_threshold=score_threshold)
+    config = MaskRCNNConfig(
+        weights=weights, score_threshold=score_threshold, min_size=min_size, max_size=max_size
+    )
     return score_segmenter(MaskRCNNSegmenter(config), specs, frames)
 
 
@@ -125,8 +134,8 @@ def spread_frames(count: int) -> list[int]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m edgeis.training.evaluate --weights PATH [--seeds 2-9] [--frames 6]
-    [--score-threshold 0.5]``: a wider held-out score than the periodic one, over every preset
-    and camera motion."""
+    [--score-threshold 0.5] [--min-size N --max-size N]``: a wider held-out score than the
+    periodic one, over every preset and camera motion."""
     parser = argparse.ArgumentParser(prog="python -m edgeis.training.evaluate")
     parser.add_argument("--weights", type=Path, required=True)
     parser.add_argument("--seeds", default="2-9", help="held-out scene seeds, FIRST-LAST")
@@ -135,6 +144,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--score-threshold", type=float, default=0.5, help="detections below it are dropped"
     )
+    parser.add_argument("--min-size", type=int, help="resize's short side (the checkpoint's)")
+    parser.add_argument("--max-size", type=int, help="resize's long side (the checkpoint's)")
     args = parser.parse_args(argv)
     specs = scene_specs(args.seeds)
     if not 1 <= args.frames <= FRAMES_PER_SEQUENCE:
@@ -143,12 +154,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     frames = spread_frames(args.frames)
     if not 0.0 <= args.score_threshold <= 1.0:
         raise SystemExit(f"--score-threshold {args.score_threshold}: give a score in 0..1")
-    summary = score_checkpoint(args.weights, specs, frames, score_threshold=args.score_threshold)
+    for flag, size in (("--min-size", args.min_size), ("--max-size", args.max_size)):
+        if size is not None and size < 64:
+            raise SystemExit(f"{flag} {size}: give at least 64 pixels")
+    summary = score_checkpoint(
+        args.weights,
+        specs,
+        frames,
+        score_threshold=args.score_threshold,
+        min_size=args.min_size,
+        max_size=args.max_size,
+    )
     header = {
         "weights": str(args.weights),
         "scenes": len(specs),
         "frames_per_scene": args.frames,
         "score_threshold": args.score_threshold,
+        "min_size": args.min_size,
+        "max_size": args.max_size,
     }
     print(json.dumps({**header, **summary}, indent=2))
     return 0

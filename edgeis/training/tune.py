@@ -1,12 +1,13 @@
-"""Calibrate the segmenter's inference thresholds on validation scenes.
+"""Calibrate the segmenter's inference settings on validation scenes.
 
     python -m edgeis.training.tune --weights PATH [--seeds 100-107] [--frames 6]
-        [--box-nms 0.5,0.6,0.7] [--mask-thresholds 0.4,0.45,0.5,0.55]
+        [--sizes 256,304] [--box-nms 0.5,0.6,0.7] [--mask-thresholds 0.4,0.45,0.5,0.55]
         [--score-thresholds 0.4,0.5]
 
-Runs the checkpoint as the server does (``MaskRCNNSegmenter``: its resize and weights
-precision) once per box-NMS threshold of the RoI heads, and scores every mask and score
-threshold on those same outputs: mean mask IoU, false rates and false positives per setting.
+Runs the checkpoint as the server does (``MaskRCNNSegmenter``: its weights precision) once per
+input resize (short side in pixels, the long side limit scaled alike; default: the checkpoint's
+own) and box-NMS threshold of the RoI heads, and scores every mask and score threshold on those
+same outputs: mean mask IoU, false rates and false positives per setting.
 Pick the seeds apart from the ones a result is reported on (the wider evaluation reports seeds
 2-9; the default here, 100-107, is held out from training too), so the thresholds are not fitted
 to the numbers they are judged by.
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -30,11 +32,23 @@ from edgeis.training.evaluate import outputs_to_predictions, scene_specs, spread
 from edgeis.training.split import FRAMES_PER_SEQUENCE
 
 
+def _sizes(text: str) -> list[int]:
+    parts = text.split(",")
+    if not all(p.strip().isdigit() and int(p) >= 64 for p in parts):
+        raise argparse.ArgumentTypeError(f"{text!r}: give comma-separated sizes >= 64 pixels")
+    return [int(p) for p in parts]
+
+
 def _thresholds(text: str) -> list[float]:
     values = [float(x) for x in text.split(",")]
     if not values or not all(0.0 <= v <= 1.0 for v in values):
         raise argparse.ArgumentTypeError(f"{text!r}: give comma-separated values in 0..1")
     return values
+
+
+def scaled_resize(model_min: int, model_max: int, short_side: int) -> tuple[int, int]:
+    """(min_size, max_size) for a ``short_side`` resize, the long side limit scaled alike."""
+    return short_side, math.ceil(short_side * model_max / model_min)
 
 
 @torch.inference_mode()
@@ -44,16 +58,21 @@ def sweep(
     box_nms: Sequence[float],
     mask_thresholds: Sequence[float],
     score_thresholds: Sequence[float],
+    sizes: Sequence[int] = (),
 ) -> list[dict[str, float | int]]:
-    """One row per (box_nms, mask_threshold, score_threshold): the settings and the scores of
-    ``scenes`` ((H, W, 3) uint8 BGR image, its ground truth). The segmenter's RoI-heads NMS
-    threshold is restored afterwards."""
-    heads = segmenter.model.roi_heads
-    original = heads.nms_thresh
+    """One row per (size, box_nms, mask_threshold, score_threshold): the settings and the
+    scores of ``scenes`` ((H, W, 3) uint8 BGR image, its ground truth). ``sizes``: short sides
+    of the model's resize (pixels; empty: the model's own). The segmenter's resize and RoI-heads
+    NMS threshold are restored afterwards."""
+    heads, transform = segmenter.model.roi_heads, segmenter.model.transform
+    original = heads.nms_thresh, transform.min_size, transform.max_size
+    model_min, model_max = transform.min_size[0], transform.max_size
+    resizes = [scaled_resize(model_min, model_max, s) for s in sizes] or [(model_min, model_max)]
     settings = list(itertools.product(mask_thresholds, score_thresholds))
     rows = []
     try:
-        for nms in box_nms:
+        for (min_size, max_size), nms in itertools.product(resizes, box_nms):
+            transform.min_size, transform.max_size = (min_size,), max_size
             heads.nms_thresh = nms
             accumulators = {setting: MetricAccumulator() for setting in settings}
             for image, truth in scenes:
@@ -68,6 +87,8 @@ def sweep(
             for (mask_threshold, score_threshold), accumulator in accumulators.items():
                 rows.append(
                     {
+                        "min_size": min_size,
+                        "max_size": max_size,
                         "box_nms": nms,
                         "mask_threshold": mask_threshold,
                         "score_threshold": score_threshold,
@@ -75,7 +96,7 @@ def sweep(
                     }
                 )
     finally:
-        heads.nms_thresh = original
+        heads.nms_thresh, transform.min_size, transform.max_size = original
     return rows
 
 
@@ -85,6 +106,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seeds", default="100-107", help="validation scene seeds, FIRST-LAST")
     parser.add_argument("--frames", type=int, default=6, help="frames per scene, evenly spread")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument(
+        "--sizes", type=_sizes, default=[], help="short sides of the resize (default: its own)"
+    )
     parser.add_argument("--box-nms", type=_thresholds, default=[0.5, 0.6, 0.7])
     parser.add_argument("--mask-thresholds", type=_thresholds, default=[0.4, 0.45, 0.5, 0.55])
     parser.add_argument("--score-thresholds", type=_thresholds, default=[0.4, 0.5])
@@ -102,10 +126,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             frame = source.frame(index)
             assert frame.truth is not None, f"{spec} has no ground truth"
             scenes.append((frame.image, frame.truth))
-    rows = sweep(segmenter, scenes, args.box_nms, args.mask_thresholds, args.score_thresholds)
+    rows = sweep(
+        segmenter, scenes, args.box_nms, args.mask_thresholds, args.score_thresholds, args.sizes
+    )
     for row in rows:
         print(
-            f"box_nms {row['box_nms']:.2f}  mask {row['mask_threshold']:.2f}  "
+            f"size {row['min_size']}/{row['max_size']}  box_nms {row['box_nms']:.2f}  "
+            f"mask {row['mask_threshold']:.2f}  "
             f"score {row['score_threshold']:.2f}:  mean IoU {row['mean_iou']:.4f}  "
             f"false@0.75 {row['false_rate_75']:.3f}  false positives {row['false_positives']}"
         )
