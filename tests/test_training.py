@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 from dataclasses import replace
@@ -10,11 +11,18 @@ from pathlib import Path
 import pytest
 import torch
 
-from edgeis.server.segmenters.maskrcnn import default_weights_path, read_checkpoint
+from edgeis.server.segmenters.maskrcnn import build_maskrcnn, default_weights_path, read_checkpoint
 from edgeis.training.checkpoint import atomic_save, load_training_state
 from edgeis.training.checkpoint import main as checkpoint_main
+from edgeis.training.command import add_train_arguments
 from edgeis.training.data import DataConfig, SceneCache, training_batch
-from edgeis.training.loop import TrainConfig, learning_rate, train
+from edgeis.training.loop import (
+    TrainConfig,
+    learning_rate,
+    serving_resize,
+    train,
+    training_resize,
+)
 from edgeis.training.split import HELD_OUT_SPECS, TRAIN_SEEDS, is_held_out
 
 
@@ -97,3 +105,39 @@ def test_checkpoint_resize_is_rewritten_and_the_rest_kept(tmp_path) -> None:
     torch.save({"w": torch.zeros(2)}, not_ours)
     with pytest.raises(ValueError, match="not an edgeIS checkpoint"):
         checkpoint_main(["--weights", str(not_ours), "--out", str(out), "--min-size", "200"])
+
+
+def test_multi_scale_training_draws_sizes_and_serves_at_min_size(tmp_path: Path) -> None:
+    config = TrainConfig(
+        steps=1,
+        min_size=96,
+        max_size=128,
+        train_sizes=(80, 96, 112),
+        log_every=1,
+        checkpoint_every=1,
+        eval_every=1000,
+        eval_at_end=False,
+        data=DataConfig(batch=1, scenes_per_window=1),
+    )
+    assert training_resize(config) == ((80, 96, 112), 150)
+    assert training_resize(replace(config, train_sizes=())) == ((96,), 128)
+    model = build_maskrcnn("compact-fpn", 3, min_size=96, max_size=128)
+    model.transform.min_size, model.transform.max_size = training_resize(config)
+    with serving_resize(model, config):
+        assert (model.transform.min_size, model.transform.max_size) == ((96,), 128)
+    assert model.transform.min_size == (80, 96, 112)  # restored
+    train(config, tmp_path, resume=False, say=lambda line: None)
+    exported = read_checkpoint(tmp_path / "model.pt", None)
+    assert (exported.min_size, exported.max_size) == (96, 128)
+    with pytest.raises(ValueError, match="train_sizes must be >= 64"):
+        train(replace(config, train_sizes=(32,)), tmp_path, resume=False)
+
+
+def test_train_flags_take_training_sizes() -> None:
+    parser = argparse.ArgumentParser()
+    add_train_arguments(parser)
+    args = parser.parse_args(["--out", "x", "--train-sizes", "256,320"])
+    assert args.train_sizes == [256, 320]
+    assert parser.parse_args(["--out", "x"]).train_sizes == ()
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--out", "x", "--train-sizes", "256,32"])

@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import torch
 
+from edgeis.training.evaluate import parse_sizes
 from edgeis.training.loop import TrainConfig, train
 
 
@@ -27,6 +28,12 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
         "--schedule-steps", type=int, default=defaults.schedule_steps, help="cosine decay length"
     )
     parser.add_argument("--threads", type=int, default=defaults.threads, help="torch CPU threads")
+    parser.add_argument(
+        "--train-sizes",
+        type=parse_sizes,
+        default=defaults.train_sizes,
+        help="short sides drawn per training image, e.g. 224,256,288,320 (default: 256 only)",
+    )
     parser.add_argument("--lr", type=float, default=defaults.lr)
     parser.add_argument("--eval-every", type=int, default=defaults.eval_every)
     parser.add_argument("--checkpoint-every", type=int, default=defaults.checkpoint_every)
@@ -39,6 +46,7 @@ def train_command(args: argparse.Namespace) -> int:
         seed=args.seed,
         steps=args.steps,
         schedule_steps=args.schedule_steps,
+        train_sizes=tuple(args.train_sizes),
         threads=args.threads,
         lr=args.lr,
         eval_every=args.eval_every,

@@ -126,6 +126,14 @@ def scene_specs(seeds: str) -> list[str]:
     ]
 
 
+def parse_sizes(text: str) -> list[int]:
+    """Comma-separated resize sizes (pixels, each >= 64), for argparse."""
+    parts = text.split(",")
+    if not all(p.strip().isdigit() and int(p) >= 64 for p in parts):
+        raise argparse.ArgumentTypeError(f"{text!r}: give comma-separated sizes >= 64 pixels")
+    return [int(p) for p in parts]
+
+
 def spread_frames(count: int) -> list[int]:
     """``count`` frame indices evenly spread over a synthetic sequence."""
     step = FRAMES_PER_SEQUENCE // count

@@ -12,7 +12,8 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -37,7 +38,10 @@ class TrainConfig:
 
     steps: stop after this step. schedule_steps: length of the cosine decay (kept apart from
     ``steps`` so a resumed run with a larger ``steps`` keeps its schedule). warmup: linear warmup
-    steps. lr_floor: final lr as a share of lr. clip: gradient norm clip.
+    steps. lr_floor: final lr as a share of lr. clip: gradient norm clip. min_size / max_size:
+    the resize (short side, long side limit; pixels) the model is evaluated and exported at.
+    train_sizes: short sides drawn per training image (torchvision's multi-scale training, the
+    long side limit scaled to the largest); empty: min_size alone.
     """
 
     seed: int = 0
@@ -46,6 +50,7 @@ class TrainConfig:
     arch: str = "compact-fpn"
     min_size: int = 256
     max_size: int = 342
+    train_sizes: tuple[int, ...] = ()
     lr: float = 1e-3
     weight_decay: float = 1e-4
     warmup: int = 500
@@ -68,6 +73,28 @@ def learning_rate(step: int, config: TrainConfig) -> float:
     return config.lr * (config.lr_floor + (1.0 - config.lr_floor) * cosine)
 
 
+def training_resize(config: TrainConfig) -> tuple[tuple[int, ...], int]:
+    """(short sides, long side limit) the model trains at, in pixels: ``train_sizes`` (one
+    drawn per image) with the long side limit scaled to the largest, or ``min_size`` alone."""
+    if not config.train_sizes:
+        return (config.min_size,), config.max_size
+    largest = max(config.train_sizes)
+    return tuple(config.train_sizes), math.ceil(largest * config.max_size / config.min_size)
+
+
+@contextmanager
+def serving_resize(model: torch.nn.Module, config: TrainConfig) -> Iterator[None]:
+    """Inside: ``model`` resizes as it is evaluated and served (``min_size`` / ``max_size``);
+    its training resize is restored on the way out."""
+    transform = model.transform
+    saved = transform.min_size, transform.max_size
+    transform.min_size, transform.max_size = (config.min_size,), config.max_size
+    try:
+        yield
+    finally:
+        transform.min_size, transform.max_size = saved
+
+
 def _append_log(path: Path, record: dict[str, object]) -> None:
     with path.open("a") as handle:
         handle.write(json.dumps(record) + "\n")
@@ -79,9 +106,12 @@ def train(
     """Train (or resume) into ``out``; returns the last held-out score (empty when none ran)."""
     torch.manual_seed(config.seed)
     out.mkdir(parents=True, exist_ok=True)
+    if any(size < 64 for size in config.train_sizes):
+        raise ValueError(f"train_sizes must be >= 64 pixels, got {config.train_sizes}")
     model = build_maskrcnn(
         config.arch, len(CLASS_NAMES), min_size=config.min_size, max_size=config.max_size
     )
+    model.transform.min_size, model.transform.max_size = training_resize(config)
     params = [p for p in model.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     step, best, history = 0, -1.0, []
@@ -158,7 +188,8 @@ def train(
             )
             losses, started = [], time.monotonic()
         if step % config.eval_every == 0 or (config.eval_at_end and step == config.steps):
-            score = held_out_score(model)
+            with serving_resize(model, config):
+                score = held_out_score(model)
             history.append({"step": step, **score})
             _append_log(out / "log.jsonl", {"step": step, "held_out": score})
             say(f"step {step} held-out {score}")

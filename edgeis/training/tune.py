@@ -28,15 +28,13 @@ import torch
 from edgeis.datasets import GroundTruth, open_source
 from edgeis.evaluation.metrics import MetricAccumulator, match_instances
 from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig, MaskRCNNSegmenter
-from edgeis.training.evaluate import outputs_to_predictions, scene_specs, spread_frames
+from edgeis.training.evaluate import (
+    outputs_to_predictions,
+    parse_sizes,
+    scene_specs,
+    spread_frames,
+)
 from edgeis.training.split import FRAMES_PER_SEQUENCE
-
-
-def _sizes(text: str) -> list[int]:
-    parts = text.split(",")
-    if not all(p.strip().isdigit() and int(p) >= 64 for p in parts):
-        raise argparse.ArgumentTypeError(f"{text!r}: give comma-separated sizes >= 64 pixels")
-    return [int(p) for p in parts]
 
 
 def _thresholds(text: str) -> list[float]:
@@ -107,7 +105,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=6, help="frames per scene, evenly spread")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument(
-        "--sizes", type=_sizes, default=[], help="short sides of the resize (default: its own)"
+        "--sizes", type=parse_sizes, default=[], help="short sides of the resize (default: its own)"
     )
     parser.add_argument("--box-nms", type=_thresholds, default=[0.5, 0.6, 0.7])
     parser.add_argument("--mask-thresholds", type=_thresholds, default=[0.4, 0.45, 0.5, 0.55])
