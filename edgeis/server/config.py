@@ -9,12 +9,10 @@ from pathlib import Path
 from typing import Any
 
 from edgeis.protocol import MAX_MESSAGE_BYTES, validate_name
+from edgeis.server.models import MIN_RESIZE_PX
 from edgeis.transport import ZenohSettings
 
 SEGMENTERS = ("oracle", "maskrcnn")
-
-
-MIN_RESIZE_PX = 64  # the smallest resize a Mask R-CNN config may ask for (its FPN strides reach 64)
 
 
 @dataclass(frozen=True, kw_only=True)

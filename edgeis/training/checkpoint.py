@@ -21,6 +21,7 @@ from typing import Any
 
 import torch
 
+from edgeis.server.models import MIN_RESIZE_PX
 from edgeis.server.segmenters.maskrcnn import CHECKPOINT_FORMAT, read_checkpoint
 
 TRAIN_FORMAT = "edgeis-train/1"
@@ -100,8 +101,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     checkpoint = read_checkpoint(args.weights, None)
     max_size = args.max_size or math.ceil(args.min_size * checkpoint.max_size / checkpoint.min_size)
-    if not 64 <= args.min_size <= max_size:
-        raise SystemExit(f"--min-size {args.min_size}: give 64..{max_size} pixels")
+    if not MIN_RESIZE_PX <= args.min_size <= max_size:
+        raise SystemExit(f"--min-size {args.min_size}: give {MIN_RESIZE_PX}..{max_size} pixels")
     size = with_resize(args.weights, args.out, args.min_size, max_size)
     print(f"{args.out}: resize {args.min_size} / {max_size} px, {size} bytes")
     return 0

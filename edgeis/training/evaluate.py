@@ -13,6 +13,7 @@ import torch
 
 from edgeis.datasets import open_source
 from edgeis.evaluation.metrics import MetricAccumulator, Prediction, match_instances
+from edgeis.server.models import MIN_RESIZE_PX
 from edgeis.server.models.outputs import threshold_output
 from edgeis.training.data import image_tensor
 from edgeis.training.split import (
@@ -127,10 +128,12 @@ def scene_specs(seeds: str) -> list[str]:
 
 
 def parse_sizes(text: str) -> list[int]:
-    """Comma-separated resize sizes (pixels, each >= 64), for argparse."""
+    """Comma-separated resize sizes (pixels, each >= MIN_RESIZE_PX), for argparse."""
     parts = text.split(",")
-    if not all(p.strip().isdigit() and int(p) >= 64 for p in parts):
-        raise argparse.ArgumentTypeError(f"{text!r}: give comma-separated sizes >= 64 pixels")
+    if not all(p.strip().isdigit() and int(p) >= MIN_RESIZE_PX for p in parts):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give comma-separated sizes >= {MIN_RESIZE_PX} pixels"
+        )
     return [int(p) for p in parts]
 
 
@@ -140,31 +143,43 @@ def spread_frames(count: int) -> list[int]:
     return [step // 2 + step * n for n in range(count)]
 
 
+def add_scene_arguments(parser: argparse.ArgumentParser, *, seeds: str, role: str) -> None:
+    """The flags every scoring command shares: ``--weights``, ``--seeds`` (``role`` names what
+    the seeds are for), ``--frames`` per scene and torch ``--threads``."""
+    parser.add_argument("--weights", type=Path, required=True)
+    parser.add_argument("--seeds", default=seeds, help=f"{role} scene seeds, FIRST-LAST")
+    parser.add_argument("--frames", type=int, default=6, help="frames per scene, evenly spread")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+
+
+def scenes_from_args(args: argparse.Namespace) -> tuple[list[str], list[int]]:
+    """The scene specs and frame indices ``add_scene_arguments``' flags name; sets torch's
+    threads. Raises SystemExit on bad seeds or frame counts."""
+    specs = scene_specs(args.seeds)
+    if not 1 <= args.frames <= FRAMES_PER_SEQUENCE:
+        raise SystemExit(f"--frames {args.frames}: give 1..{FRAMES_PER_SEQUENCE}")
+    torch.set_num_threads(args.threads)
+    return specs, spread_frames(args.frames)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m edgeis.training.evaluate --weights PATH [--seeds 2-9] [--frames 6]
     [--score-threshold 0.5] [--min-size N --max-size N]``: a wider held-out score than the
     periodic one, over every preset and camera motion."""
     parser = argparse.ArgumentParser(prog="python -m edgeis.training.evaluate")
-    parser.add_argument("--weights", type=Path, required=True)
-    parser.add_argument("--seeds", default="2-9", help="held-out scene seeds, FIRST-LAST")
-    parser.add_argument("--frames", type=int, default=6, help="frames per scene, evenly spread")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    add_scene_arguments(parser, seeds="2-9", role="held-out")
     parser.add_argument(
         "--score-threshold", type=float, default=0.5, help="detections below it are dropped"
     )
     parser.add_argument("--min-size", type=int, help="resize's short side (the checkpoint's)")
     parser.add_argument("--max-size", type=int, help="resize's long side (the checkpoint's)")
     args = parser.parse_args(argv)
-    specs = scene_specs(args.seeds)
-    if not 1 <= args.frames <= FRAMES_PER_SEQUENCE:
-        raise SystemExit(f"--frames {args.frames}: give 1..{FRAMES_PER_SEQUENCE}")
-    torch.set_num_threads(args.threads)
-    frames = spread_frames(args.frames)
+    specs, frames = scenes_from_args(args)
     if not 0.0 <= args.score_threshold <= 1.0:
         raise SystemExit(f"--score-threshold {args.score_threshold}: give a score in 0..1")
     for flag, size in (("--min-size", args.min_size), ("--max-size", args.max_size)):
-        if size is not None and size < 64:
-            raise SystemExit(f"{flag} {size}: give at least 64 pixels")
+        if size is not None and size < MIN_RESIZE_PX:
+            raise SystemExit(f"{flag} {size}: give at least {MIN_RESIZE_PX} pixels")
     summary = score_checkpoint(
         args.weights,
         specs,

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from edgeis.datasets.synthetic import CLASS_NAMES
+from edgeis.server.models import MIN_RESIZE_PX
 from edgeis.server.segmenters.maskrcnn import build_maskrcnn, load_state
 from edgeis.training.checkpoint import (
     TRAIN_FORMAT,
@@ -106,8 +107,8 @@ def train(
     """Train (or resume) into ``out``; returns the last held-out score (empty when none ran)."""
     torch.manual_seed(config.seed)
     out.mkdir(parents=True, exist_ok=True)
-    if any(size < 64 for size in config.train_sizes):
-        raise ValueError(f"train_sizes must be >= 64 pixels, got {config.train_sizes}")
+    if any(size < MIN_RESIZE_PX for size in config.train_sizes):
+        raise ValueError(f"train_sizes must be >= {MIN_RESIZE_PX} pixels, got {config.train_sizes}")
     model = build_maskrcnn(
         config.arch, len(CLASS_NAMES), min_size=config.min_size, max_size=config.max_size
     )

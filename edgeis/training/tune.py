@@ -29,12 +29,11 @@ from edgeis.datasets import GroundTruth, open_source
 from edgeis.evaluation.metrics import MetricAccumulator, match_instances
 from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig, MaskRCNNSegmenter
 from edgeis.training.evaluate import (
+    add_scene_arguments,
     outputs_to_predictions,
     parse_sizes,
-    scene_specs,
-    spread_frames,
+    scenes_from_args,
 )
-from edgeis.training.split import FRAMES_PER_SEQUENCE
 
 
 def _thresholds(text: str) -> list[float]:
@@ -100,10 +99,7 @@ def sweep(
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m edgeis.training.tune")
-    parser.add_argument("--weights", type=Path, required=True)
-    parser.add_argument("--seeds", default="100-107", help="validation scene seeds, FIRST-LAST")
-    parser.add_argument("--frames", type=int, default=6, help="frames per scene, evenly spread")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    add_scene_arguments(parser, seeds="100-107", role="validation")
     parser.add_argument(
         "--sizes", type=parse_sizes, default=[], help="short sides of the resize (default: its own)"
     )
@@ -112,15 +108,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--score-thresholds", type=_thresholds, default=[0.4, 0.5])
     parser.add_argument("--json", default="", help="also write the rows here")
     args = parser.parse_args(argv)
-    specs = scene_specs(args.seeds)
-    if not 1 <= args.frames <= FRAMES_PER_SEQUENCE:
-        raise SystemExit(f"--frames {args.frames}: give 1..{FRAMES_PER_SEQUENCE}")
-    torch.set_num_threads(args.threads)
+    specs, frames = scenes_from_args(args)
     segmenter = MaskRCNNSegmenter(MaskRCNNConfig(weights=args.weights))
     scenes = []
     for spec in specs:
         source = open_source(spec)
-        for index in spread_frames(args.frames):
+        for index in frames:
             frame = source.frame(index)
             assert frame.truth is not None, f"{spec} has no ground truth"
             scenes.append((frame.image, frame.truth))

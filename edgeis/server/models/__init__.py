@@ -5,3 +5,5 @@ Modules: ``compact`` (the bundled default's architecture), ``priors`` (per-image
 windows), ``roi_pruning`` (IV-B: RoIHeads that prune proposals by prior region), ``accelerated``
 (Mask R-CNN with those two parts replaced, plus optional backbone restriction).
 """
+
+MIN_RESIZE_PX = 64  # the smallest resize (short or long side) a Mask R-CNN may be run at, pixels
