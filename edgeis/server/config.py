@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from edgeis.protocol import MAX_MESSAGE_BYTES, validate_name
-from edgeis.server.models import MIN_RESIZE_PX
+from edgeis.server.models.resize import MIN_RESIZE_PX
 from edgeis.transport import ZenohSettings
 
 SEGMENTERS = ("oracle", "maskrcnn")

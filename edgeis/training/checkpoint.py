@@ -12,7 +12,6 @@ with ``python -m edgeis.training.checkpoint --weights IN --out OUT --min-size N`
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import tempfile
 from collections.abc import Sequence
@@ -21,7 +20,7 @@ from typing import Any
 
 import torch
 
-from edgeis.server.models import MIN_RESIZE_PX
+from edgeis.server.models.resize import MIN_RESIZE_PX, scaled_long_side
 from edgeis.server.segmenters.maskrcnn import CHECKPOINT_FORMAT, read_checkpoint
 
 TRAIN_FORMAT = "edgeis-train/1"
@@ -100,7 +99,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--max-size", type=int, help="long side limit, pixels")
     args = parser.parse_args(argv)
     checkpoint = read_checkpoint(args.weights, None)
-    max_size = args.max_size or math.ceil(args.min_size * checkpoint.max_size / checkpoint.min_size)
+    max_size = args.max_size or scaled_long_side(
+        checkpoint.min_size, checkpoint.max_size, args.min_size
+    )
     if not MIN_RESIZE_PX <= args.min_size <= max_size:
         raise SystemExit(f"--min-size {args.min_size}: give {MIN_RESIZE_PX}..{max_size} pixels")
     size = with_resize(args.weights, args.out, args.min_size, max_size)

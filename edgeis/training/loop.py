@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from edgeis.datasets.synthetic import CLASS_NAMES
-from edgeis.server.models import MIN_RESIZE_PX
+from edgeis.server.models.resize import MIN_RESIZE_PX, scaled_long_side
 from edgeis.server.segmenters.maskrcnn import build_maskrcnn, load_state
 from edgeis.training.checkpoint import (
     TRAIN_FORMAT,
@@ -80,7 +80,7 @@ def training_resize(config: TrainConfig) -> tuple[tuple[int, ...], int]:
     if not config.train_sizes:
         return (config.min_size,), config.max_size
     largest = max(config.train_sizes)
-    return tuple(config.train_sizes), math.ceil(largest * config.max_size / config.min_size)
+    return tuple(config.train_sizes), scaled_long_side(config.min_size, config.max_size, largest)
 
 
 @contextmanager

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import torch
 
 from edgeis.datasets import GroundTruth, open_source
 from edgeis.evaluation.metrics import MetricAccumulator, match_instances
+from edgeis.server.models.resize import scaled_long_side
 from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig, MaskRCNNSegmenter
 from edgeis.training.evaluate import (
     add_scene_arguments,
@@ -41,11 +41,6 @@ def _thresholds(text: str) -> list[float]:
     if not values or not all(0.0 <= v <= 1.0 for v in values):
         raise argparse.ArgumentTypeError(f"{text!r}: give comma-separated values in 0..1")
     return values
-
-
-def scaled_resize(model_min: int, model_max: int, short_side: int) -> tuple[int, int]:
-    """(min_size, max_size) for a ``short_side`` resize, the long side limit scaled alike."""
-    return short_side, math.ceil(short_side * model_max / model_min)
 
 
 @torch.inference_mode()
@@ -64,7 +59,9 @@ def sweep(
     heads, transform = segmenter.model.roi_heads, segmenter.model.transform
     original = heads.nms_thresh, transform.min_size, transform.max_size
     model_min, model_max = transform.min_size[0], transform.max_size
-    resizes = [scaled_resize(model_min, model_max, s) for s in sizes] or [(model_min, model_max)]
+    resizes = [(s, scaled_long_side(model_min, model_max, s)) for s in sizes] or [
+        (model_min, model_max)
+    ]
     settings = list(itertools.product(mask_thresholds, score_thresholds))
     rows = []
     try:

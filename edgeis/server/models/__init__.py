@@ -3,7 +3,6 @@
 Modules: ``compact`` (the bundled default's architecture), ``priors`` (per-image prior regions),
 ``windows`` (regions -> feature-map windows), ``anchor_placement`` (IV-A: an RPN that runs only on
 windows), ``roi_pruning`` (IV-B: RoIHeads that prune proposals by prior region), ``accelerated``
-(Mask R-CNN with those two parts replaced, plus optional backbone restriction).
+(Mask R-CNN with those two parts replaced, plus optional backbone restriction), ``outputs``
+(thresholding one output), ``resize`` (the input resize's bounds and scaling).
 """
-
-MIN_RESIZE_PX = 64  # the smallest resize (short or long side) a Mask R-CNN may be run at, pixels
