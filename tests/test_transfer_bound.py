@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from edgeis.datasets import Frame, SyntheticSource
-from edgeis.evaluation.transfer_bound import SeenBound
+from edgeis.evaluation.transfer_bound import SeenAnyBound, SeenBound
 from edgeis.evaluation.transfer_eval import edge_masks
 
 
@@ -82,3 +82,34 @@ def test_sources_without_depth_are_refused(scene: SyntheticSource) -> None:
     bound = SeenBound(flat)
     with pytest.raises(ValueError, match="needs ground-truth depth"):
         bound.update(0, scene.frame(0).image, [])
+
+
+def test_the_all_frames_bound_keeps_what_an_earlier_edge_frame_saw(
+    scene: SyntheticSource,
+) -> None:
+    # Frame 5's edge frame sees only the right half of the largest object; frame 0 saw all of it.
+    truth = scene.frame(5).truth
+    target = max(truth.visible_ids(), key=lambda k: truth.mask(k).sum())
+    _, xs = np.nonzero(truth.mask(target))
+    hidden = truth.mask(target) & (np.arange(truth.shape[1])[None, :] < int(np.median(xs)))
+
+    def hide(t):
+        labels = t.instance_map.copy()
+        labels[hidden] = 0
+        return dataclasses.replace(t, instance_map=labels)
+
+    edited = EditedSource(scene, 5, hide)
+    latest, every = SeenBound(edited), SeenAnyBound(edited)
+    for index in (0, 5):
+        masks = edge_masks(edited.frame(index).truth, index)
+        latest.update(index, scene.frame(index).image, masks)
+        every.update(index, scene.frame(index).image, masks)
+    now = scene.frame(6).truth
+    one = {m.instance_id: m.mask for m in latest.predict(6, scene.frame(6).image)}
+    all_ = {m.instance_id: m for m in every.predict(6, scene.frame(6).image)}
+    assert set(one) <= set(all_)
+    for instance_id, mask in one.items():
+        assert not (mask & ~all_[instance_id].mask).any()  # a superset of the latest bound
+        assert not (all_[instance_id].mask & ~now.mask(instance_id)).any()  # never more
+    assert all_[target].mask.sum() > 1.5 * one[target].sum()
+    assert all_[target].source_frame == 5 and all_[target].method == "bound-all"

@@ -10,6 +10,11 @@ of the object the edge frame saw, so it bounds every tracker that does not inven
 content (the ``edgeis`` tracker extends masks cut by the image border, so it can pass the bound
 a little there). It reads the ground truth of the source, so it exists only for sources that
 have depth and poses (the synthetic scenes) and is an evaluation tool, never a device tracker.
+
+``SeenAnyBound`` (``bound-all``) remembers every edge frame so far: each object of any result
+is shown where any of those frames saw it. It bounds a tracker that keeps all earlier results
+(a map of every object's parts ever segmented); what it misses is content no edge frame has
+seen yet, so the gap between the two bounds is all that such a memory could add.
 """
 
 from __future__ import annotations
@@ -23,22 +28,25 @@ from edgeis.client.tracker import TrackedMask
 from edgeis.datasets import FrameSource, GroundTruth
 
 BOUND_NAME = "bound"
+BOUND_ALL_NAME = "bound-all"
 
 
 class SeenBound:
     """``MaskTracker`` interface over ``source``'s ground truth (see the module docstring)."""
 
     name = BOUND_NAME
+    remembers_all = False  # only the last edge frame (SeenAnyBound: every one so far)
 
     def __init__(self, source: FrameSource) -> None:
         self._source = source
         k = source.intrinsics
         self._K = np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
-        # The edge frame: index, truth, and per instance its mask grown by one pixel.
-        self._key: tuple[int, GroundTruth, dict[int, np.ndarray]] | None = None
+        # The edge frames: index, truth, and per instance its mask grown by one pixel.
+        self._keys: list[tuple[int, GroundTruth, dict[int, np.ndarray]]] = []
 
     def update(self, frame_index: int, image: np.ndarray, masks: Sequence[TrackedMask]) -> None:
-        """Take frame ``frame_index`` as the edge frame, for the instances of ``masks``."""
+        """Take frame ``frame_index`` as the (newest) edge frame, for the instances of
+        ``masks``."""
         truth = self._truth(frame_index)
         # Rounding to the nearest key pixel would drop pixels at the contour: a pixel lands
         # within one pixel of its true place, so each object's key mask is grown by one.
@@ -46,27 +54,31 @@ class SeenBound:
             m.instance_id: cv2.dilate(truth.mask(m.instance_id).view(np.uint8), np.ones((3, 3)))
             for m in masks
         }
-        self._key = (frame_index, truth, grown)
+        key = (frame_index, truth, grown)
+        self._keys = [*self._keys, key] if self.remembers_all else [key]
 
     def predict(self, frame_index: int, image: np.ndarray) -> list[TrackedMask]:
-        """Each object of the last edge result, restricted to the pixels the edge frame saw
-        (objects with none of them are left out, as trackers leave out empty masks)."""
-        if self._key is None:
+        """Each object of the edge results held, restricted to the pixels those edge frames
+        saw (objects with none of them are left out, as trackers leave out empty masks)."""
+        if not self._keys:
             return []
-        key_index, key, grown = self._key
         now = self._truth(frame_index)
         out = []
-        for instance_id in sorted(grown):
+        for instance_id in sorted(set().union(*(grown for _, _, grown in self._keys))):
             ys, xs = np.nonzero(now.instance_map == instance_id)
-            seen = self._seen_in_key(now, key, instance_id, grown[instance_id], xs, ys)
+            seen = np.zeros(len(xs), bool)
+            for key_index, key, grown in self._keys:
+                if instance_id in grown:
+                    seen |= self._seen_in_key(now, key, instance_id, grown[instance_id], xs, ys)
+                    source_frame, class_id = key_index, int(key.classes[instance_id])
             if not seen.any():  # out of view, or nothing of it seen: shown as no mask
                 continue
             mask = np.zeros(now.shape, bool)
             mask[ys[seen], xs[seen]] = True
             out.append(
                 TrackedMask(
-                    instance_id=instance_id, class_id=int(key.classes[instance_id]), score=1.0,
-                    mask=mask, source_frame=key_index, method=BOUND_NAME,
+                    instance_id=instance_id, class_id=class_id, score=1.0, mask=mask,
+                    source_frame=source_frame, method=self.name,
                 )
             )  # fmt: skip
         return out
@@ -108,3 +120,13 @@ class SeenBound:
         if instance_id in now.object_poses and instance_id in key.object_poses:
             return key.object_poses[instance_id] @ np.linalg.inv(now.object_poses[instance_id])
         return np.eye(4)
+
+
+class SeenAnyBound(SeenBound):
+    """``bound-all``: each object where any edge frame so far saw it (the module docstring)."""
+
+    name = BOUND_ALL_NAME
+    remembers_all = True
+
+
+BOUNDS: dict[str, type[SeenBound]] = {BOUND_NAME: SeenBound, BOUND_ALL_NAME: SeenAnyBound}

@@ -34,7 +34,7 @@ from edgeis.evaluation.metrics import (
     match_instances,
 )
 from edgeis.evaluation.pose_eval import PoseResult, evaluate_poses
-from edgeis.evaluation.transfer_bound import BOUND_NAME, SeenBound
+from edgeis.evaluation.transfer_bound import BOUND_ALL_NAME, BOUND_NAME, BOUNDS
 
 SWEEP_MAX_INTERVAL = 30
 
@@ -197,7 +197,8 @@ def add_transfer_eval_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--trackers", default="edgeis,eaar,edgeduet,flow,hold",
         help=f"comma-separated; also {BOUND_NAME!r}: the part of each object the edge frame saw "
-        "(ground truth; synthetic scenes only), which bounds any transfer",
+        "(ground truth; synthetic scenes only), which bounds any transfer, and "
+        f"{BOUND_ALL_NAME!r}: the part any edge frame so far saw",
     )  # fmt: skip
     parser.add_argument("--delay", type=int, default=0, help="frames until an edge result lands")
     parser.add_argument("--frames", type=int, help="at most this many frames per sequence")
@@ -212,7 +213,7 @@ def add_transfer_eval_arguments(parser: argparse.ArgumentParser) -> None:
 def transfer_eval(args: argparse.Namespace) -> int:
     """Run the command; print one line per sequence and tracker."""
     names = [n.strip() for n in args.trackers.split(",") if n.strip()]
-    known = (*TRACKERS, BOUND_NAME)
+    known = (*TRACKERS, *BOUNDS)
     for name in names:
         if name not in known:
             raise ValueError(f"unknown tracker {name!r}; known: {', '.join(known)}")
@@ -238,7 +239,7 @@ def transfer_eval(args: argparse.Namespace) -> int:
             continue
         for name in names:
             tracker: MaskTracker = (
-                SeenBound(source) if name == BOUND_NAME
+                BOUNDS[name](source) if name in BOUNDS
                 else build_tracker(name, intrinsics=with_focal(source, args.focal))
             )  # fmt: skip
             result = evaluate_transfer(
