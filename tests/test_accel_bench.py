@@ -14,6 +14,7 @@ from edgeis.server.bench_edge import (
     add_bench_arguments,
     perturbed_priors,
     run_bench,
+    true_detections,
 )
 
 
@@ -42,6 +43,24 @@ def test_agreement_matches_within_class() -> None:
     assert agreement([], [Prediction(1, a)]) == []
 
 
+def test_true_detections_are_the_ones_matching_an_object_well() -> None:
+    imap = np.zeros((40, 40), np.int32)
+    imap[0:20, 0:20] = 1
+    imap[20:40, 20:40] = 2
+    truth = GroundTruth(instance_map=imap, classes={1: 1, 2: 1})
+    exact = imap == 1
+    half = np.zeros((40, 40), bool)
+    half[20:40, 20:30] = True  # IoU 0.5 with object 2
+    off = np.zeros((40, 40), bool)
+    off[0:10, 30:40] = True  # on nothing
+    sliver = np.zeros((40, 40), bool)
+    sliver[20:40, 20:24] = True  # IoU 0.2 with object 2, under the bar
+    detections = [Prediction(1, off), Prediction(1, exact), Prediction(1, half)]
+    assert true_detections(detections, truth) == [1, 2]
+    assert true_detections([Prediction(1, sliver)], truth) == []
+    assert true_detections(detections, None) == []
+
+
 def test_bench_edge_writes_the_issue_json_shape(tmp_path) -> None:
     parser = argparse.ArgumentParser()
     add_bench_arguments(parser)
@@ -56,6 +75,7 @@ def test_bench_edge_writes_the_issue_json_shape(tmp_path) -> None:
     assert names == ["vanilla", "+anchors", "+pruning", "+backbone"]
     vanilla, anchors = result["variants"][:2]
     assert vanilla["iou_vs_vanilla"] == 1.0 and vanilla["rpn_cells_share"] == 1.0
+    assert vanilla["iou_vs_vanilla_true"] == 1.0
     assert 0.0 < anchors["rpn_cells_share"] < 1.0  # easy: a few objects leave most cells out
     for variant in result["variants"]:
         for key in ("rpn_ms", "heads_ms", "total_ms", "rois", "iou_vs_gt"):

@@ -3,9 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
-from edgeis.server.models.outputs import threshold_output
+from edgeis.datasets import open_source
+from edgeis.server.models.outputs import drop_scores_below, threshold_output
+from edgeis.server.segmenters.maskrcnn import (
+    MaskRCNNConfig,
+    MaskRCNNSegmenter,
+    default_weights_path,
+)
 from edgeis.training.evaluate import outputs_to_predictions
 
 
@@ -47,3 +54,27 @@ def test_evaluation_predictions_are_the_thresholded_output() -> None:
 def test_nothing_kept_gives_empty_arrays() -> None:
     kept = threshold_output(output_of_three(), score_threshold=0.95, mask_threshold=0.5)
     assert kept.labels.shape == (0,) and kept.masks.shape == (0, 4, 5)
+
+
+def test_the_served_model_drops_low_scores_early_and_keeps_the_same_detections() -> None:
+    segmenter = MaskRCNNSegmenter(MaskRCNNConfig(weights=default_weights_path()))
+    heads = segmenter.model.roi_heads
+    assert 0.4999 < heads.score_thresh < 0.5
+    source = open_source("synthetic:medium:seed=7")
+    images = [source.frame(i).image for i in (0, 45)]
+    early = [threshold_output(o, score_threshold=0.5, mask_threshold=0.5)
+             for o in segmenter.raw_outputs(images)]  # fmt: skip
+    heads.score_thresh = 0.05  # torchvision's own
+    late_raw = segmenter.raw_outputs(images)
+    late = [threshold_output(o, score_threshold=0.5, mask_threshold=0.5) for o in late_raw]
+    # The check means something: the stock threshold let more detections through the mask head.
+    assert sum(len(o["scores"]) for o in late_raw) > sum(len(e.scores) for e in early)
+    for a, b in zip(early, late, strict=True):
+        assert a.labels.tolist() == b.labels.tolist()
+        assert np.allclose(a.scores, b.scores)
+        assert np.array_equal(a.masks, b.masks)
+
+
+def test_dropping_scores_needs_roi_heads() -> None:
+    with pytest.raises(TypeError, match="no torchvision RoIHeads"):
+        drop_scores_below(torch.nn.Linear(2, 2), 0.5)

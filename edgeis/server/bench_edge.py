@@ -9,7 +9,10 @@ leave to compute, of the maps it ran on; 1.0 for the stock RPN), and mean mask I
 against the vanilla output and against ground truth. Then throughput of the ``+pruning`` model
 for batch sizes 1, 2, 4, 8 over the same frames.
 IoU against vanilla: every vanilla detection (score >= 0.5) is matched one-to-one within its class
-to the variant's (Hungarian, as ``edgeis.evaluation.metrics``); unmatched ones count 0.
+to the variant's (Hungarian, as ``edgeis.evaluation.metrics``); unmatched ones count 0. The same
+over vanilla's true detections only (``iou_vs_vanilla_true``: those matched to a ground-truth
+object at IoU >= TRUE_DETECTION_IOU) tells a variant that changes the masks of real objects from
+one that drops vanilla's false positives (which lowers the first and not the second).
 
 Priors come from ground truth, perturbed the way transfer on the device errs: each instance of
 at least 64 px gets its mask's box, shifted by N(0, ``shift`` x box size) on each axis and scaled by
@@ -43,6 +46,7 @@ from edgeis.server.models.accelerated import (
     AccelerationConfig,
     StageTimes,
 )
+from edgeis.server.models.outputs import drop_scores_below
 from edgeis.server.models.priors import ImagePriors
 from edgeis.server.segmenters.maskrcnn import (
     ARCHITECTURES,
@@ -53,6 +57,11 @@ from edgeis.server.segmenters.maskrcnn import (
 )
 from edgeis.training.data import MIN_INSTANCE_PX, image_tensor
 from edgeis.training.evaluate import outputs_to_predictions
+
+TRUE_DETECTION_IOU = 0.5
+# The server's default (MaskRCNNConfig.score_threshold): the model drops detections under it
+# before its mask head, as served (``drop_scores_below``), and what is scored is what it keeps.
+SCORE_THRESHOLD = 0.5
 
 VARIANTS = (
     ("vanilla", VANILLA),
@@ -147,6 +156,7 @@ def run_variants(
         name: {"rpn": [], "heads": [], "total": [], "rois": [], "cells": []} for name, _ in VARIANTS
     }
     vs_vanilla: dict[str, list[float]] = {name: [] for name, _ in VARIANTS}
+    vs_vanilla_true: dict[str, list[float]] = {name: [] for name, _ in VARIANTS}
     vs_gt = {name: MetricAccumulator() for name, _ in VARIANTS}
     for index, (frame, image, prior) in enumerate(zip(frames, images, priors, strict=True)):
         outputs: dict[str, list[Prediction]] = {}
@@ -166,9 +176,14 @@ def run_variants(
                 ):
                     times[name][key].append(value)
                 if repeat == 0:
-                    outputs[name] = outputs_to_predictions(output[0])
+                    outputs[name] = outputs_to_predictions(
+                        output[0], score_threshold=SCORE_THRESHOLD
+                    )
+        true = true_detections(outputs["vanilla"], frame.truth)
         for name, _ in VARIANTS:
-            vs_vanilla[name] += agreement(outputs["vanilla"], outputs[name])
+            per_detection = agreement(outputs["vanilla"], outputs[name])
+            vs_vanilla[name] += per_detection
+            vs_vanilla_true[name] += [per_detection[i] for i in true]
             if frame.truth is not None:
                 vs_gt[name].add(match_instances(outputs[name], frame.truth))
     return [
@@ -182,10 +197,22 @@ def run_variants(
             "iou_vs_vanilla": (
                 float(np.mean(vs_vanilla[name])) if vs_vanilla[name] else float("nan")
             ),
+            "iou_vs_vanilla_true": (
+                float(np.mean(vs_vanilla_true[name])) if vs_vanilla_true[name] else float("nan")
+            ),
             "iou_vs_gt": vs_gt[name].mean_iou if vs_gt[name].count else float("nan"),
         }
         for name, _ in VARIANTS
     ]
+
+
+def true_detections(detections: list[Prediction], truth: GroundTruth | None) -> list[int]:
+    """Indices (ascending) of ``detections`` matched to a ground-truth object at IoU >=
+    TRUE_DETECTION_IOU (none without ground truth)."""
+    if truth is None:
+        return []
+    score = match_instances(detections, truth)
+    return sorted(i for k, i in score.matches.items() if score.ious[k] >= TRUE_DETECTION_IOU)
 
 
 def run_batching(
@@ -223,6 +250,7 @@ def bench_edge(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     model, name = load_model(args.weights, min_size=args.min_size, max_size=args.max_size)
+    drop_scores_below(model, SCORE_THRESHOLD)
     accelerated = AcceleratedMaskRCNN.from_model(model.eval(), VARIANTS[2][1]).to(device).eval()
     source = open_source(args.source)
     step = max(1, len(source) // args.frames)
@@ -258,7 +286,8 @@ def bench_edge(args: argparse.Namespace) -> int:
             f"heads {row['heads_ms']:7.1f} ms ({ratios['heads_ms']:.2f})  "
             f"total {row['total_ms']:7.1f} ms ({ratios['total_ms']:.2f})  rois {row['rois']:6.1f}  "
             f"cells {row['rpn_cells_share']:.2f}  "
-            f"IoU vs vanilla {row['iou_vs_vanilla']:.3f}  vs GT {row['iou_vs_gt']:.3f}"
+            f"IoU vs vanilla {row['iou_vs_vanilla']:.3f} (its true detections "
+            f"{row['iou_vs_vanilla_true']:.3f})  vs GT {row['iou_vs_gt']:.3f}"
         )
     single = batching[0]["frames_per_s"]
     for row in batching:

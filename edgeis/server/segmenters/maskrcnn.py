@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torchvision.models.detection import MaskRCNN_ResNet50_FPN_Weights, maskrcnn_resnet50_fpn
 
-from edgeis.server.models.outputs import threshold_output
+from edgeis.server.models.outputs import drop_scores_below, threshold_output
 from edgeis.server.segmenters.base import Detection, SegmentationTask
 
 if TYPE_CHECKING:
@@ -159,6 +159,7 @@ class MaskRCNNSegmenter:
 
             model = AcceleratedMaskRCNN.from_model(model, AccelerationConfig())
         self._model = model.to(self._device, self._dtype).eval()
+        drop_scores_below(self._model, config.score_threshold)  # the same detections, sooner
 
     @property
     def model(self) -> torch.nn.Module:
@@ -179,8 +180,9 @@ class MaskRCNNSegmenter:
         self, images: Sequence[np.ndarray], priors: Sequence[ImagePriors | None] | None = None
     ) -> list[dict[str, torch.Tensor]]:
         """torchvision's output dicts for (H, W, 3) uint8 BGR ``images``: every detection the
-        model keeps, before the score and mask thresholds (``priors``: one per image, used by
-        the accelerated model only)."""
+        model keeps (those scoring at least the configured threshold: ``drop_scores_below``),
+        before the mask threshold (``priors``: one per image, used by the accelerated model
+        only)."""
         tensors = [
             torch.from_numpy(np.ascontiguousarray(image[:, :, ::-1]))
             .to(self._device)
