@@ -32,7 +32,10 @@ def test_sweep_scores_every_setting_on_the_same_outputs() -> None:
         assert positives == sorted(positives, reverse=True)  # a higher bar keeps fewer
         assert by_score[0]["mean_iou"] >= by_score[-1]["mean_iou"] - 1e-9
     assert all(r["objects"] == rows[0]["objects"] > 0 for r in rows)
+    # The served model drops scores under 0.5 early: the sweep still sees those down to 0.3.
+    assert by_score[0]["false_positives"] > by_score[1]["false_positives"]
     assert segmenter.model.roi_heads.nms_thresh == 0.5  # restored
+    assert 0.4999 < segmenter.model.roi_heads.score_thresh < 0.5
 
 
 def test_sweep_over_resizes_runs_the_model_at_each_and_restores_its_own() -> None:

@@ -26,6 +26,7 @@ import torch
 
 from edgeis.datasets import GroundTruth, open_source
 from edgeis.evaluation.metrics import MetricAccumulator, match_instances
+from edgeis.server.models.outputs import drop_scores_below
 from edgeis.server.models.resize import scaled_long_side
 from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig, MaskRCNNSegmenter
 from edgeis.training.evaluate import (
@@ -54,10 +55,11 @@ def sweep(
 ) -> list[dict[str, float | int]]:
     """One row per (size, box_nms, mask_threshold, score_threshold): the settings and the
     scores of ``scenes`` ((H, W, 3) uint8 BGR image, its ground truth). ``sizes``: short sides
-    of the model's resize (pixels; empty: the model's own). The segmenter's resize and RoI-heads
-    NMS threshold are restored afterwards."""
+    of the model's resize (pixels; empty: the model's own). The model keeps the detections that
+    score at least the lowest of ``score_thresholds`` (``drop_scores_below``). The segmenter's
+    resize and RoI-heads NMS and score thresholds are restored afterwards."""
     heads, transform = segmenter.model.roi_heads, segmenter.model.transform
-    original = heads.nms_thresh, transform.min_size, transform.max_size
+    original = heads.nms_thresh, heads.score_thresh, transform.min_size, transform.max_size
     model_min, model_max = transform.min_size[0], transform.max_size
     resizes = [(s, scaled_long_side(model_min, model_max, s)) for s in sizes] or [
         (model_min, model_max)
@@ -65,6 +67,7 @@ def sweep(
     settings = list(itertools.product(mask_thresholds, score_thresholds))
     rows = []
     try:
+        drop_scores_below(segmenter.model, min(score_thresholds))
         for (min_size, max_size), nms in itertools.product(resizes, box_nms):
             transform.min_size, transform.max_size = (min_size,), max_size
             heads.nms_thresh = nms
@@ -90,7 +93,7 @@ def sweep(
                     }
                 )
     finally:
-        heads.nms_thresh, transform.min_size, transform.max_size = original
+        heads.nms_thresh, heads.score_thresh, transform.min_size, transform.max_size = original
     return rows
 
 
