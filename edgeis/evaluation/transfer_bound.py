@@ -14,11 +14,15 @@ have depth and poses (the synthetic scenes) and is an evaluation tool, never a d
 ``SeenAnyBound`` (``bound-all``) remembers every edge frame so far: each object of any result
 is shown where any of those frames saw it. It bounds a tracker that keeps all earlier results
 (a map of every object's parts ever segmented); what it misses is content no edge frame has
-seen yet, so the gap between the two bounds is all that such a memory could add.
+seen yet, so the gap between the two bounds is all that such a memory could add. It holds each
+edge frame's poses, labels and masks (not its depth), and its time per frame grows with the
+results held (``synthetic:medium``, 100 frames, a result every 10: a median 127-208 ms a frame
+against 44-95 ms for ``bound``); ``transfer-eval --frames`` bounds a run.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import cv2
@@ -54,7 +58,7 @@ class SeenBound:
             m.instance_id: cv2.dilate(truth.mask(m.instance_id).view(np.uint8), np.ones((3, 3)))
             for m in masks
         }
-        key = (frame_index, truth, grown)
+        key = (frame_index, dataclasses.replace(truth, depth=None), grown)  # depth: not needed
         self._keys = [*self._keys, key] if self.remembers_all else [key]
 
     def predict(self, frame_index: int, image: np.ndarray) -> list[TrackedMask]:
