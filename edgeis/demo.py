@@ -27,6 +27,8 @@ COLUMNS = (
     ("offloads", "offloads_answered", "{}"),
     ("rtt ms p50", "rtt_ms_p50", "{:.1f}"),
     ("mean IoU", "mean_iou", "{:.3f}"),
+    ("first mask s", "first_mask_s", "{:.2f}"),
+    ("IoU from it", "mean_iou_after_first_mask", "{:.3f}"),
     ("false@0.75", "false_rate_075", "{:.3f}"),
     ("bytes up", "bytes_up", "{}"),
     ("bytes down", "bytes_down", "{}"),

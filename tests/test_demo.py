@@ -43,7 +43,8 @@ def test_demo_runs_two_devices_against_the_daemon(tmp_path):
         assert row["frames"] >= 10  # pacing is checked above; this guards against stalls
         # the first request waits for the server's warm-up (the oracle opening the scene)
         assert row["offloads_answered"] >= 1 and row["server_id"] == "demo-edge", row
-        assert 0.0 < row["mean_iou"] <= 1.0
+        assert 0.0 < row["mean_iou"] <= row["mean_iou_after_first_mask"] <= 1.0
+        assert 0.0 < row["first_mask_s"] < 10.0
         assert row["bytes_up"] > 10_000 and row["bytes_down"] > 100
 
 

@@ -69,7 +69,8 @@ def _fake_run(calls: Counter):
         recorder = ClientRecorder(client_id="d", tracker=system.tracker, resources=VirtualSampler())
         for index in range(int(cell.seconds * 30)):
             recorder.busy(index / 30, 0.012)
-            recorder.frame(12.0, 100.0, FrameScore(ious={1: ious[system.name]}, false_positives=0))
+            score = FrameScore(ious={1: ious[system.name]}, false_positives=0)
+            recorder.frame(12.0, 100.0, score, capture_s=index / 30, has_result=True)
         return recorder.report(cell.seconds)
 
     return run

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from edgeis.client.report import (
@@ -97,12 +99,30 @@ def test_recorder_report_carries_histogram_and_series():
     recorder = ClientRecorder(client_id="d", tracker="t", resources=VirtualSampler())
     for index in range(45):
         recorder.busy(index / 30, 0.01)
-        recorder.frame(10.0, None, _score(0.9, 0.2))
+        recorder.frame(10.0, None, _score(0.9, 0.2), capture_s=index / 30, has_result=False)
     report = recorder.report(1.5)
     assert sum(report.iou_histogram) == report.objects_scored == 90
     assert report.resources["t_s"] == [1.0, 1.5]
     assert report.resources["cpu_percent"] == pytest.approx([30.0, 30.0])
     assert report.to_dict()["iou_histogram"] == report.iou_histogram
+
+
+def test_recorder_reports_the_first_mask_and_the_iou_from_it_on():
+    recorder = ClientRecorder(client_id="d", tracker="t", resources=VirtualSampler())
+    for index in range(30):
+        has_result = index >= 10  # the first edge result is shown on frame 10
+        iou = 0.8 if has_result else 0.0  # before it every object scores 0
+        recorder.frame(
+            10.0, None, _score(iou, iou), capture_s=index / 30, has_result=has_result
+        )  # fmt: skip
+    report = recorder.report(1.0)
+    assert report.first_mask_s == pytest.approx(10 / 30)
+    assert report.mean_iou_after_first_mask == pytest.approx(0.8)
+    assert report.mean_iou == pytest.approx(0.8 * 20 / 30)
+    quiet = ClientRecorder(client_id="d", tracker="t", resources=VirtualSampler())
+    quiet.frame(10.0, None, _score(0.0, 0.0), capture_s=0.0, has_result=False)
+    assert math.isnan(quiet.report(1.0).first_mask_s)
+    assert math.isnan(quiet.report(1.0).mean_iou_after_first_mask)
 
 
 def test_process_rss_is_this_process_size():

@@ -256,7 +256,9 @@ class DeviceClient:
         if frame.truth is not None:
             predictions = [Prediction(class_id=m.class_id, mask=m.mask) for m in shown]
             score = match_instances(predictions, frame.truth)
-        self.recorder.frame(device_ms, age_ms, score)
+        self.recorder.frame(
+            device_ms, age_ms, score, capture_s=index / self.fps, has_result=self._edge_frame >= 0
+        )
         if writer.active:
             writer.write(index, draw_overlay(frame.image, shown, self.source.class_names))
         return Captured(frame=frame, shown=shown, signals=signals, device_ms=device_ms)

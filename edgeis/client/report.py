@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import time
@@ -241,7 +242,10 @@ class ClientReport:
     mask_age_ms_*: capture-to-display age of the edge result a shown mask derives from;
     mean_iou / false_rate_*: against ground truth (NaN when the source has none);
     iou_histogram: scored objects per IoU bin (``RunningMetrics.iou_histogram``: 100 bins of
-    0.01 over [0, 1]), summing to ``objects_scored``; resources: the device's CPU and memory
+    0.01 over [0, 1]), summing to ``objects_scored``; first_mask_s: capture time (s from the
+    run's start) of the first frame shown with an edge result's masks (NaN: none came), and
+    mean_iou_after_first_mask the mean IoU from that frame on (before it every object scores 0:
+    in a short run that start-up weighs on ``mean_iou``); resources: the device's CPU and memory
     about once a second (``ResourceSeries.to_dict`` columns ``t_s``, ``cpu_percent``,
     ``rss_mb``; empty for runs under a second).
     """
@@ -271,6 +275,8 @@ class ClientReport:
     bytes_up: int
     bytes_down: int
     iou_histogram: tuple[int, ...] = ()
+    first_mask_s: float = float("nan")
+    mean_iou_after_first_mask: float = float("nan")
     # host measurements (the RSS differs run to run): not part of a report's equality
     resources: dict[str, list[float]] = field(default_factory=dict, compare=False)
 
@@ -297,17 +303,27 @@ class ClientRecorder:
     device_ms: Samples = field(default_factory=Samples)
     mask_age_ms: Samples = field(default_factory=Samples)
     accuracy: RunningMetrics = field(default_factory=RunningMetrics)
+    accuracy_after_first_mask: RunningMetrics = field(default_factory=RunningMetrics)
+    first_mask_s: float = float("nan")
     resources: ResourceSampler = field(default_factory=ProcessSampler)
 
-    def frame(self, device_ms: float, mask_age_ms: float | None, score: FrameScore | None) -> None:
-        """One processed frame: its device compute, the age of the mask shown, its accuracy."""
+    def frame(
+        self, device_ms: float, mask_age_ms: float | None, score: FrameScore | None, *,
+        capture_s: float, has_result: bool,
+    ) -> None:  # fmt: skip
+        """One processed frame: its device compute, the age of the mask shown, its accuracy,
+        its capture time (s from the run's start) and whether an edge result had come by then."""
         self.resources.on_frame()
         self.frames += 1
         self.device_ms.append(device_ms)
         if mask_age_ms is not None:
             self.mask_age_ms.append(mask_age_ms)
+        if has_result and math.isnan(self.first_mask_s):
+            self.first_mask_s = capture_s
         if score is not None:
             self.accuracy.add(score)
+            if has_result:
+                self.accuracy_after_first_mask.add(score)
 
     def answered(self, rtt_ms: float, bytes_up: int, bytes_down: int) -> None:
         self.offloads_answered += 1
@@ -352,5 +368,11 @@ class ClientRecorder:
             bytes_up=self.bytes_up,
             bytes_down=self.bytes_down,
             iou_histogram=self.accuracy.iou_histogram,
+            first_mask_s=self.first_mask_s,
+            mean_iou_after_first_mask=(
+                self.accuracy_after_first_mask.mean_iou
+                if self.accuracy_after_first_mask.count
+                else float("nan")
+            ),
             resources=self.resources.series.to_dict(),
         )
