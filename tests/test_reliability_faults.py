@@ -45,9 +45,9 @@ class Timeline:
         recorder = device.recorder
         frame, answered, failed = recorder.frame, recorder.answered, recorder.failed
 
-        def on_frame(device_ms, age_ms, score) -> None:  # device thread
+        def on_frame(device_ms, age_ms, score, **when) -> None:  # device thread
             timeline.frames.append((time.monotonic(), age_ms))
-            frame(device_ms, age_ms, score)
+            frame(device_ms, age_ms, score, **when)
 
         def on_answered(*args) -> None:
             timeline.answered.append(time.monotonic())
