@@ -69,9 +69,16 @@ class Timeline:
     def first_answer_after(self, moment: float) -> float:
         return min(t for t in self.answered if t > moment)
 
-    async def until_answered(self, count: int, timeout_s: float = 60.0) -> None:
+    async def until_answered(
+        self, count: int, run: asyncio.Task[ClientReport], timeout_s: float = 60.0
+    ) -> None:
+        """Wait for ``count`` answers; a device ``run`` that ended first fails the test with
+        its own error."""
         deadline = time.monotonic() + timeout_s
         while len(self.answered) < count:
+            if run.done():
+                run.result()  # raises the device's error, if it failed
+                raise AssertionError(f"the device stopped after {len(self.answered)} answers")
             assert time.monotonic() < deadline, f"only {len(self.answered)} answers"
             await asyncio.sleep(0.05)
 
@@ -139,7 +146,7 @@ async def test_server_killed_and_restarted(server, sightings):
     device = DeviceClient(device_config(server.endpoint, "dev-kill"))
     timeline = Timeline.watch(device)
     run = asyncio.create_task(device.run(16.0))
-    await timeline.until_answered(5)
+    await timeline.until_answered(5, run)
     killed_at = time.monotonic()
     await asyncio.to_thread(server.kill)
     await asyncio.sleep(3.0)
@@ -178,7 +185,7 @@ async def test_five_second_network_outage(server, monkeypatch):
     device = DeviceClient(device_config(server.endpoint, "dev-outage", network="wifi-5ghz"))
     timeline = Timeline.watch(device)
     run = asyncio.create_task(device.run(16.0))
-    await timeline.until_answered(5)
+    await timeline.until_answered(5, run)
     (proxy,) = made
     cut_at = time.monotonic()
     await proxy.set_outage(5.0)
