@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import time
 
 import numpy as np
@@ -201,3 +202,29 @@ def test_samples_keep_percentiles_in_bounded_memory():
     for value in (3.0, 1.0, 2.0):
         small.append(value)
     assert small.percentile(50) == 2.0
+
+
+async def test_trace_has_a_line_per_frame_and_per_result(tmp_path):
+    path = tmp_path / "trace.jsonl"
+    on_device = SegmenterConfig(name="oracle", oracle_per_image_ms=100.0)
+    config = ClientConfig(
+        client_id="dev-trace", source="synthetic:easy:seed=1", on_device=on_device, trace=path
+    )
+    report = await DeviceClient(config).run(1.5)
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    frames = [r for r in lines if r["event"] == "frame"]
+    results = [r for r in lines if r["event"] == "result"]
+    assert len(frames) == report.frames and len(results) == report.offloads_answered >= 2
+    indices = [r["index"] for r in frames]
+    assert indices == sorted(indices) and frames[0]["mask_age_ms"] is None
+    first = results[0]["after_frame"]
+    assert first >= results[0]["frame"]  # a result reaches the tracker after its own frame
+    before = [o for r in frames if r["index"] <= first for o in r["objects"]]
+    after = [o for r in frames if r["index"] > first for o in r["objects"]]
+    assert before and all(o["iou"] == 0.0 and o["instance"] is None for o in before)
+    assert after and any(o["iou"] > 0.5 and o["method"] for o in after)
+    scored = sum(len(r["objects"]) for r in frames)
+    assert scored == report.objects_scored
+    assert report.first_mask_s == pytest.approx(
+        min(r["capture_s"] for r in frames if r["index"] > first), abs=1e-3
+    )  # the trace rounds times to 0.1 ms

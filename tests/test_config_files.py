@@ -41,3 +41,12 @@ def test_bad_model_resize_is_named():
         server_config_from_mapping({"segmenter": {"min_size": 10}})
     with pytest.raises(ValueError, match="max_size 200 is below min_size 256"):
         server_config_from_mapping({"segmenter": {"min_size": 256, "max_size": 200}})
+
+
+def test_trace_path_comes_from_toml_or_the_flag():
+    from edgeis.client.app import build_parser, config_from_args
+
+    assert client_config_from_mapping({"trace": "run.jsonl"}).trace == Path("run.jsonl")
+    args = build_parser().parse_args(["--trace", "t.jsonl"])
+    assert config_from_args(args).trace == Path("t.jsonl")
+    assert config_from_args(build_parser().parse_args([])).trace is None

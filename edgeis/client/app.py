@@ -62,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--png-dir", type=Path, help="write overlay PNGs into this folder")
     parser.add_argument("--json", type=Path, help="also write the report to this file")
     parser.add_argument(
+        "--trace", type=Path, help="write one JSON line per frame and per edge result here"
+    )
+    parser.add_argument(
         "--on-device",
         choices=("oracle", "maskrcnn"),
         help="run this segmenter on the device instead of offloading (mobile-only)",
@@ -101,6 +104,7 @@ def config_from_args(args: argparse.Namespace) -> ClientConfig:
         "video_out",
         "png_dir",
         "preload",
+        "trace",
     )
     changes = {n: getattr(args, n) for n in names if getattr(args, n) is not None}
     if args.on_device is not None:

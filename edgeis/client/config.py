@@ -42,6 +42,7 @@ class ClientConfig:
     the server's ``[segmenter]`` keys); None = offload to the edge. preload: read the run's
     frames into memory before its clock starts (``edgeis.datasets.preload``: a camera delivers
     frames for free, and rendering or decoding them would be charged to the device's loop).
+    trace: write one JSON line per frame and per edge result here (``edgeis.client.trace``).
     """
 
     client_id: str = "device-0"
@@ -65,6 +66,7 @@ class ClientConfig:
     png_dir: Path | None = None
     on_device: SegmenterConfig | None = None
     preload: bool = False
+    trace: Path | None = None
 
     def __post_init__(self) -> None:
         validate_name("client_id", self.client_id)
@@ -100,7 +102,7 @@ def client_config_from_mapping(data: Mapping[str, Any]) -> ClientConfig:
         values["encoding"] = EncodingConfig.from_mapping(values["encoding"])
     if "on_device" in values:
         values["on_device"] = segmenter_config_from_mapping(values["on_device"], "[on_device]")
-    for key in ("video_out", "png_dir"):
+    for key in ("video_out", "png_dir", "trace"):
         if key in values:
             values[key] = Path(values[key])
     return ClientConfig(**values)

@@ -38,6 +38,7 @@ from edgeis.client.on_device import OnDeviceModel
 from edgeis.client.overlay import OverlayWriter, draw_overlay
 from edgeis.client.policy import OffloadPolicy, build_policy
 from edgeis.client.report import ClientRecorder, ClientReport
+from edgeis.client.trace import FrameTrace
 from edgeis.client.tracker import MaskTracker, TrackedMask, build_tracker
 from edgeis.codecs import CodecError
 from edgeis.datasets import Frame, FrameSource, open_source
@@ -138,6 +139,8 @@ class DeviceClient:
         # time, which other processes on a shared host do not inflate.
         self.step_clock: Callable[[], float] = time.perf_counter
         self._t0 = 0.0
+        self._trace: FrameTrace | None = None
+        self._last_index = -1  # the newest frame processed
 
     async def run(self, seconds: float) -> ClientReport:
         """Capture for ``seconds`` (at most to the end of the source) and report."""
@@ -152,6 +155,9 @@ class DeviceClient:
                 video_path=self.config.video_out, png_dir=self.config.png_dir, fps=self.fps
             )
             stack.callback(writer.close)
+            if self.config.trace is not None:
+                self._trace = FrameTrace(self.config.trace)
+                stack.callback(self._trace.close)
             stack.callback(self._executor.shutdown, wait=True)
             if self._model_executor is not None:
                 stack.callback(self._model_executor.shutdown, wait=True)
@@ -259,6 +265,12 @@ class DeviceClient:
         self.recorder.frame(
             device_ms, age_ms, score, capture_s=index / self.fps, has_result=self._edge_frame >= 0
         )
+        if self._trace is not None:
+            self._trace.frame(
+                index, capture_s=index / self.fps, device_ms=device_ms, mask_age_ms=age_ms,
+                shown=shown, score=score,
+            )  # fmt: skip
+        self._last_index = index
         if writer.active:
             writer.write(index, draw_overlay(frame.image, shown, self.source.class_names))
         return Captured(frame=frame, shown=shown, signals=signals, device_ms=device_ms)
@@ -390,6 +402,8 @@ class DeviceClient:
             for instance_id, (class_id, score, mask) in zip(ids, found, strict=True)
         ]
         self.tracker.update(frame.index, frame.image, masks)
+        if self._trace is not None:
+            self._trace.result(frame.index, after_frame=self._last_index, instances=len(masks))
         if frame.index >= self._edge_frame:  # an older reply than the one held changes nothing
             self._edge_frame = frame.index
             self._edge_masks = {m.instance_id: m.mask for m in masks}
