@@ -49,6 +49,10 @@ def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--network", default="none", help="netem profile for every device")
     parser.add_argument("--port", type=int, default=0, help="server port (0 = a free one)")
     parser.add_argument("--json", type=Path, help="write the per-client rows to this file")
+    parser.add_argument(
+        "--trace-dir", type=Path,
+        help="write each device's per-frame trace here (device-N.jsonl, edgeis-client --trace)",
+    )  # fmt: skip
 
 
 def free_port() -> int:
@@ -148,6 +152,8 @@ def wait_devices(
 def run_devices(endpoint: str, args: argparse.Namespace, workdir: Path) -> list[ClientReport]:
     """Run ``args.clients`` ``edgeis-client`` processes against ``endpoint``; their reports."""
     paths = [workdir / f"device-{n}.json" for n in range(args.clients)]
+    if args.trace_dir is not None:
+        args.trace_dir.mkdir(parents=True, exist_ok=True)
     devices = [
         subprocess.Popen(
             device_command(
@@ -157,12 +163,17 @@ def run_devices(endpoint: str, args: argparse.Namespace, workdir: Path) -> list[
                 seconds=args.seconds,
                 network=args.network,
                 json_path=path,
-                extra=["--preload"],
+                extra=["--preload", *trace_flags(args.trace_dir, n)],
             )
         )
         for n, path in enumerate(paths)
     ]
     return wait_devices(devices, paths)
+
+
+def trace_flags(trace_dir: Path | None, number: int) -> list[str]:
+    """``edgeis-client`` flags writing device ``number``'s trace into ``trace_dir`` (none)."""
+    return [] if trace_dir is None else ["--trace", str(trace_dir / f"device-{number}.jsonl")]
 
 
 def read_report(path: Path) -> ClientReport:

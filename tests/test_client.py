@@ -228,3 +228,34 @@ async def test_trace_has_a_line_per_frame_and_per_result(tmp_path):
     assert report.first_mask_s == pytest.approx(
         min(r["capture_s"] for r in frames if r["index"] > first), abs=1e-3
     )  # the trace rounds times to 0.1 ms
+
+
+def test_trace_summary_splits_before_and_after_the_first_result(tmp_path):
+    from edgeis.client.trace import MISSED, main, summarise
+
+    def frame(index, *objects):
+        return {"event": "frame", "index": index, "capture_s": index / 30, "device_ms": 5.0,
+                "mask_age_ms": None, "false_positives": 0,
+                "objects": [{"truth": t, "iou": i, "instance": None if m is None else t,
+                             "method": m} for t, i, m in objects]}  # fmt: skip
+
+    lines = [
+        frame(0, (1, 0.0, None), (2, 0.0, None)),
+        {"event": "result", "frame": 0, "after_frame": 1, "instances": 2},
+        frame(1, (1, 0.0, None)),  # processed before the result reached the tracker
+        frame(2, (1, 0.9, "vo"), (2, 0.7, "flow"), (3, 0.0, None)),
+        frame(3, (1, 0.8, "vo")),
+    ]
+    path = tmp_path / "t.jsonl"
+    path.write_text("".join(json.dumps(line) + "\n" for line in lines))
+    summary = summarise(path)
+    assert (summary.frames, summary.results, summary.first_result_after) == (4, 1, 1)
+    assert summary.missed_before == 3
+    assert summary.by_method == {
+        "flow": (1, pytest.approx(0.7)), "vo": (2, pytest.approx(0.85)), MISSED: (1, 0.0)
+    }  # fmt: skip
+    assert main([str(path)]) == 0
+    path.write_text(json.dumps(lines[0]) + "\n{not json\n")
+    with pytest.raises(ValueError, match=r"t\.jsonl:2"):
+        summarise(path)
+    assert main([str(path)]) == 2

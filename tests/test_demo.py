@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 from edgeis.client.discovery import ServerDirectory
+from edgeis.client.trace import MISSED, summarise
 from edgeis.transport import AsyncZenoh, ZenohSettings
 from tests.helpers import free_endpoint
 
@@ -29,6 +30,8 @@ def test_demo_runs_two_devices_against_the_daemon(tmp_path):
             "easy",
             "--json",
             str(out),
+            "--trace-dir",
+            str(tmp_path / "traces"),
         ],
         capture_output=True,
         text=True,
@@ -46,6 +49,10 @@ def test_demo_runs_two_devices_against_the_daemon(tmp_path):
         assert 0.0 < row["mean_iou"] <= row["mean_iou_after_first_mask"] <= 1.0
         assert 0.0 < row["first_mask_s"] < 10.0
         assert row["bytes_up"] > 10_000 and row["bytes_down"] > 100
+        trace = summarise(tmp_path / "traces" / f"{row['client_id']}.jsonl")
+        assert trace.frames == row["frames"] and trace.results == row["offloads_answered"]
+        carried = sum(count for method, (count, _) in trace.by_method.items() if method != MISSED)
+        assert carried > 0
 
 
 async def test_daemon_announces_itself_and_stops_cleanly_on_sigterm():

@@ -13,12 +13,21 @@ first result, objects no result has seen yet, a transfer method that fails on so
   was processed (-1: before any).
 
 Written from the device thread only, line-buffered, so a run that is cut short keeps its lines.
+
+    python -m edgeis.client.trace PATH [PATH ...]
+
+prints each trace's summary (``summarise``): objects and mean IoU by the method that carried
+them, those no shown mask matched before and after the first result, and when that came.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import sys
+from collections import defaultdict
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from edgeis.client.tracker import TrackedMask
@@ -73,3 +82,78 @@ class FrameTrace:
 
     def _write(self, record: dict[str, object]) -> None:
         self._file.write(json.dumps(record, separators=(",", ":")) + "\n")
+
+
+MISSED = "missed"  # a scored object no shown mask matched
+
+
+@dataclass(frozen=True)
+class TraceSummary:
+    """frames: frame lines; results: result lines; first_result_after: the frame after which
+    the first result reached the tracker (None: none did); by_method: method (or MISSED) ->
+    (objects, mean IoU) over the frames after that one; missed_before: objects scored before
+    it (all missed)."""
+
+    frames: int
+    results: int
+    first_result_after: int | None
+    by_method: dict[str, tuple[int, float]]
+    missed_before: int
+
+
+def summarise(path: Path) -> TraceSummary:
+    """The summary of one trace file; ValueError naming the line for a malformed one."""
+    frames = results = missed_before = 0
+    first: int | None = None
+    ious: dict[str, list[float]] = defaultdict(list)
+    with path.open(encoding="utf-8") as file:
+        for number, line in enumerate(file, 1):
+            try:
+                record = json.loads(line)
+                event = record["event"]
+                if event == "result":
+                    results += 1
+                    first = record["after_frame"] if first is None else first
+                elif event == "frame":
+                    frames += 1
+                    for scored in record["objects"]:
+                        if first is None or record["index"] <= first:
+                            missed_before += 1
+                        else:
+                            ious[scored["method"] or MISSED].append(float(scored["iou"]))
+                else:
+                    raise ValueError(f"unknown event {event!r}")
+            except (ValueError, KeyError, TypeError) as error:
+                raise ValueError(f"{path}:{number}: not a trace line ({error})") from error
+    by_method = {m: (len(v), sum(v) / len(v)) for m, v in sorted(ious.items())}
+    return TraceSummary(frames, results, first, by_method, missed_before)
+
+
+def format_summary(path: Path, summary: TraceSummary) -> str:
+    """A few lines of text for ``summary`` of the trace at ``path``."""
+    lines = [
+        f"{path}: {summary.frames} frames, {summary.results} results, the first after frame "
+        f"{summary.first_result_after}; {summary.missed_before} objects scored before it"
+    ]
+    for method, (count, mean) in summary.by_method.items():
+        lines.append(f"  {method:<12} {count:6d} objects  mean IoU {mean:.3f}")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m edgeis.client.trace", description="summarise edgeis-client --trace files"
+    )
+    parser.add_argument("paths", type=Path, nargs="+")
+    args = parser.parse_args(argv)
+    for path in args.paths:
+        try:
+            print(format_summary(path, summarise(path)))
+        except (OSError, ValueError) as error:
+            print(f"edgeis.client.trace: {error}", file=sys.stderr)
+            return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
