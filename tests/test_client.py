@@ -259,3 +259,14 @@ def test_trace_summary_splits_before_and_after_the_first_result(tmp_path):
     with pytest.raises(ValueError, match=r"t\.jsonl:2"):
         summarise(path)
     assert main([str(path)]) == 2
+
+
+async def test_an_unwritable_trace_fails_before_the_run_starts(tmp_path):
+    config = ClientConfig(
+        client_id="dev-bad-trace", zenoh=ZenohSettings.for_client(free_endpoint()),
+        server_wait_s=5.0, trace=tmp_path / "missing" / "t.jsonl",
+    )  # fmt: skip
+    started = time.monotonic()
+    with pytest.raises(FileNotFoundError):
+        await DeviceClient(config, source=SquareScene()).run(1.0)
+    assert time.monotonic() - started < 2.0  # not after waiting for a server

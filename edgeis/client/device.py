@@ -145,6 +145,9 @@ class DeviceClient:
     async def run(self, seconds: float) -> ClientReport:
         """Capture for ``seconds`` (at most to the end of the source) and report."""
         async with contextlib.AsyncExitStack() as stack:
+            if self.config.trace is not None:  # first: a path that cannot be written fails fast
+                self._trace = FrameTrace(self.config.trace)
+                stack.callback(self._trace.close)  # after the device thread's shutdown below
             directory: ServerDirectory | None = None
             stub: EdgeStub | None = None
             if self.on_device is None:
@@ -155,9 +158,6 @@ class DeviceClient:
                 video_path=self.config.video_out, png_dir=self.config.png_dir, fps=self.fps
             )
             stack.callback(writer.close)
-            if self.config.trace is not None:
-                self._trace = FrameTrace(self.config.trace)
-                stack.callback(self._trace.close)
             stack.callback(self._executor.shutdown, wait=True)
             if self._model_executor is not None:
                 stack.callback(self._model_executor.shutdown, wait=True)
