@@ -214,7 +214,10 @@ async def test_trace_has_a_line_per_frame_and_per_result(tmp_path):
     lines = [json.loads(line) for line in path.read_text().splitlines()]
     frames = [r for r in lines if r["event"] == "frame"]
     results = [r for r in lines if r["event"] == "result"]
-    assert len(frames) == report.frames and len(results) == report.offloads_answered >= 2
+    assert len(frames) == report.frames and report.offloads_answered >= 2
+    # The run's end can cancel the last request between its result reaching the tracker and
+    # its being counted as answered.
+    assert len(results) in (report.offloads_answered, report.offloads_answered + 1)
     indices = [r["index"] for r in frames]
     assert indices == sorted(indices) and frames[0]["mask_age_ms"] is None
     first = results[0]["after_frame"]

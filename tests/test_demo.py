@@ -50,7 +50,8 @@ def test_demo_runs_two_devices_against_the_daemon(tmp_path):
         assert 0.0 < row["first_mask_s"] < 10.0
         assert row["bytes_up"] > 10_000 and row["bytes_down"] > 100
         trace = summarise(tmp_path / "traces" / f"{row['client_id']}.jsonl")
-        assert trace.frames == row["frames"] and trace.results == row["offloads_answered"]
+        assert trace.frames == row["frames"]  # the run's end may cancel the last one's count:
+        assert trace.results in (row["offloads_answered"], row["offloads_answered"] + 1)
         carried = sum(count for method, (count, _) in trace.by_method.items() if method != MISSED)
         assert carried > 0
 
