@@ -206,18 +206,53 @@ def test_flow_across_a_gap_is_pre_aligned_by_the_shared_tracks() -> None:
     tracker = VoMaskTracker(CameraIntrinsics.guess(320, 240))
     old = _frame_record(10, inside, gray)
     now = _frame_record(18, inside + shift, gray)
-    moved_gray, moved = tracker._align_across_gap(old, now, mask)
+    moved_gray, moved = tracker._align_across_gap(old, now, mask, None)
     expected = np.zeros_like(mask)
     expected[68:148, 132:212] = True
     assert iou(moved >= 0.5, expected) > 0.97
     assert np.array_equal(moved_gray[100:120, 150:170], gray[112:132, 118:138])
     next_frame = _frame_record(11, inside + shift, gray)
-    _, unmoved = tracker._align_across_gap(old, next_frame, mask)
+    _, unmoved = tracker._align_across_gap(old, next_frame, mask, None)
     assert np.array_equal(unmoved, mask)
     far = inside + 200.0
     late = _frame_record(18, far + shift, gray)
-    _, unmoved = tracker._align_across_gap(_frame_record(10, far, gray), late, mask)
+    _, unmoved = tracker._align_across_gap(_frame_record(10, far, gray), late, mask, None)
     assert np.array_equal(unmoved, mask)
+
+
+def test_an_object_without_tracks_is_flowed_through_the_frames_of_a_gap() -> None:
+    """A late edge result for a small object with no tracks of its own, moving 5 px a frame:
+    no similarity can pre-align it across the 6-frame gap, and one flow across the gap loses
+    it (its flow box barely reaches where it is now). Flowed frame by frame through the stored
+    frames between, the mask lands on the object."""
+    rng = np.random.default_rng(5)
+
+    def texture(h: int, w: int) -> np.ndarray:
+        noise = cv2.GaussianBlur(rng.integers(0, 255, (h, w)).astype(np.uint8), (0, 0), 3.0)
+        return cv2.normalize(noise, None, 0, 255, cv2.NORM_MINMAX)
+
+    background, patch = texture(240, 320), texture(32, 32)
+
+    def frame_at(t: int) -> tuple[VoFrame, np.ndarray]:
+        image, mask = background.copy(), np.zeros((240, 320), bool)
+        x = 120 + 5 * t
+        image[100:132, x : x + 32] = patch
+        mask[100:132, x : x + 32] = True
+        return _frame_record(t, np.zeros((0, 2)), image), mask
+
+    frames = [frame_at(t) for t in range(7)]
+    tracker = VoMaskTracker(CameraIntrinsics.guess(320, 240))
+    for record, _ in frames[1:6]:
+        tracker.vo.frames[record.index] = record
+    (old, mask), (now, expected) = frames[0], frames[6]
+    assert tracker._flow is not None
+    tracker._flow.new_frame()
+    gray, soft = tracker._align_across_gap(old, now, mask, 32)
+    assert np.array_equal(gray, frames[5][0].gray)  # the last frame before ``now``
+    carried = tracker._flow.warp(gray, now.gray, soft, 32) >= 0.5
+    tracker._flow.new_frame()
+    across = tracker._flow.warp(old.gray, now.gray, mask, 32) >= 0.5
+    assert iou(carried, expected) > 0.4 and iou(across, expected) < 0.1
 
 
 def test_contour_projection_of_a_plane_is_exact() -> None:

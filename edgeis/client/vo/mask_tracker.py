@@ -399,7 +399,7 @@ class VoMaskTracker:
                 speed = np.linalg.norm(self.vo.map.velocity[frame.rows[dst_i]], axis=1)
                 reach = FLOW_REACH_FRAMES * float(np.median(speed)) if len(speed) else np.inf
                 margin = None if not np.isfinite(reach) else int(FLOW_MIN_MARGIN_PX + reach)
-                prev_gray, prev_soft = self._align_across_gap(previous, frame, shown.soft)
+                prev_gray, prev_soft = self._align_across_gap(previous, frame, shown.soft, margin)
                 soft = self._flow.warp(prev_gray, frame.gray, prev_soft, margin)
                 self._shown[obj.instance_id] = ShownMask(frame.index, soft)
                 conf = ObjectConfidence(len(src_i), error, "flow")
@@ -410,14 +410,16 @@ class VoMaskTracker:
         return mask, method, np.inf, ObjectConfidence(len(src_i), error, method)
 
     def _align_across_gap(
-        self, previous: VoFrame, frame: VoFrame, soft: np.ndarray
+        self, previous: VoFrame, frame: VoFrame, soft: np.ndarray, margin: int | None
     ) -> tuple[np.ndarray, np.ndarray]:
         """``previous``'s (H, W) uint8 grey image and the (H, W) soft (float32) or bool mask on it,
         pre-aligned to ``frame`` when frames lie between them (an edge result that arrived late,
         or frames the device skipped; the mask is then float32): dense flow only follows a few
         frames of motion, so the tracks the two frames share inside the mask give a similarity
-        first (RANSAC, GAP_ALIGN_PX) and the flow refines what is left. Unchanged on consecutive
-        frames or with fewer than MIN_HOMOGRAPHY_MATCHES shared tracks inside the mask."""
+        first (RANSAC, GAP_ALIGN_PX) and the flow refines what is left. With fewer than
+        MIN_HOMOGRAPHY_MATCHES shared tracks inside the mask the mask is flowed through the
+        stored frames between instead (``_flow_through_gap``; ``margin``: the flow's, px).
+        Unchanged on consecutive frames."""
         if frame.index - previous.index <= 1:
             return previous.gray, soft
         shared = self._matched_features(previous, frame)
@@ -426,7 +428,7 @@ class VoMaskTracker:
         px = pixel_indices(previous.xy[a], soft.shape)
         inside = soft[px[:, 1], px[:, 0]] >= 0.5
         if inside.sum() < MIN_HOMOGRAPHY_MATCHES:
-            return previous.gray, soft
+            return self._flow_through_gap(previous, frame, soft, margin)
         A, _ = cv2.estimateAffinePartial2D(
             previous.xy[a][inside].astype(np.float32), frame.xy[b][inside].astype(np.float32),
             method=cv2.RANSAC, ransacReprojThreshold=GAP_ALIGN_PX,
@@ -437,6 +439,23 @@ class VoMaskTracker:
         gray = cv2.warpAffine(previous.gray, A, size, borderMode=cv2.BORDER_REPLICATE)
         moved = cv2.warpAffine(soft.astype(np.float32), A, size, borderMode=cv2.BORDER_REPLICATE)
         return gray, moved
+
+    def _flow_through_gap(
+        self, previous: VoFrame, frame: VoFrame, soft: np.ndarray, margin: int | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``soft`` on ``previous`` carried by flow through the stored frames between it and
+        ``frame``, with the last of them's grey image: an object with too few tracks to align
+        it across the gap moves little from one frame to the next, where its small flow box
+        still holds it."""
+        assert self._flow is not None
+        gray = previous.gray
+        between = [f for i, f in self.vo.frames.items() if previous.index < i < frame.index]
+        for step in between:
+            if step.gray.shape != gray.shape:
+                continue
+            soft = self._flow.warp(gray, step.gray, soft, margin)
+            gray = step.gray
+        return gray, soft
 
     def _plan_3d(
         self, obj: TrackedMask, source: VoFrame, frame: VoFrame, src_i: np.ndarray,
