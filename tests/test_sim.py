@@ -13,6 +13,7 @@ from edgeis.evaluation.edge_profiles import (
     resolve_edge_profile,
     with_ciia,
 )
+from edgeis.evaluation.runs import EvalConfig, run_one
 from edgeis.evaluation.sim import DeviceTiming, SimConfig, simulate
 from edgeis.evaluation.systems import SYSTEMS, resolve_systems
 
@@ -91,3 +92,22 @@ def test_ciia_factor_is_the_papers_or_a_measured_bench_ratio(tmp_path):
         with_ciia(xavier, f"bench:{bench}")
     with pytest.raises(ValueError, match="unknown CIIA factor"):
         with_ciia(xavier, "0.5")
+
+
+def test_the_bound_system_beats_a_tracker_on_the_same_timing_and_is_sim_only(tmp_path):
+    """``bound`` shows, on the same sends and edge timing, only what the newest result's frame
+    saw of each object: it scores above a motion-vector tracker run the same way, and there is
+    no live device to run it on."""
+    bound_system = SYSTEMS["bound"]
+    same_timing = dataclasses.replace(bound_system, name="mv", tracker="eaar", sim_only=False)
+    bound = simulate(dataclasses.replace(_config(), system=bound_system))
+    tracked = simulate(dataclasses.replace(_config(), system=same_timing))
+    assert bound.offloads_answered == tracked.offloads_answered >= 2
+    assert bound.mask_age_ms_p50 == tracked.mask_age_ms_p50
+    assert bound.mean_iou > tracked.mean_iou
+    live = EvalConfig(
+        systems=(bound_system,), mode="live", edge=PUBLISHED["agx-xavier"], seconds=1.0,
+        seeds=1, timing=FIXED, dataset="synthetic:easy", network="lte", motion="medium",
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="sim mode only"):
+        run_one(live, bound_system, 0, tmp_path)

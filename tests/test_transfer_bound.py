@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from edgeis.datasets import Frame, SyntheticSource
-from edgeis.evaluation.transfer_bound import SeenAnyBound, SeenBound
+from edgeis.evaluation.transfer_bound import SeenAnyBound, SeenBound, TruthLabelled
 from edgeis.evaluation.transfer_eval import edge_masks
 
 
@@ -113,3 +113,23 @@ def test_the_all_frames_bound_keeps_what_an_earlier_edge_frame_saw(
         assert not (all_[instance_id].mask & ~now.mask(instance_id)).any()  # never more
     assert all_[target].mask.sum() > 1.5 * one[target].sum()
     assert all_[target].source_frame == 5 and all_[target].method == "bound-all"
+
+
+def test_truth_labelled_names_each_mask_after_the_instance_it_covers(
+    scene: SyntheticSource,
+) -> None:
+    """A device hands the bound its own instance ids (and a stray mask over background): it
+    shows exactly what the bound fed the ground-truth ids shows; the stray mask is dropped."""
+    truth = scene.frame(0).truth
+    masks = edge_masks(truth, 0)
+    device_ids = [dataclasses.replace(m, instance_id=100 + m.instance_id) for m in masks]
+    stray = dataclasses.replace(device_ids[0], instance_id=999, mask=truth.instance_map == 0)
+    labelled = TruthLabelled(SeenBound(scene), scene)
+    labelled.update(0, scene.frame(0).image, [*device_ids, stray])
+    reference = SeenBound(scene)
+    reference.update(0, scene.frame(0).image, masks)
+    shown = labelled.predict(3, scene.frame(3).image)
+    expected = reference.predict(3, scene.frame(3).image)
+    assert len(shown) >= 3
+    assert [m.instance_id for m in shown] == [m.instance_id for m in expected]
+    assert all(np.array_equal(a.mask, b.mask) for a, b in zip(shown, expected, strict=True))

@@ -100,8 +100,11 @@ class DeviceClient:
         *,
         source: FrameSource | None = None,
         zenoh: AsyncZenoh | None = None,
+        tracker: MaskTracker | None = None,
     ) -> None:
-        """``source`` and ``zenoh`` default to opening ``config.source`` and ``config.zenoh``."""
+        """``source`` and ``zenoh`` default to opening ``config.source`` and ``config.zenoh``;
+        ``tracker`` to building ``config.tracker`` (the simulation's transfer bound is built by
+        its caller)."""
         self.config = config
         self._zenoh = zenoh
         self.network: NetworkProfile | None = (
@@ -111,7 +114,11 @@ class DeviceClient:
             raise ValueError("an emulated network needs the device to open its own zenoh session")
         self.source: FrameSource = source if source is not None else open_source(config.source)
         self.fps = config.fps or self.source.fps
-        self.tracker: MaskTracker = build_tracker(config.tracker, intrinsics=self.source.intrinsics)
+        self.tracker: MaskTracker = (
+            tracker
+            if tracker is not None
+            else build_tracker(config.tracker, intrinsics=self.source.intrinsics)
+        )
         self.policy: OffloadPolicy = build_policy(
             config.policy, max_in_flight=config.max_in_flight, fps=self.fps,
             keyframe=config.keyframe,

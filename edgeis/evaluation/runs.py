@@ -118,6 +118,8 @@ def run_one(config: EvalConfig, system: SystemSpec, seed: int, workdir: Path) ->
         )  # fmt: skip
         return simulate(sim)
     if config.mode == "live":
+        if system.sim_only:
+            raise ValueError(f"system {system.name!r} exists in sim mode only")
         return run_live(config, system, source, workdir)
     raise ValueError(f"unknown mode {config.mode!r}; known: sim, live")
 

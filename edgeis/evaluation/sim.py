@@ -35,8 +35,10 @@ from edgeis.client.config import ClientConfig
 from edgeis.client.device import Captured, DeviceClient
 from edgeis.client.overlay import OverlayWriter
 from edgeis.client.report import ClientReport, VirtualSampler
+from edgeis.datasets import open_source
 from edgeis.evaluation.edge_profiles import EdgeProfile
 from edgeis.evaluation.systems import SystemSpec
+from edgeis.evaluation.transfer_bound import BOUNDS, TruthLabelled
 from edgeis.netem import LinkScheduler, NetworkProfile, resolve_profile
 from edgeis.protocol import (
     METHOD_INFER,
@@ -146,13 +148,17 @@ class SimulatedDevice:
                 raise ValueError(f"system {system.name!r} runs the model on the device: "
                                  "give the simulation a mobile profile")  # fmt: skip
             on_device = SegmenterConfig(name="oracle", oracle_class_names=names)
+        source = open_source(config.source)
+        bound = None
+        if system.tracker in BOUNDS:  # the ceiling of a transfer, from the ground truth
+            bound = TruthLabelled(BOUNDS[system.tracker](source), source)
         client = ClientConfig(
             client_id="sim-device", source=config.source, tracker=system.tracker,
             policy=system.policy, codec=system.codec, network=config.network,
             network_seed=config.seed, request_timeout_s=config.request_timeout_s,
             on_device=on_device,
         )  # fmt: skip
-        self.device = DeviceClient(client)
+        self.device = DeviceClient(client, source=source, tracker=bound)
         self.device.step_clock = time.thread_time  # CPU time: a shared host does not inflate it
         cv2.setNumThreads(1)  # thread_time counts one thread: keep OpenCV's work on it
         self.device.recorder.resources = VirtualSampler()  # busy share of each virtual second

@@ -13,6 +13,11 @@ contour-instructed acceleration (CIIA). What each approximates:
   model time), ``edgeis-no-cfrs`` (whole-frame JPEG); ``edgeis-2d``: the VO tracker carrying
   every object in 2D (``--tracker edgeis-2d``).
 
+* ``bound`` (sim only): ``edgeis``'s edge timing (CIIA) with frames sent whenever the device
+  is idle, shown by the transfer bound (``edgeis.evaluation.transfer_bound``: each object where
+  the newest result's frame saw it, from the ground truth): the ceiling of any tracker that
+  carries the last result under this network and edge. Not a system a device can run.
+
 * ``mobile-only``: the model on the device (``edgeis.client.on_device``): it runs whenever the
   device's accelerator is free, the device shows its latest masks unmoved ("hold") in between,
   nothing crosses the network. Its model time is a mobile profile's (``--mobile-profile``).
@@ -33,6 +38,7 @@ class SystemSpec:
     codec: str
     accelerated: bool
     on_device: bool = False
+    sim_only: bool = False  # an evaluation tool (the bound): no edgeis-client runs it
 
     def client_flags(self, *, on_device_ms: float = 0.0) -> list[str]:
         """The ``edgeis-client`` flags of this system (``on_device_ms``: the modelled time of
@@ -62,6 +68,8 @@ SYSTEMS: dict[str, SystemSpec] = {
                    codec="jpeg-tiles", accelerated=False),
         SystemSpec(name="edgeis-no-cfrs", tracker="edgeis", policy="keyframe", codec="jpeg",
                    accelerated=True),
+        SystemSpec(name="bound", tracker="bound", policy="best-effort", codec="jpeg",
+                   accelerated=True, sim_only=True),
         SystemSpec(name="edgeis-2d", tracker="edgeis-2d", policy="keyframe", codec="jpeg-tiles",
                    accelerated=True),
     )

@@ -18,6 +18,11 @@ seen yet, so the gap between the two bounds is all that such a memory could add.
 edge frame's poses, labels and masks (not its depth), and its time per frame grows with the
 results held (``synthetic:medium``, 100 frames, a result every 10: a median 127-208 ms a frame
 against 44-95 ms for ``bound``); ``transfer-eval --frames`` bounds a run.
+
+``TruthLabelled`` puts a bound behind a device (``edgeis eval``'s ``bound`` system, sim mode):
+the device hands it the edge's masks under its own instance ids, and it names each after the
+ground-truth instance the mask covers most, so the bound of the run's own result timing can be
+scored.
 """
 
 from __future__ import annotations
@@ -131,6 +136,32 @@ class SeenAnyBound(SeenBound):
 
     name = BOUND_ALL_NAME
     remembers_all = True
+
+
+class TruthLabelled:
+    """A bound fed masks with any instance ids: each mask is taken as the ground-truth instance
+    it covers most (in its frame's instance map); masks over background only are dropped."""
+
+    def __init__(self, bound: SeenBound, source: FrameSource) -> None:
+        self._bound = bound
+        self._source = source
+        self.name = bound.name
+
+    def update(self, frame_index: int, image: np.ndarray, masks: Sequence[TrackedMask]) -> None:
+        truth = self._source.frame(frame_index).truth
+        if truth is None:
+            raise ValueError(f"{self._source.ref}: the transfer bound needs ground truth")
+        named = {}
+        for m in masks:
+            covered = np.bincount(truth.instance_map[m.mask].ravel())
+            covered[:1] = 0  # background names no instance
+            if covered.any():
+                instance_id = int(covered.argmax())
+                named[instance_id] = dataclasses.replace(m, instance_id=instance_id)
+        self._bound.update(frame_index, image, list(named.values()))
+
+    def predict(self, frame_index: int, image: np.ndarray) -> list[TrackedMask]:
+        return self._bound.predict(frame_index, image)
 
 
 BOUNDS: dict[str, type[SeenBound]] = {BOUND_NAME: SeenBound, BOUND_ALL_NAME: SeenAnyBound}
