@@ -105,6 +105,10 @@ def test_the_bound_system_beats_a_tracker_on_the_same_timing_and_is_sim_only(tmp
     assert bound.offloads_answered == tracked.offloads_answered >= 2
     assert bound.mask_age_ms_p50 == tracked.mask_age_ms_p50
     assert bound.mean_iou > tracked.mean_iou
+    # Each object where any result saw it: a superset of the latest result's view, within it.
+    every = simulate(dataclasses.replace(_config(), system=SYSTEMS["bound-all"]))
+    assert every.offloads_answered == bound.offloads_answered
+    assert every.mean_iou >= bound.mean_iou
     live = EvalConfig(
         systems=(bound_system,), mode="live", edge=PUBLISHED["agx-xavier"], seconds=1.0,
         seeds=1, timing=FIXED, dataset="synthetic:easy", network="lte", motion="medium",

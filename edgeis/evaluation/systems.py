@@ -16,7 +16,9 @@ contour-instructed acceleration (CIIA). What each approximates:
 * ``bound`` (sim only): ``edgeis``'s edge timing (CIIA) with frames sent whenever the device
   is idle, shown by the transfer bound (``edgeis.evaluation.transfer_bound``: each object where
   the newest result's frame saw it, from the ground truth): the ceiling of any tracker that
-  carries the last result under this network and edge. Not a system a device can run.
+  carries the last result under this network and edge. ``bound-all`` shows each object where
+  any result so far saw it (the ceiling of a tracker that remembers every result). Neither is a
+  system a device can run.
 
 * ``mobile-only``: the model on the device (``edgeis.client.on_device``): it runs whenever the
   device's accelerator is free, the device shows its latest masks unmoved ("hold") in between,
@@ -69,6 +71,8 @@ SYSTEMS: dict[str, SystemSpec] = {
         SystemSpec(name="edgeis-no-cfrs", tracker="edgeis", policy="keyframe", codec="jpeg",
                    accelerated=True),
         SystemSpec(name="bound", tracker="bound", policy="best-effort", codec="jpeg",
+                   accelerated=True, sim_only=True),
+        SystemSpec(name="bound-all", tracker="bound-all", policy="best-effort", codec="jpeg",
                    accelerated=True, sim_only=True),
         SystemSpec(name="edgeis-2d", tracker="edgeis-2d", policy="keyframe", codec="jpeg-tiles",
                    accelerated=True),
