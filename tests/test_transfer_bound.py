@@ -82,6 +82,8 @@ def test_sources_without_depth_are_refused(scene: SyntheticSource) -> None:
     bound = SeenBound(flat)
     with pytest.raises(ValueError, match="needs ground-truth depth"):
         bound.update(0, scene.frame(0).image, [])
+    with pytest.raises(ValueError, match="needs ground-truth depth"):
+        TruthLabelled(SeenBound(flat), flat)  # behind a device: refused before the run
 
 
 def test_the_all_frames_bound_keeps_what_an_earlier_edge_frame_saw(

@@ -47,7 +47,9 @@ EVAL_DEFAULTS = {"dataset": "synthetic:medium", "network": "wifi-5ghz", "motion"
 
 def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--systems", help=f"comma-separated (default {EVAL_SYSTEMS}; --paper: all seven)"
+        "--systems",
+        help=f"comma-separated (default {EVAL_SYSTEMS}; --paper: all seven); sim mode also "
+        "takes 'bound' and 'bound-all', the ground-truth transfer bounds on edgeis's timing",
     )
     parser.add_argument(
         "--dataset", help="synthetic:PRESET | davis:ROOT:SEQ (default synthetic:medium)"

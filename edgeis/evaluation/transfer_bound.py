@@ -92,6 +92,11 @@ class SeenBound:
             )  # fmt: skip
         return out
 
+    def check_source(self) -> None:
+        """ValueError now unless the source has what the bound reads (depth and camera poses,
+        checked on its first frame)."""
+        self._truth(0)
+
     def _truth(self, frame_index: int) -> GroundTruth:
         truth = self._source.frame(frame_index).truth
         if truth is None or truth.depth is None or truth.T_cw is None:
@@ -143,6 +148,7 @@ class TruthLabelled:
     it covers most (in its frame's instance map); masks over background only are dropped."""
 
     def __init__(self, bound: SeenBound, source: FrameSource) -> None:
+        bound.check_source()  # a run fails before it starts, not at its first result
         self._bound = bound
         self._source = source
         self.name = bound.name
