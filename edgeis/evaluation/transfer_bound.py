@@ -145,7 +145,8 @@ class SeenAnyBound(SeenBound):
 
 class TruthLabelled:
     """A bound fed masks with any instance ids: each mask is taken as the ground-truth instance
-    it covers most (in its frame's instance map); masks over background only are dropped."""
+    it covers most (in its frame's instance map); masks over background only are dropped, and
+    of two masks on one instance the later is kept."""
 
     def __init__(self, bound: SeenBound, source: FrameSource) -> None:
         bound.check_source()  # a run fails before it starts, not at its first result

@@ -444,9 +444,9 @@ class VoMaskTracker:
         self, previous: VoFrame, frame: VoFrame, soft: np.ndarray, margin: int | None
     ) -> tuple[np.ndarray, np.ndarray]:
         """``soft`` on ``previous`` carried by flow through the stored frames between it and
-        ``frame``, with the last of them's grey image: an object with too few tracks to align
-        it across the gap moves little from one frame to the next, where its small flow box
-        still holds it."""
+        ``frame``: the grey image of the last frame stepped to and the mask on it. An object
+        with too few tracks to align it across the gap moves little from one frame to the
+        next, where its small flow box still holds it."""
         assert self._flow is not None
         gray = previous.gray
         between = [f for i, f in self.vo.frames.items() if previous.index < i < frame.index]
