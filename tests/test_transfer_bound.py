@@ -83,7 +83,7 @@ def test_sources_without_depth_are_refused(scene: SyntheticSource) -> None:
     with pytest.raises(ValueError, match="needs ground-truth depth"):
         bound.update(0, scene.frame(0).image, [])
     with pytest.raises(ValueError, match="needs ground-truth depth"):
-        TruthLabelled(SeenBound(flat), flat)  # behind a device: refused before the run
+        TruthLabelled(SeenBound(flat))  # behind a device: refused before the run
 
 
 def test_the_all_frames_bound_keeps_what_an_earlier_edge_frame_saw(
@@ -126,7 +126,7 @@ def test_truth_labelled_names_each_mask_after_the_instance_it_covers(
     masks = edge_masks(truth, 0)
     device_ids = [dataclasses.replace(m, instance_id=100 + m.instance_id) for m in masks]
     stray = dataclasses.replace(device_ids[0], instance_id=999, mask=truth.instance_map == 0)
-    labelled = TruthLabelled(SeenBound(scene), scene)
+    labelled = TruthLabelled(SeenBound(scene))
     labelled.update(0, scene.frame(0).image, [*device_ids, stray])
     reference = SeenBound(scene)
     reference.update(0, scene.frame(0).image, masks)

@@ -263,6 +263,7 @@ class DeviceClient:
             self.tracker, shown, self._edge_masks, edge_result_seen=self._edge_frame >= 0
         )
         device_ms = (self.step_clock() - started) * 1e3  # the device's work: not camera, not score
+        capture_s = index / self.fps
         ages = [index - m.source_frame for m in shown]
         age_ms = (max(ages) * 1e3 / self.fps) if ages else None
         score = None
@@ -270,11 +271,11 @@ class DeviceClient:
             predictions = [Prediction(class_id=m.class_id, mask=m.mask) for m in shown]
             score = match_instances(predictions, frame.truth)
         self.recorder.frame(
-            device_ms, age_ms, score, capture_s=index / self.fps, has_result=self._edge_frame >= 0
+            device_ms, age_ms, score, capture_s=capture_s, has_result=self._edge_frame >= 0
         )
         if self._trace is not None:
             self._trace.frame(
-                index, capture_s=index / self.fps, device_ms=device_ms, mask_age_ms=age_ms,
+                index, capture_s=capture_s, device_ms=device_ms, mask_age_ms=age_ms,
                 shown=shown, score=score,
             )  # fmt: skip
         self._last_index = index

@@ -151,7 +151,7 @@ class SimulatedDevice:
         source = open_source(config.source)
         bound = None
         if system.tracker in BOUNDS:  # the ceiling of a transfer, from the ground truth
-            bound = TruthLabelled(BOUNDS[system.tracker](source), source)
+            bound = TruthLabelled(BOUNDS[system.tracker](source))
         client = ClientConfig(
             client_id="sim-device", source=config.source, tracker=system.tracker,
             policy=system.policy, codec=system.codec, network=config.network,

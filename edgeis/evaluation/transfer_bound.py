@@ -56,7 +56,7 @@ class SeenBound:
     def update(self, frame_index: int, image: np.ndarray, masks: Sequence[TrackedMask]) -> None:
         """Take frame ``frame_index`` as the (newest) edge frame, for the instances of
         ``masks``."""
-        truth = self._truth(frame_index)
+        truth = self.truth(frame_index)
         # Rounding to the nearest key pixel would drop pixels at the contour: a pixel lands
         # within one pixel of its true place, so each object's key mask is grown by one.
         grown = {
@@ -71,7 +71,7 @@ class SeenBound:
         saw (objects with none of them are left out, as trackers leave out empty masks)."""
         if not self._keys:
             return []
-        now = self._truth(frame_index)
+        now = self.truth(frame_index)
         out = []
         for instance_id in sorted(set().union(*(grown for _, _, grown in self._keys))):
             ys, xs = np.nonzero(now.instance_map == instance_id)
@@ -95,9 +95,10 @@ class SeenBound:
     def check_source(self) -> None:
         """ValueError now unless the source has what the bound reads (depth and camera poses,
         checked on its first frame)."""
-        self._truth(0)
+        self.truth(0)
 
-    def _truth(self, frame_index: int) -> GroundTruth:
+    def truth(self, frame_index: int) -> GroundTruth:
+        """The ground truth of frame ``frame_index``; ValueError unless it has depth and poses."""
         truth = self._source.frame(frame_index).truth
         if truth is None or truth.depth is None or truth.T_cw is None:
             raise ValueError(
@@ -148,16 +149,13 @@ class TruthLabelled:
     it covers most (in its frame's instance map); masks over background only are dropped, and
     of two masks on one instance the later is kept."""
 
-    def __init__(self, bound: SeenBound, source: FrameSource) -> None:
+    def __init__(self, bound: SeenBound) -> None:
         bound.check_source()  # a run fails before it starts, not at its first result
         self._bound = bound
-        self._source = source
         self.name = bound.name
 
     def update(self, frame_index: int, image: np.ndarray, masks: Sequence[TrackedMask]) -> None:
-        truth = self._source.frame(frame_index).truth
-        if truth is None:
-            raise ValueError(f"{self._source.ref}: the transfer bound needs ground truth")
+        truth = self._bound.truth(frame_index)
         named = {}
         for m in masks:
             covered = np.bincount(truth.instance_map[m.mask].ravel())
