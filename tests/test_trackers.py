@@ -7,9 +7,10 @@ import pytest
 
 from edgeis.camera import CameraIntrinsics
 from edgeis.client.tracker import TRACKERS, TrackedMask, build_tracker
-from edgeis.client.trackers.flow import FlowTracker
+from edgeis.client.trackers.flow import FlowTracker, mask_box
 from edgeis.client.trackers.kcf import KcfTracker
 from edgeis.client.trackers.replay import HISTORY_FRAMES
+from edgeis.client.vo.labels import padded_box
 from edgeis.evaluation.metrics import iou
 
 H, W = 240, 320
@@ -152,3 +153,35 @@ def test_edgeis_2d_carries_every_object_in_2d() -> None:
     assert flat.tracker == "edgeis-2d"
     assert not {"vo", "vo-object"} & set(flat.methods)
     assert flat.mean_iou > full.mean_iou - 0.05
+
+
+def _reference_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """(x0, y0, x1, y1), end exclusive, of ``mask``'s true pixels, from numpy."""
+    ys, xs = np.nonzero(mask)
+    if not len(xs):
+        return None
+    return int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1
+
+
+@pytest.mark.parametrize("dtype", [bool, np.float32])
+def test_mask_boxes_bound_the_mask(dtype: type) -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        mask = np.zeros((120, 160), bool)
+        x, y = rng.integers(0, 150), rng.integers(0, 110)
+        mask[y : y + rng.integers(1, 40), x : x + rng.integers(1, 40)] = True
+        soft = mask.astype(dtype)
+        x0, y0, x1, y1 = _reference_box(mask)
+        assert padded_box(soft, 0) == (x0, y0, x1, y1)
+        assert padded_box(soft, 5) == (
+            max(0, x0 - 5),
+            max(0, y0 - 5),
+            min(160, x1 + 5),
+            min(120, y1 + 5),
+        )
+        bx0, by0, bx1, by1 = mask_box(soft * 0.6 if dtype is np.float32 else soft, 8)
+        assert bx0 <= x0 and by0 <= y0 and bx1 >= x1 and by1 >= y1
+    empty = np.zeros((120, 160), dtype)
+    assert padded_box(empty, 3) is None
+    assert mask_box(empty, 8) is None
+    assert mask_box(np.full((120, 160), 0.4, np.float32), 8) is None  # under 0.5 is outside

@@ -77,10 +77,9 @@ def mask_box(mask: np.ndarray, margin: int) -> tuple[int, int, int, int] | None:
     """(x0, y0, x1, y1) pixel box (end exclusive) of (H, W) ``mask`` > 0.5 grown by ``margin``
     (at most MARGIN_SHARE of the object's size, at least ROI_MIN_PX) and clipped to the image,
     at least ROI_MIN_PX on each side; None for an empty mask."""
-    points = cv2.findNonZero((mask > 0.5).astype(np.uint8))
-    if points is None:
+    x, y, bw, bh = cv2.boundingRect((mask > 0.5).view(np.uint8))  # of the non-zero pixels
+    if bw == 0:
         return None
-    x, y, bw, bh = cv2.boundingRect(points)
     h, w = mask.shape
     margin = int(np.clip(max(bw, bh) * MARGIN_SHARE, ROI_MIN_PX, margin))
     x0, y0 = max(0, x - margin), max(0, y - margin)

@@ -31,11 +31,11 @@ def pixel_indices(xy: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
 def padded_box(mask: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
     """(x0, y0, x1, y1) pixel box (end exclusive) of (H, W) ``mask``'s non-zero pixels grown by
     ``pad`` on each side and clipped to the image; None for an empty mask."""
-    points = cv2.findNonZero(mask.view(np.uint8) if mask.dtype == bool else mask.astype(np.uint8))
-    if points is None:
+    u8 = mask.view(np.uint8) if mask.dtype == bool else mask.astype(np.uint8)
+    x, y, bw, bh = cv2.boundingRect(u8)  # of the non-zero pixels; all 0 when there are none
+    if bw == 0:
         return None
     h, w = mask.shape
-    x, y, bw, bh = cv2.boundingRect(points)
     return max(0, x - pad), max(0, y - pad), min(w, x + bw + pad), min(h, y + bh + pad)
 
 

@@ -50,11 +50,10 @@ def _contour_canvas(mask: np.ndarray, border_px: int) -> tuple[np.ndarray | None
     (2,) offset to subtract from crop pixels to get image pixels. Sides of the crop on the
     image border are extended by ``border_px`` (border replicated), the others by one
     background pixel. None for an empty mask."""
-    points = cv2.findNonZero(mask.astype(np.uint8))
-    if points is None:
+    x, y, bw, bh = cv2.boundingRect(mask.astype(np.uint8))  # of the non-zero pixels
+    if bw == 0:
         return None, np.zeros(2)
     h, w = mask.shape
-    x, y, bw, bh = cv2.boundingRect(points)
     crop = mask[y : y + bh, x : x + bw].astype(np.uint8)
     sides = [y == 0, y + bh == h, x == 0, x + bw == w]  # top, bottom, left, right
     pads = [border_px if side and border_px > 0 else 0 for side in sides]
