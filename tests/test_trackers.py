@@ -185,3 +185,20 @@ def test_mask_boxes_bound_the_mask(dtype: type) -> None:
     assert padded_box(empty, 3) is None
     assert mask_box(empty, 8) is None
     assert mask_box(np.full((120, 160), 0.4, np.float32), 8) is None  # under 0.5 is outside
+
+
+def test_dis_flow_keeps_its_finest_scale_after_a_small_box() -> None:
+    # OpenCV lowers a DIS object's stored finest scale for an image too small for it (a 40 px
+    # box takes scale 2 to 0); the flow warp must not run every later box at that scale.
+    import cv2
+
+    from edgeis.client.trackers.flow import COARSE_SCALE, _dis
+
+    rng = np.random.default_rng(0)
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+    small = rng.integers(0, 255, (40, 40), dtype=np.uint8)
+    large = rng.integers(0, 255, (240, 320), dtype=np.uint8)
+    assert _dis(dis, COARSE_SCALE, small, small).shape == (40, 40, 2)
+    flow = _dis(dis, COARSE_SCALE, large, large)
+    assert flow.shape == (240, 320, 2)
+    assert dis.getFinestScale() == COARSE_SCALE

@@ -91,6 +91,20 @@ def mask_box(mask: np.ndarray, margin: int) -> tuple[int, int, int, int] | None:
     return x0, y0, x1, y1
 
 
+FINE_SCALE = 1  # DIS finest scale of the first FINE_AREA_PX of a frame: half resolution
+COARSE_SCALE = 2  # and beyond it: a quarter
+
+
+def _dis(dis: cv2.DISOpticalFlow, finest_scale: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(h, w, 2) float32 DIS flow from (h, w) uint8 ``a`` to ``b`` with its finest pyramid scale
+    set to ``finest_scale`` first: OpenCV lowers the scale it keeps whenever an image is too
+    small for it (a 64 px box takes scale 2 down to 0), and every later call, however large,
+    would then run at that finer scale (a quarter-resolution flow at full resolution, 10x the
+    cost)."""
+    dis.setFinestScale(finest_scale)
+    return dis.calc(a, b, None)
+
+
 class RoiFlowWarp:
     """Dense DIS flow computed only around one mask: the mask of the previous frame carried to
     the current one, at a cost in proportion to the object's area rather than the image's.
@@ -110,7 +124,6 @@ class RoiFlowWarp:
         """margin: pixels of flow around the mask (default ROI_MARGIN_PX); fine_area_px: box
         area per frame given half-resolution flow (default FINE_AREA_PX)."""
         self._fine = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
-        self._fine.setFinestScale(1)
         self._coarse = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
         self.margin = ROI_MARGIN_PX if margin is None else margin
         self.fine_area_px = FINE_AREA_PX if fine_area_px is None else fine_area_px
@@ -152,15 +165,15 @@ class RoiFlowWarp:
         area = h * w
         if area <= self._fine_left:
             self._fine_left -= area
-            return self._fine.calc(cur, prev, None)
+            return _dis(self._fine, FINE_SCALE, cur, prev)
         scale = float(np.sqrt(max(self._fine_left, 0) / area))
         self._fine_left = 0
         if scale < 0.5 or min(h, w) * scale < ROI_MIN_PX:
-            return self._coarse.calc(cur, prev, None)
+            return _dis(self._coarse, COARSE_SCALE, cur, prev)
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
-        small = self._fine.calc(
-            cv2.resize(cur, size, interpolation=cv2.INTER_AREA),
-            cv2.resize(prev, size, interpolation=cv2.INTER_AREA), None,
+        small = _dis(
+            self._fine, FINE_SCALE, cv2.resize(cur, size, interpolation=cv2.INTER_AREA),
+            cv2.resize(prev, size, interpolation=cv2.INTER_AREA),
         )  # fmt: skip
         flow = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
         flow[..., 0] *= w / size[0]
