@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
 from edgeis.camera import CameraIntrinsics
 from edgeis.client.tracker import TRACKERS, TrackedMask, build_tracker
-from edgeis.client.trackers.flow import FlowTracker, mask_box
+from edgeis.client.trackers.flow import COARSE_SCALE, FlowTracker, _dis, mask_box
 from edgeis.client.trackers.kcf import KcfTracker
 from edgeis.client.trackers.replay import HISTORY_FRAMES
 from edgeis.client.vo.labels import padded_box
@@ -190,10 +191,6 @@ def test_mask_boxes_bound_the_mask(dtype: type) -> None:
 def test_dis_flow_keeps_its_finest_scale_after_a_small_box() -> None:
     # OpenCV lowers a DIS object's stored finest scale for an image too small for it (a 40 px
     # box takes scale 2 to 0); the flow warp must not run every later box at that scale.
-    import cv2
-
-    from edgeis.client.trackers.flow import COARSE_SCALE, _dis
-
     rng = np.random.default_rng(0)
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
     small = rng.integers(0, 255, (40, 40), dtype=np.uint8)

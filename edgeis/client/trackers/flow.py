@@ -123,8 +123,8 @@ class RoiFlowWarp:
     def __init__(self, margin: int | None = None, fine_area_px: int | None = None) -> None:
         """margin: pixels of flow around the mask (default ROI_MARGIN_PX); fine_area_px: box
         area per frame given half-resolution flow (default FINE_AREA_PX)."""
-        self._fine = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
-        self._coarse = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+        # One DIS for both resolutions: ``_dis`` sets the finest scale on every call.
+        self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
         self.margin = ROI_MARGIN_PX if margin is None else margin
         self.fine_area_px = FINE_AREA_PX if fine_area_px is None else fine_area_px
         self._fine_left = self.fine_area_px
@@ -165,14 +165,14 @@ class RoiFlowWarp:
         area = h * w
         if area <= self._fine_left:
             self._fine_left -= area
-            return _dis(self._fine, FINE_SCALE, cur, prev)
+            return _dis(self._dis, FINE_SCALE, cur, prev)
         scale = float(np.sqrt(max(self._fine_left, 0) / area))
         self._fine_left = 0
         if scale < 0.5 or min(h, w) * scale < ROI_MIN_PX:
-            return _dis(self._coarse, COARSE_SCALE, cur, prev)
+            return _dis(self._dis, COARSE_SCALE, cur, prev)
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
         small = _dis(
-            self._fine, FINE_SCALE, cv2.resize(cur, size, interpolation=cv2.INTER_AREA),
+            self._dis, FINE_SCALE, cv2.resize(cur, size, interpolation=cv2.INTER_AREA),
             cv2.resize(prev, size, interpolation=cv2.INTER_AREA),
         )  # fmt: skip
         flow = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
