@@ -56,13 +56,14 @@ class SeenBound:
     def update(self, frame_index: int, image: np.ndarray, masks: Sequence[TrackedMask]) -> None:
         """Take frame ``frame_index`` as the (newest) edge frame, for the instances of
         ``masks``."""
-        truth = self.truth(frame_index)
+        self.take(frame_index, self.truth(frame_index), [m.instance_id for m in masks])
+
+    def take(self, frame_index: int, truth: GroundTruth, instance_ids: Sequence[int]) -> None:
+        """``update`` from the ground truth of frame ``frame_index`` already read (``truth``),
+        for the instances ``instance_ids``."""
         # Rounding to the nearest key pixel would drop pixels at the contour: a pixel lands
         # within one pixel of its true place, so each object's key mask is grown by one.
-        grown = {
-            m.instance_id: cv2.dilate(truth.mask(m.instance_id).view(np.uint8), np.ones((3, 3)))
-            for m in masks
-        }
+        grown = {i: cv2.dilate(truth.mask(i).view(np.uint8), np.ones((3, 3))) for i in instance_ids}
         key = (frame_index, dataclasses.replace(truth, depth=None), grown)  # depth: not needed
         self._keys = [*self._keys, key] if self.remembers_all else [key]
 
@@ -147,7 +148,8 @@ class SeenAnyBound(SeenBound):
 class TruthLabelled:
     """A bound fed masks with any instance ids: each mask is taken as the ground-truth instance
     it covers most (in its frame's instance map); masks over background only are dropped, and
-    of two masks on one instance the later is kept."""
+    two masks on one instance name it once (the bound shows each instance from the truth, not
+    from the mask handed to it)."""
 
     def __init__(self, bound: SeenBound) -> None:
         bound.check_source()  # a run fails before it starts, not at its first result
@@ -156,14 +158,13 @@ class TruthLabelled:
 
     def update(self, frame_index: int, image: np.ndarray, masks: Sequence[TrackedMask]) -> None:
         truth = self._bound.truth(frame_index)
-        named = {}
+        named: dict[int, None] = {}  # ordered, each instance once
         for m in masks:
             covered = np.bincount(truth.instance_map[m.mask].ravel())
             covered[:1] = 0  # background names no instance
             if covered.any():
-                instance_id = int(covered.argmax())
-                named[instance_id] = dataclasses.replace(m, instance_id=instance_id)
-        self._bound.update(frame_index, image, list(named.values()))
+                named[int(covered.argmax())] = None
+        self._bound.take(frame_index, truth, list(named))
 
     def predict(self, frame_index: int, image: np.ndarray) -> list[TrackedMask]:
         return self._bound.predict(frame_index, image)
