@@ -10,23 +10,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import statistics
-import time
-from collections.abc import Callable
 
+from edgeis.benchmarking import median_ms
 from edgeis.client.config import ClientConfig
 from edgeis.client.device import DeviceClient
 from edgeis.client.overlay import OverlayWriter
 from edgeis.client.tracker import TrackedMask
-
-
-def _median_ms(step: Callable[[], object], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        step()
-        times.append((time.perf_counter() - started) * 1e3)
-    return statistics.median(times)
 
 
 def main() -> None:
@@ -41,7 +30,7 @@ def main() -> None:
     device = DeviceClient(config)
     writer = OverlayWriter(video_path=None, png_dir=None, fps=device.fps)
     indices = iter(range(10**9))
-    process_ms = _median_ms(lambda: device.process_frame(next(indices), writer), args.frames)
+    process_ms = median_ms(lambda: device.process_frame(next(indices), writer), args.frames)
     captured = device.process_frame(args.frames, writer)
     truth = captured.frame.truth
     assert truth is not None, "the benchmark needs a source with ground truth"
@@ -51,7 +40,7 @@ def main() -> None:
         for i, c in truth.classes.items() if truth.mask(i).any()
     ]  # fmt: skip
     captured = dataclasses.replace(captured, shown=shown)
-    prepare_ms = _median_ms(lambda: device.prepare_offload(captured), args.frames)
+    prepare_ms = median_ms(lambda: device.prepare_offload(captured), args.frames)
     size = len(device.prepare_offload(captured).image.data)
     print(f"source {args.source}, {len(shown)} objects, codec {config.codec}")
     print(f"process_frame   {process_ms:7.2f} ms median over {args.frames}")

@@ -46,6 +46,7 @@ from edgeis.server.models.accelerated import (
     AccelerationConfig,
     StageTimes,
 )
+from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below
 from edgeis.server.models.priors import ImagePriors
 from edgeis.server.segmenters.maskrcnn import (
@@ -55,7 +56,7 @@ from edgeis.server.segmenters.maskrcnn import (
     load_state,
     read_checkpoint,
 )
-from edgeis.training.data import MIN_INSTANCE_PX, image_tensor
+from edgeis.training.data import MIN_INSTANCE_PX
 from edgeis.training.evaluate import outputs_to_predictions
 
 TRUE_DETECTION_IOU = 0.5

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from edgeis.datasets import FrameSource, GroundTruth, open_source
+from edgeis.server.models.inputs import image_tensor
 from edgeis.training.split import FRAMES_PER_SEQUENCE, train_spec
 
 MIN_INSTANCE_PX = 64  # the evaluation's smallest scored instance (edgeis.evaluation.metrics)
@@ -35,12 +36,6 @@ class DataConfig:
     jpeg: float = 0.5
     jpeg_quality: tuple[int, int] = (35, 95)
     jitter: float = 0.15
-
-
-def image_tensor(image_bgr: np.ndarray) -> torch.Tensor:
-    """(H, W, 3) uint8 BGR -> (3, H, W) float32 RGB in [0, 1], what torchvision detection takes."""
-    rgb = np.ascontiguousarray(image_bgr[:, :, ::-1])
-    return torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0)
 
 
 def targets_from_truth(

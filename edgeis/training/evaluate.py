@@ -13,9 +13,9 @@ import torch
 
 from edgeis.datasets import open_source
 from edgeis.evaluation.metrics import MetricAccumulator, Prediction, match_instances
+from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import threshold_output
 from edgeis.server.models.resize import MIN_RESIZE_PX
-from edgeis.training.data import image_tensor
 from edgeis.training.split import (
     FRAMES_PER_SEQUENCE,
     HELD_OUT_FRAMES,

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from torchvision.models.detection import MaskRCNN_ResNet50_FPN_Weights, maskrcnn_resnet50_fpn
 
+from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below, threshold_output
 from edgeis.server.segmenters.base import Detection, SegmentationTask
 
@@ -183,14 +184,7 @@ class MaskRCNNSegmenter:
         model keeps (those scoring at least the configured threshold: ``drop_scores_below``),
         before the mask threshold (``priors``: one per image, used by the accelerated model
         only)."""
-        tensors = [
-            torch.from_numpy(np.ascontiguousarray(image[:, :, ::-1]))
-            .to(self._device)
-            .permute(2, 0, 1)
-            .to(self._dtype)
-            / 255.0
-            for image in images
-        ]
+        tensors = [image_tensor(image, self._device, self._dtype) for image in images]
         if self._config.accelerate and priors is not None:
             return self._model(tensors, priors=priors)
         return self._model(tensors)
