@@ -55,6 +55,7 @@ from edgeis.server.segmenters.maskrcnn import (
     default_weights_path,
     load_state,
     read_checkpoint,
+    serving_layout,
 )
 from edgeis.training.data import MIN_INSTANCE_PX
 from edgeis.training.evaluate import outputs_to_predictions
@@ -253,6 +254,7 @@ def bench_edge(args: argparse.Namespace) -> int:
     model, name = load_model(args.weights, min_size=args.min_size, max_size=args.max_size)
     drop_scores_below(model, SCORE_THRESHOLD)
     accelerated = AcceleratedMaskRCNN.from_model(model.eval(), VARIANTS[2][1]).to(device).eval()
+    serving_layout(accelerated, device)  # as the server runs it
     source = open_source(args.source)
     step = max(1, len(source) // args.frames)
     frames = [source.frame(i * step) for i in range(args.frames)]

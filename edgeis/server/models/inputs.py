@@ -16,9 +16,9 @@ def image_tensor(
 
     The planes are laid out in numpy before the tensor is made (one uint8 copy): a permuted
     view of the interleaved image is channels-last in memory, and the detection transform's
-    normalisation and resize take about 1.4 x as long on it for the same values (``python -m
-    edgeis.server.bench_inputs``: 9.6-10.4 against 6.5-7.7 ms a 640 x 480 frame on one core
-    of this project's CPU; the bundled model's whole vanilla call 138.0 against 135.1 ms).
+    normalisation and resize take longer on it for the same values (``python -m
+    edgeis.server.bench_layout``: 0.62-0.74 x the time on one core of this project's CPU, 3 ms
+    of the bundled model's call).
     """
     if image_bgr.ndim != 3 or image_bgr.shape[2] != 3 or image_bgr.dtype != np.uint8:
         raise ValueError(

@@ -13,6 +13,7 @@ missing, unexpected or mis-shaped parameters.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -134,6 +135,32 @@ def load_state(model: torch.nn.Module, state: dict[str, Any], origin: str) -> No
     model.load_state_dict(state)
 
 
+def serving_layout(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
+    """``model`` (a torchvision Mask R-CNN) with, on the CPU, its backbone's weights in
+    channels-last memory and its feature maps handed on in the stock (contiguous) layout.
+
+    The compact model's convolutions run faster channels-last on this CPU, but RoIAlign and
+    the mask head's convolutions slower (its heads took 38.3 instead of 33.7 ms a frame), so
+    the maps are copied back (under 1 MB). ``python -m edgeis.server.bench_layout``: the
+    bundled model's call took 0.92 x the time vanilla and 0.89-0.91 x accelerated (synthetic
+    medium and easy seed 7), boxes equal to 6e-5 px; ResNet-50's backbone was unchanged within
+    noise. On CUDA the stock layout is kept: it was not measured there.
+    """
+    if device.type == "cpu":
+        backbone = model.backbone
+        assert isinstance(backbone, torch.nn.Module)
+        backbone.to(memory_format=torch.channels_last)
+        backbone.register_forward_hook(_contiguous_maps)
+    return model
+
+
+def _contiguous_maps(
+    module: torch.nn.Module, inputs: object, maps: dict[str, torch.Tensor]
+) -> OrderedDict[str, torch.Tensor]:
+    """Forward hook: the backbone's feature maps in the stock memory layout."""
+    return OrderedDict((name, m.contiguous()) for name, m in maps.items())
+
+
 class MaskRCNNSegmenter:
     """torchvision Mask R-CNN inference over a batch of BGR frames."""
 
@@ -159,7 +186,7 @@ class MaskRCNNSegmenter:
             from edgeis.server.models.accelerated import AcceleratedMaskRCNN, AccelerationConfig
 
             model = AcceleratedMaskRCNN.from_model(model, AccelerationConfig())
-        self._model = model.to(self._device, self._dtype).eval()
+        self._model = serving_layout(model.to(self._device, self._dtype).eval(), self._device)
         drop_scores_below(self._model, config.score_threshold)  # the same detections, sooner
 
     @property

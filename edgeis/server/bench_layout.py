@@ -1,0 +1,123 @@
+"""Benchmark: the memory layouts the server runs the model in, each against the stock one,
+interleaved in one run (medians, and their ratio).
+
+1. A frame into the detection transform's batch: from a permuted (channels-last) view of the
+   interleaved image, against ``image_tensor``'s contiguous planes.
+2. The whole model as torchvision lays it out, against ``serving_layout`` (channels-last
+   backbone), vanilla and with the paper's anchor placement and RoI pruning.
+
+    python -m edgeis.server.bench_layout [--source synthetic:medium:seed=7 --frames 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from edgeis.benchmarking import median_ms
+from edgeis.datasets import open_source
+from edgeis.server.bench_edge import (
+    SCORE_THRESHOLD,
+    VARIANTS,
+    PriorNoise,
+    load_model,
+    perturbed_priors,
+)
+from edgeis.server.models.accelerated import VANILLA, AcceleratedMaskRCNN, StageTimes
+from edgeis.server.models.inputs import image_tensor
+from edgeis.server.models.outputs import drop_scores_below
+from edgeis.server.segmenters.maskrcnn import serving_layout
+
+ACCELERATED = VARIANTS[2][1]  # anchor placement + RoI pruning
+
+
+def permuted_view(image_bgr: np.ndarray) -> torch.Tensor:
+    """The conversion ``image_tensor`` replaced: (3, H, W) RGB as a permuted view."""
+    rgb = np.ascontiguousarray(image_bgr[:, :, ::-1])
+    return torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0)
+
+
+def bench_inputs(model: torch.nn.Module, image: np.ndarray, runs: int) -> tuple[float, float]:
+    """Median ms of ``model``'s transform on ``image`` converted both ways: (view, planes)."""
+    if not torch.equal(permuted_view(image), image_tensor(image)):
+        raise AssertionError("the two conversions disagree")
+    transform = model.transform
+    old = median_ms(lambda: transform([permuted_view(image)]), runs)
+    new = median_ms(lambda: transform([image_tensor(image)]), runs)
+    return old, new
+
+
+def bench_models(source: str, frames: int, weights: str, repeats: int) -> dict[str, float]:
+    """Median ms a frame of the stock and the served layout, vanilla and accelerated, each
+    frame run by all four in an order that rotates from frame to frame."""
+    base, _ = load_model(weights, min_size=None, max_size=None)
+    drop_scores_below(base, SCORE_THRESHOLD)
+    cpu = torch.device("cpu")
+    models = {
+        "stock": AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(),
+        "served": serving_layout(
+            AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(), cpu
+        ),
+    }
+    opened = open_source(source)
+    step = max(1, len(opened) // frames)
+    picked = [opened.frame(i * step) for i in range(frames)]
+    rng = np.random.default_rng(0)
+    priors = [perturbed_priors(f.truth, PriorNoise(), rng) for f in picked if f.truth is not None]
+    if len(priors) != len(picked):
+        raise ValueError(f"{source} has frames without ground truth; priors need it")
+    images = [image_tensor(f.image) for f in picked]
+    runs = [(layout, variant) for layout in models for variant in ("vanilla", "accelerated")]
+    times: dict[tuple[str, str], list[float]] = {run: [] for run in runs}
+    for model in models.values():  # warm-up
+        model.infer(images[:1], [None], StageTimes(), VANILLA)
+    for repeat in range(repeats):
+        for index, (image, prior) in enumerate(zip(images, priors, strict=True)):
+            shift = (index + repeat) % len(runs)
+            for layout, variant in runs[shift:] + runs[:shift]:
+                config, given = (VANILLA, None) if variant == "vanilla" else (ACCELERATED, prior)
+                start = time.perf_counter()
+                models[layout].infer([image], [given], StageTimes(), config)
+                times[(layout, variant)].append((time.perf_counter() - start) * 1e3)
+    return {f"{layout} {variant}": statistics.median(v) for (layout, variant), v in times.items()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--source", default="synthetic:medium:seed=7")
+    parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--weights", default="default")
+    parser.add_argument("--runs", type=int, default=50, help="transform calls per conversion")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    with torch.inference_mode():
+        model, _ = load_model(args.weights, min_size=None, max_size=None)
+        frame = open_source(args.source).frame(0).image
+        old, new = bench_inputs(model.eval(), frame, args.runs)
+        print(
+            f"frame -> transform ({args.threads} thread(s)): permuted view {old:.2f} ms, "
+            f"contiguous planes {new:.2f} ms ({new / old:.2f} x)"
+        )
+        ms = bench_models(args.source, args.frames, args.weights, args.repeats)
+    for variant in ("vanilla", "accelerated"):
+        stock, served = ms[f"stock {variant}"], ms[f"served {variant}"]
+        print(
+            f"{variant:>11}: stock layout {stock:6.1f} ms, serving_layout {served:6.1f} ms "
+            f"({served / stock:.2f} x)"
+        )
+    print(
+        f"accelerated / vanilla: stock {ms['stock accelerated'] / ms['stock vanilla']:.3f}, "
+        f"served {ms['served accelerated'] / ms['served vanilla']:.3f}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
