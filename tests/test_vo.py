@@ -18,7 +18,7 @@ from edgeis.client.vo.mask_prediction import project_mask
 from edgeis.client.vo.mask_tracker import VoMaskTracker
 from edgeis.client.vo.pose import solve_pose, to_matrix
 from edgeis.client.vo.tracking import TrackingParams, VisualOdometry
-from edgeis.datasets import SyntheticSource
+from edgeis.datasets import SyntheticSource, open_source
 from edgeis.evaluation.metrics import iou
 from edgeis.evaluation.transfer_eval import edge_masks
 
@@ -462,3 +462,39 @@ def test_corners_looked_for_in_a_box_are_the_whole_image_ones() -> None:
     boxed = detector.detect(gray, mask[52:138, 192:308], 60, box=box)
     assert len(whole) >= 12  # 4 per bucket of the 4 x 4 image grid, over the 4 it covers
     assert np.array_equal(whole, boxed)
+
+
+def test_an_object_no_homography_fitted_is_not_fitted_again_until_the_next_result(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """On medium seed 1 the VO never starts (a planar floor), so every object takes the 2D
+    path: a homography of its tracks, else flow. One that failed the homography keeps failing
+    (fewer tracks, more deformation), so it is flowed without another fit until a new result."""
+    import edgeis.client.vo.mask_tracker as mask_tracker
+
+    fitted: list[list[bool]] = []
+    real_fit = mask_tracker.fit_homography
+
+    def spy(*args, **kwargs):
+        H = real_fit(*args, **kwargs)
+        fitted[-1].append(H is not None)
+        return H
+
+    monkeypatch.setattr(mask_tracker, "fit_homography", spy)
+    source = open_source("synthetic:medium:seed=1")
+    tracker = VoMaskTracker(source.intrinsics)
+    methods = []
+    for i in range(13):
+        frame = source.frame(i)
+        fitted.append([])
+        shown = tracker.predict(i, frame.image)
+        methods.append({m.method for m in shown})
+        if i % 10 == 0:
+            tracker.update(i, frame.image, edge_masks(frame.truth, i))
+    objects = len(edge_masks(source.frame(10).truth, 10))
+    assert not tracker.vo.initialised
+    assert len(fitted[1]) > sum(fitted[1]) > 0  # some fit, some do not
+    for t in range(2, 10):
+        assert len(fitted[t]) == sum(fitted[t - 1])  # only those that fitted last frame
+    assert len(fitted[11]) == objects  # a new result: every object is fitted again
+    assert "flow" in methods[5] and "homography" in methods[5]

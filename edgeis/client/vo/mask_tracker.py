@@ -118,6 +118,7 @@ class VoMaskTracker:
         self._cores: dict[int, np.ndarray] = {}
         self._contour_cache: dict[int, SourceContours | None] = {}
         self._not_rigid: set[int] = set()  # objects whose own PnP failed since the edge result
+        self._not_planar: set[int] = set()  # objects no homography fitted since the result
         self.confidence: dict[int, ObjectConfidence] = {}
         self._flow = RoiFlowWarp() if flow_fallback else None
         self._transfer_3d = transfer_3d
@@ -137,6 +138,7 @@ class VoMaskTracker:
         self._cores = {m.instance_id: core_mask(m.mask) for m in self._sources}
         self._contour_cache = {}
         self._not_rigid = set()
+        self._not_planar = set()
         self.vo.pinned = {frame_index} if frame is not None else set()
         if frame is not None:
             self._add_object_features(frame)
@@ -383,10 +385,14 @@ class VoMaskTracker:
                 conf = ObjectConfidence(len(z), error, method)
                 return projected.mask, method, projected.depth, conf
         with clock.stage("objects"):
-            rigid = fit_homography(
+            # An object no homography fitted keeps failing until the next edge result: its
+            # tracks only get fewer, and a deformation away from the result only grows.
+            rigid = None if obj.instance_id in self._not_planar else fit_homography(
                 source.xy[fit_src].reshape(-1, 2), frame.xy[fit_dst].reshape(-1, 2),
                 share=RIGID_INLIER_SHARE, threshold_px=RIGID_PX,
             )  # fmt: skip
+            if rigid is None:
+                self._not_planar.add(obj.instance_id)
         with clock.stage("masks"):
             if rigid is not None:
                 conf = ObjectConfidence(len(src_i), error, "homography")
