@@ -140,11 +140,12 @@ def serving_layout(model: torch.nn.Module, device: torch.device) -> torch.nn.Mod
     channels-last memory and its feature maps handed on in the stock (contiguous) layout.
 
     The compact model's convolutions run faster channels-last on this CPU, but RoIAlign and
-    the mask head's convolutions slower (its heads took 38.3 instead of 33.7 ms a frame), so
-    the maps are copied back (under 1 MB). ``python -m edgeis.server.bench_layout``: the
-    bundled model's call took 0.92 x the time vanilla and 0.89-0.91 x accelerated (synthetic
-    medium and easy seed 7), boxes equal to 6e-5 px; ResNet-50's backbone was unchanged within
-    noise. On CUDA the stock layout is kept: it was not measured there.
+    the mask head's convolutions slower on such maps (the heads alone, timed apart: 38.3
+    against 33.7 ms a frame), so the maps are copied back (under 1 MB). ``python -m
+    edgeis.server.bench_layout``: the bundled model's call took 0.92 x the time vanilla and
+    0.89-0.91 x accelerated (synthetic medium and easy seed 7), boxes equal to 6e-5 px;
+    ResNet-50's backbone was unchanged within noise. On CUDA the stock layout is kept: it was
+    not measured there.
     """
     if device.type == "cpu":
         backbone = model.backbone
