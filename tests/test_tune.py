@@ -69,3 +69,11 @@ def test_scene_specs_refuse_training_seeds() -> None:
         evaluate_main(["--weights", str(default_weights_path()), "--min-size", "10"])
     with pytest.raises(SystemExit):  # argparse: sizes are integers
         main(["--weights", str(default_weights_path()), "--sizes", "256,x"])
+
+
+def test_scene_specs_of_some_presets() -> None:
+    specs = scene_specs("100-101", ["hard"])
+    assert len(specs) == 2 and all(s.startswith("synthetic:hard:seed=10") for s in specs)
+    assert set(scene_specs("100-101", ["easy", "hard"])) < set(scene_specs("100-101"))
+    with pytest.raises(SystemExit, match="--presets"):
+        scene_specs("100-101", ["medium", "nightmare"])

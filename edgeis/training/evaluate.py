@@ -111,9 +111,13 @@ def score_checkpoint(
     return score_segmenter(MaskRCNNSegmenter(config), specs, frames)
 
 
-def scene_specs(seeds: str) -> list[str]:
-    """Held-out scene specs for ``seeds`` ("FIRST-LAST", below 1000): every preset, each seed's
-    camera motion drawn as the wider evaluation draws it. Raises SystemExit on bad seeds."""
+def scene_specs(seeds: str, presets: Sequence[str] = PRESETS) -> list[str]:
+    """Held-out scene specs for ``seeds`` ("FIRST-LAST", below 1000): each of ``presets`` (by
+    default every one), each seed's camera motion drawn as the wider evaluation draws it.
+    Raises SystemExit on bad seeds or presets."""
+    unknown = [p for p in presets if p not in PRESETS]
+    if unknown or not presets:
+        raise SystemExit(f"--presets {','.join(presets)}: give some of {','.join(PRESETS)}")
     parts = seeds.split("-")
     if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
         raise SystemExit(f"--seeds {seeds!r}: give FIRST-LAST, e.g. 2-9")
@@ -122,7 +126,7 @@ def scene_specs(seeds: str) -> list[str]:
         raise SystemExit(f"--seeds {seeds}: give held-out seeds (below 1000), FIRST <= LAST")
     return [
         f"synthetic:{preset}:seed={seed}:motion={MOTIONS[seed % len(MOTIONS)]}"
-        for preset in PRESETS
+        for preset in presets
         for seed in range(first, last + 1)
     ]
 
@@ -145,17 +149,20 @@ def spread_frames(count: int) -> list[int]:
 
 def add_scene_arguments(parser: argparse.ArgumentParser, *, seeds: str, role: str) -> None:
     """The flags every scoring command shares: ``--weights``, ``--seeds`` (``role`` names what
-    the seeds are for), ``--frames`` per scene and torch ``--threads``."""
+    the seeds are for), ``--frames`` per scene, ``--presets`` and torch ``--threads``."""
     parser.add_argument("--weights", type=Path, required=True)
     parser.add_argument("--seeds", default=seeds, help=f"{role} scene seeds, FIRST-LAST")
     parser.add_argument("--frames", type=int, default=6, help="frames per scene, evenly spread")
+    parser.add_argument(
+        "--presets", default=",".join(PRESETS), help="comma-separated scene presets (all)"
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
 
 
 def scenes_from_args(args: argparse.Namespace) -> tuple[list[str], list[int]]:
     """The scene specs and frame indices ``add_scene_arguments``' flags name; sets torch's
     threads. Raises SystemExit on bad seeds or frame counts."""
-    specs = scene_specs(args.seeds)
+    specs = scene_specs(args.seeds, [p.strip() for p in args.presets.split(",") if p.strip()])
     if not 1 <= args.frames <= FRAMES_PER_SEQUENCE:
         raise SystemExit(f"--frames {args.frames}: give 1..{FRAMES_PER_SEQUENCE}")
     torch.set_num_threads(args.threads)
