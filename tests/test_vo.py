@@ -498,3 +498,45 @@ def test_an_object_no_homography_fitted_is_not_fitted_again_until_the_next_resul
         assert len(fitted[t]) == sum(fitted[t - 1])  # only those that fitted last frame
     assert len(fitted[11]) == objects  # a new result: every object is fitted again
     assert "flow" in methods[5] and "homography" in methods[5]
+
+
+def test_the_half_resolution_flow_budget_goes_to_the_smallest_objects_first(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Objects are carried smallest first, so a frame's half-resolution flow budget is spent
+    on the small masks (a quarter-resolution flow blurs those most), whatever their order in
+    the edge result."""
+    import edgeis.client.trackers.flow as flow
+    import edgeis.client.vo.mask_tracker as mask_tracker
+
+    boxes: list[list[tuple[int, bool]]] = []  # per frame: (box px, given half resolution)
+    scales: list[int] = []
+    real_flow, real_dis = flow.RoiFlowWarp._flow, flow._dis
+
+    def spy_dis(dis, finest_scale, a, b):
+        scales.append(finest_scale)
+        return real_dis(dis, finest_scale, a, b)
+
+    def spy_flow(self, cur, prev):
+        result = real_flow(self, cur, prev)
+        boxes[-1].append((cur.size, scales[-1] == flow.FINE_SCALE))
+        return result
+
+    monkeypatch.setattr(flow, "_dis", spy_dis)
+    monkeypatch.setattr(flow.RoiFlowWarp, "_flow", spy_flow)
+    monkeypatch.setattr(mask_tracker, "fit_homography", lambda *a, **k: None)  # all flowed
+    source = open_source("synthetic:medium:seed=1")
+    tracker = VoMaskTracker(source.intrinsics)
+    assert tracker._flow is not None
+    tracker._flow.fine_area_px = 20_000
+    frame = source.frame(0)
+    tracker.predict(0, frame.image)
+    largest_first = sorted(edge_masks(frame.truth, 0), key=lambda m: -int(m.mask.sum()))
+    tracker.update(0, frame.image, largest_first)
+    for i in range(1, 6):
+        boxes.append([])
+        tracker.predict(i, source.frame(i).image)
+        fine = [size for size, half in boxes[-1] if half]
+        coarse = [size for size, half in boxes[-1] if not half]
+        assert fine and coarse, boxes[-1]  # the budget holds some boxes, not all
+        assert max(fine) <= min(coarse)

@@ -113,6 +113,7 @@ class VoMaskTracker:
         self.camera = PinholeCamera(intrinsics)
         self.vo = VisualOdometry(self.camera, params)
         self._sources: list[TrackedMask] = []
+        self._areas: list[int] = []  # pixels of each source mask
         self._source_index = -1
         self._shown: dict[int, ShownMask] = {}
         self._cores: dict[int, np.ndarray] = {}
@@ -134,6 +135,7 @@ class VoMaskTracker:
         frame = self._frame(frame_index, image)
         self._source_index = frame_index
         self._sources = [m for m in masks if m.mask.any()]
+        self._areas = [int(m.mask.sum()) for m in self._sources]
         self._shown = {m.instance_id: ShownMask(frame_index, m.mask) for m in self._sources}
         self._cores = {m.instance_id: core_mask(m.mask) for m in self._sources}
         self._contour_cache = {}
@@ -147,13 +149,17 @@ class VoMaskTracker:
     def predict(self, frame_index: int, image: np.ndarray) -> list[TrackedMask]:
         frame = self._frame(frame_index, image)
         source = self.vo.frames.get(self._source_index)
-        out: list[tuple[float, TrackedMask]] = []
+        results: dict[int, tuple[float, TrackedMask]] = {}
         self.confidence = {}
         with self.vo.clock.stage("objects"):
             matched = self._matched_features(source, frame)
         if self._flow is not None:
             self._flow.new_frame()
-        for obj in self._sources:
+        # Smallest first: the frame's half-resolution flow budget goes to the objects whose
+        # masks a quarter-resolution flow would blur most.
+        order = sorted(range(len(self._sources)), key=lambda i: self._areas[i])
+        for position in order:
+            obj = self._sources[position]
             if frame is None or source is None:
                 mask, method, depth = obj.mask, "hold", np.inf
                 conf = ObjectConfidence(0, np.nan, "hold")
@@ -164,7 +170,8 @@ class VoMaskTracker:
                 assert matched is not None
                 mask, method, depth, conf = self._transfer(obj, source, frame, matched)
             self.confidence[obj.instance_id] = conf
-            out.append((depth, replace(obj, mask=mask, method=method)))
+            results[position] = (depth, replace(obj, mask=mask, method=method))
+        out = [results[i] for i in range(len(self._sources))]
         with self.vo.clock.stage("masks"):
             masks = self._occlude(out)
             if frame is not None:
