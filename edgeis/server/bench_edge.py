@@ -247,22 +247,46 @@ def run_batching(
     ]
 
 
+def served_model(
+    weights: str,
+    device: torch.device,
+    *,
+    min_size: int | None = None,
+    max_size: int | None = None,
+) -> tuple[AcceleratedMaskRCNN, str]:
+    """``load_model``'s model as the server runs it: detections under the server's score
+    threshold dropped early, the accelerated parts in place, eval mode on ``device``, in the
+    serving memory layout. Returns (model, weights name)."""
+    model, name = load_model(weights, min_size=min_size, max_size=max_size)
+    drop_scores_below(model, SCORE_THRESHOLD)
+    accelerated = AcceleratedMaskRCNN.from_model(model.eval(), VARIANTS[2][1]).to(device).eval()
+    serving_layout(accelerated, device)
+    return accelerated, name
+
+
+def bench_frames(spec: str, count: int, noise: PriorNoise) -> tuple[list[Frame], list[ImagePriors]]:
+    """``count`` frames evenly spread over source ``spec`` and their priors, perturbed from the
+    ground truth by ``noise`` (its seed seeds the perturbation); ValueError for frames without
+    ground truth."""
+    source = open_source(spec)
+    step = max(1, len(source) // count)
+    frames = [source.frame(i * step) for i in range(count)]
+    rng = np.random.default_rng(noise.seed)
+    priors = [perturbed_priors(f.truth, noise, rng) for f in frames if f.truth is not None]
+    if len(priors) != len(frames):
+        raise ValueError(f"{spec} has frames without ground truth; priors need it")
+    return frames, priors
+
+
 def bench_edge(args: argparse.Namespace) -> int:
     """Run the benchmark, print the table and ratios, write the JSON; 0 on success."""
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
-    model, name = load_model(args.weights, min_size=args.min_size, max_size=args.max_size)
-    drop_scores_below(model, SCORE_THRESHOLD)
-    accelerated = AcceleratedMaskRCNN.from_model(model.eval(), VARIANTS[2][1]).to(device).eval()
-    serving_layout(accelerated, device)  # as the server runs it
-    source = open_source(args.source)
-    step = max(1, len(source) // args.frames)
-    frames = [source.frame(i * step) for i in range(args.frames)]
-    rng = np.random.default_rng(args.noise_seed)
+    accelerated, name = served_model(
+        args.weights, device, min_size=args.min_size, max_size=args.max_size
+    )
     noise = replace(PriorNoise(), seed=args.noise_seed)
-    priors = [perturbed_priors(f.truth, noise, rng) for f in frames if f.truth is not None]
-    if len(priors) != len(frames):
-        raise ValueError(f"{args.source} has frames without ground truth; priors need it")
+    frames, priors = bench_frames(args.source, args.frames, noise)
     with torch.inference_mode():
         variants = run_variants(accelerated, frames, priors, args.repeats)
         batching = run_batching(accelerated, frames, priors, VARIANTS[2][1], args.batch_rounds)

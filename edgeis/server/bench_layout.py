@@ -25,8 +25,8 @@ from edgeis.server.bench_edge import (
     SCORE_THRESHOLD,
     VARIANTS,
     PriorNoise,
+    bench_frames,
     load_model,
-    perturbed_priors,
 )
 from edgeis.server.models.accelerated import VANILLA, AcceleratedMaskRCNN, StageTimes
 from edgeis.server.models.inputs import image_tensor
@@ -64,13 +64,7 @@ def bench_models(source: str, frames: int, weights: str, repeats: int) -> dict[s
             AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(), cpu
         ),
     }
-    opened = open_source(source)
-    step = max(1, len(opened) // frames)
-    picked = [opened.frame(i * step) for i in range(frames)]
-    rng = np.random.default_rng(0)
-    priors = [perturbed_priors(f.truth, PriorNoise(), rng) for f in picked if f.truth is not None]
-    if len(priors) != len(picked):
-        raise ValueError(f"{source} has frames without ground truth; priors need it")
+    picked, priors = bench_frames(source, frames, PriorNoise())
     images = [image_tensor(f.image) for f in picked]
     runs = [(layout, variant) for layout in models for variant in ("vanilla", "accelerated")]
     times: dict[tuple[str, str], list[float]] = {run: [] for run in runs}

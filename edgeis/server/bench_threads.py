@@ -11,25 +11,14 @@ from __future__ import annotations
 import argparse
 from concurrent.futures import ThreadPoolExecutor
 
-import numpy as np
 import torch
 
 from edgeis.benchmarking import median_ms
-from edgeis.datasets import open_source
-from edgeis.server.bench_edge import (
-    SCORE_THRESHOLD,
-    VARIANTS,
-    PriorNoise,
-    load_model,
-    perturbed_priors,
-)
-from edgeis.server.models.accelerated import AcceleratedMaskRCNN, StageTimes
+from edgeis.server.bench_edge import PriorNoise, bench_frames, served_model
+from edgeis.server.models.accelerated import StageTimes
 from edgeis.server.models.inputs import image_tensor
-from edgeis.server.models.outputs import drop_scores_below
-from edgeis.server.segmenters.maskrcnn import serving_layout
 
 FRAMES = 8
-ACCELERATED = VARIANTS[2][1]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,17 +27,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--weights", default="default")
     parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args(argv)
-    base, _ = load_model(args.weights, min_size=None, max_size=None)
-    drop_scores_below(base, SCORE_THRESHOLD)
-    model = AcceleratedMaskRCNN.from_model(base.eval(), ACCELERATED).eval()
-    serving_layout(model, torch.device("cpu"))
-    source = open_source(args.source)
-    step = max(1, len(source) // FRAMES)
-    frames = [source.frame(i * step) for i in range(FRAMES)]
-    rng = np.random.default_rng(0)
-    priors = [perturbed_priors(f.truth, PriorNoise(), rng) for f in frames if f.truth is not None]
-    if len(priors) != FRAMES:
-        raise ValueError(f"{args.source} has frames without ground truth; priors need it")
+    model, _ = served_model(args.weights, torch.device("cpu"))
+    frames, priors = bench_frames(args.source, FRAMES, PriorNoise())
     images = [image_tensor(f.image) for f in frames]
 
     def infer(first: int, last: int, stride: int = 1) -> None:
