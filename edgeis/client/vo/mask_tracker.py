@@ -113,7 +113,7 @@ class VoMaskTracker:
         self.camera = PinholeCamera(intrinsics)
         self.vo = VisualOdometry(self.camera, params)
         self._sources: list[TrackedMask] = []
-        self._areas: list[int] = []  # pixels of each source mask
+        self._order: list[int] = []  # indices of the sources, smallest mask first
         self._source_index = -1
         self._shown: dict[int, ShownMask] = {}
         self._cores: dict[int, np.ndarray] = {}
@@ -135,7 +135,10 @@ class VoMaskTracker:
         frame = self._frame(frame_index, image)
         self._source_index = frame_index
         self._sources = [m for m in masks if m.mask.any()]
-        self._areas = [int(m.mask.sum()) for m in self._sources]
+        # Smallest first: a frame's half-resolution flow budget goes to the objects whose
+        # masks a quarter-resolution flow would blur most.
+        areas = [int(m.mask.sum()) for m in self._sources]
+        self._order = sorted(range(len(areas)), key=areas.__getitem__)
         self._shown = {m.instance_id: ShownMask(frame_index, m.mask) for m in self._sources}
         self._cores = {m.instance_id: core_mask(m.mask) for m in self._sources}
         self._contour_cache = {}
@@ -155,10 +158,7 @@ class VoMaskTracker:
             matched = self._matched_features(source, frame)
         if self._flow is not None:
             self._flow.new_frame()
-        # Smallest first: the frame's half-resolution flow budget goes to the objects whose
-        # masks a quarter-resolution flow would blur most.
-        order = sorted(range(len(self._sources)), key=lambda i: self._areas[i])
-        for position in order:
+        for position in self._order:
             obj = self._sources[position]
             if frame is None or source is None:
                 mask, method, depth = obj.mask, "hold", np.inf
