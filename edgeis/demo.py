@@ -46,6 +46,10 @@ def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--weights", type=Path, help="Mask R-CNN checkpoint (default: the bundled model)"
     )
+    parser.add_argument(
+        "--backbone-bf16", action="store_true",
+        help="the Mask R-CNN backbone in bfloat16 (faster on CPUs with AMX or AVX512-BF16)",
+    )  # fmt: skip
     parser.add_argument("--network", default="none", help="netem profile for every device")
     parser.add_argument("--port", type=int, default=0, help="server port (0 = a free one)")
     parser.add_argument("--json", type=Path, help="write the per-client rows to this file")
@@ -206,7 +210,7 @@ def demo(args: argparse.Namespace) -> int:
     if args.clients < 1 or args.seconds <= 0:
         raise ValueError("--clients must be >= 1 and --seconds > 0")
     endpoint = f"tcp/127.0.0.1:{args.port or free_port()}"
-    server = start_server(endpoint, args)
+    server = start_server(endpoint, args, extra=["--backbone-bf16"] if args.backbone_bf16 else [])
     try:
         with tempfile.TemporaryDirectory(prefix="edgeis-demo-") as workdir:
             reports = run_devices(endpoint, args, Path(workdir))

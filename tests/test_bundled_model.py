@@ -25,3 +25,13 @@ def test_the_default_segmenter_segments_held_out_scenes():
     summary = score_segmenter(segmenter, specs, (100, 400))
     assert summary["objects"] >= 4
     assert summary["mean_iou"] > 0.7, summary  # a trained model; an untrained one scores ~0
+
+
+def test_a_bfloat16_backbone_segments_as_the_float32_one():
+    torch.set_num_threads(1)
+    specs = [f"synthetic:medium:seed={seed}" for seed in (13, 14)]  # held out (below 1000)
+    frames = (100, 400)
+    full = score_segmenter(build_segmenter(SegmenterConfig()), specs, frames)
+    bf16 = score_segmenter(build_segmenter(SegmenterConfig(backbone_bf16=True)), specs, frames)
+    assert bf16["objects"] == full["objects"] >= 8
+    assert bf16["mean_iou"] > 0.7 and abs(bf16["mean_iou"] - full["mean_iou"]) < 0.02, (full, bf16)

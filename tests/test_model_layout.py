@@ -56,3 +56,41 @@ def test_serving_layout_keeps_the_outputs_and_hands_on_contiguous_maps() -> None
         a, b = stock([image])[0], served([image])[0]
     assert len(a["boxes"]) > 0 and a["boxes"].shape == b["boxes"].shape
     torch.testing.assert_close(a["boxes"], b["boxes"], atol=1e-3, rtol=1e-4)
+
+
+def test_bfloat16_backbone_hands_on_full_precision_maps_and_boxes() -> None:
+    torch.manual_seed(0)
+    stock = build_compact_maskrcnn(3, min_size=96, max_size=128).eval()
+    served = serving_layout(copy.deepcopy(stock), torch.device("cpu"), backbone_bf16=True)
+    assert {p.dtype for p in served.backbone.parameters()} == {torch.bfloat16}
+    assert {p.dtype for p in served.roi_heads.parameters()} == {torch.float32}
+    image = torch.rand(3, 96, 128)
+    with torch.inference_mode():
+        batch, _ = served.transform([image])
+        maps = served.backbone(batch.tensors)
+        expected = stock.backbone(batch.tensors)
+        for name, m in maps.items():
+            assert m.dtype == torch.float32 and m.is_contiguous()
+            # bfloat16 keeps 8 bits of mantissa: each map is close to the float32 one, not equal.
+            error = (m - expected[name]).abs().max() / expected[name].abs().max()
+            assert 0.0 < float(error) < 0.05, name
+        output = served([image])[0]
+    assert output["boxes"].dtype == torch.float32 and output["masks"].dtype == torch.float32
+
+
+def test_bfloat16_backbone_and_half_precision_exclude_each_other(tmp_path) -> None:
+    from edgeis.server.config import SegmenterConfig
+    from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig
+
+    with pytest.raises(ValueError, match="exclude each other"):
+        MaskRCNNConfig(weights=tmp_path / "w.pt", half=True, backbone_bf16=True)
+    with pytest.raises(ValueError, match="exclude each other"):
+        SegmenterConfig(half=True, backbone_bf16=True)
+
+
+def test_backbone_bf16_flag_reaches_the_segmenter_config() -> None:
+    from edgeis.server.daemon import build_parser, config_from_args
+
+    parser = build_parser()
+    assert config_from_args(parser.parse_args(["--backbone-bf16"])).segmenter.backbone_bf16
+    assert not config_from_args(parser.parse_args([])).segmenter.backbone_bf16

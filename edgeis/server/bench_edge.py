@@ -253,14 +253,16 @@ def served_model(
     *,
     min_size: int | None = None,
     max_size: int | None = None,
+    backbone_bf16: bool = False,
 ) -> tuple[AcceleratedMaskRCNN, str]:
     """``load_model``'s model as the server runs it: detections under the server's score
     threshold dropped early, the accelerated parts in place, eval mode on ``device``, in the
-    serving memory layout. Returns (model, weights name)."""
+    serving memory layout (``backbone_bf16``: its backbone in bfloat16). Returns (model,
+    weights name)."""
     model, name = load_model(weights, min_size=min_size, max_size=max_size)
     drop_scores_below(model, SCORE_THRESHOLD)
     accelerated = AcceleratedMaskRCNN.from_model(model.eval(), VARIANTS[2][1]).to(device).eval()
-    serving_layout(accelerated, device)
+    serving_layout(accelerated, device, backbone_bf16=backbone_bf16)
     return accelerated, name
 
 
@@ -283,7 +285,11 @@ def bench_edge(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     accelerated, name = served_model(
-        args.weights, device, min_size=args.min_size, max_size=args.max_size
+        args.weights,
+        device,
+        min_size=args.min_size,
+        max_size=args.max_size,
+        backbone_bf16=args.backbone_bf16,
     )
     noise = replace(PriorNoise(), seed=args.noise_seed)
     frames, priors = bench_frames(args.source, args.frames, noise)
@@ -301,10 +307,12 @@ def bench_edge(args: argparse.Namespace) -> int:
         "batching": batching,
         "device": description,
         "weights": name,
+        "backbone_bf16": args.backbone_bf16,
         "source": args.source,
         "frames": len(frames),
     }
-    print(f"weights {name}; {len(frames)} frames of {args.source}; {description}")
+    precision = ", bfloat16 backbone" if args.backbone_bf16 else ""
+    print(f"weights {name}{precision}; {len(frames)} frames of {args.source}; {description}")
     base = variants[0]
     for row in variants:
         ratios = {k: row[k] / base[k] for k in ("rpn_ms", "heads_ms", "total_ms")}
@@ -358,6 +366,9 @@ def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
     edge.add_argument("--min-size", type=int, default=None)
     edge.add_argument("--max-size", type=int, default=None)
     edge.add_argument("--noise-seed", type=int, default=0)
+    edge.add_argument(
+        "--backbone-bf16", action="store_true", help="the backbone in bfloat16, as served with it"
+    )
     edge.add_argument(
         "--repeats", type=int, default=1, help="timed runs of each variant per frame (interleaved)"
     )

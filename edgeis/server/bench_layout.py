@@ -4,7 +4,8 @@ interleaved in one run (medians, and their ratio).
 1. A frame into the detection transform's batch: from a permuted (channels-last) view of the
    interleaved image, against ``image_tensor``'s contiguous planes.
 2. The whole model as torchvision lays it out, against ``serving_layout`` (channels-last
-   backbone), vanilla and with the paper's anchor placement and RoI pruning.
+   backbone) and ``serving_layout`` with a bfloat16 backbone (``--backbone-bf16`` of the
+   server), vanilla and with the paper's anchor placement and RoI pruning.
 
     python -m edgeis.server.bench_layout [--source synthetic:medium:seed=7 --frames 20]
 """
@@ -53,8 +54,9 @@ def bench_inputs(model: torch.nn.Module, image: np.ndarray, runs: int) -> tuple[
 
 
 def bench_models(source: str, frames: int, weights: str, repeats: int) -> dict[str, float]:
-    """Median ms a frame of the stock and the served layout, vanilla and accelerated, each
-    frame run by all four in an order that rotates from frame to frame."""
+    """Median ms a frame of the stock layout, the served one and the served one with a
+    bfloat16 backbone, vanilla and accelerated, each frame run by all six in an order that
+    rotates from frame to frame."""
     base, _ = load_model(weights, min_size=None, max_size=None)
     drop_scores_below(base, SCORE_THRESHOLD)
     cpu = torch.device("cpu")
@@ -62,6 +64,11 @@ def bench_models(source: str, frames: int, weights: str, repeats: int) -> dict[s
         "stock": AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(),
         "served": serving_layout(
             AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(), cpu
+        ),
+        "bf16": serving_layout(
+            AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(),
+            cpu,
+            backbone_bf16=True,
         ),
     }
     picked, priors = bench_frames(source, frames, PriorNoise())
@@ -101,14 +108,18 @@ def main(argv: list[str] | None = None) -> int:
         )
         ms = bench_models(args.source, args.frames, args.weights, args.repeats)
     for variant in ("vanilla", "accelerated"):
-        stock, served = ms[f"stock {variant}"], ms[f"served {variant}"]
+        stock, served, bf16 = (ms[f"{layout} {variant}"] for layout in ("stock", "served", "bf16"))
         print(
             f"{variant:>11}: stock layout {stock:6.1f} ms, serving_layout {served:6.1f} ms "
-            f"({served / stock:.2f} x)"
+            f"({served / stock:.2f} x), with a bfloat16 backbone {bf16:6.1f} ms "
+            f"({bf16 / served:.2f} x serving_layout)"
         )
     print(
-        f"accelerated / vanilla: stock {ms['stock accelerated'] / ms['stock vanilla']:.3f}, "
-        f"served {ms['served accelerated'] / ms['served vanilla']:.3f}"
+        "accelerated / vanilla: "
+        + ", ".join(
+            f"{layout} {ms[f'{layout} accelerated'] / ms[f'{layout} vanilla']:.3f}"
+            for layout in ("stock", "served", "bf16")
+        )
     )
     return 0
 

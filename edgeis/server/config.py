@@ -22,7 +22,9 @@ class SegmenterConfig:
     name: "maskrcnn" (the default) or "oracle" (ground truth of the named dataset frame).
     weights: Mask R-CNN checkpoint path; None = the model bundled with the package
     (``edgeis/server/weights/compact-fpn.pt``). arch: Mask R-CNN architecture (None = the one the
-    checkpoint names). device: torch device. half: fp16 on CUDA. score_threshold: detections
+    checkpoint names). device: torch device. half: fp16 on CUDA. backbone_bf16: the backbone in
+    bfloat16, the rest in full precision (pays on CPUs with AMX or AVX512-BF16 and on recent
+    GPUs only; exclusive with half). score_threshold: detections
     below it are dropped. min_size / max_size: the model's internal resize of a frame's short /
     long side (pixels; None = the checkpoint's). accelerate: use the devices' priors (paper IV).
     torch_threads: CPU threads of the model process (None = torch's default, every core).
@@ -35,6 +37,7 @@ class SegmenterConfig:
     arch: str | None = None
     device: str = "cpu"
     half: bool = False
+    backbone_bf16: bool = False
     score_threshold: float = 0.5
     min_size: int | None = None
     max_size: int | None = None
@@ -47,6 +50,8 @@ class SegmenterConfig:
     def __post_init__(self) -> None:
         if self.name not in SEGMENTERS:
             raise ValueError(f"unknown segmenter {self.name!r}; known: {SEGMENTERS}")
+        if self.half and self.backbone_bf16:
+            raise ValueError("half and backbone_bf16 exclude each other: choose one precision")
         if self.torch_threads is not None and self.torch_threads < 1:
             raise ValueError(f"torch_threads must be >= 1, got {self.torch_threads}")
         for name in ("min_size", "max_size"):

@@ -38,6 +38,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--torch-threads", type=int, help="CPU threads of the model (default: torch's choice)"
     )
     parser.add_argument("--half", action=argparse.BooleanOptionalAction, default=None)
+    parser.add_argument(
+        "--backbone-bf16",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="run the backbone in bfloat16 (pays on CPUs with AMX / AVX512-BF16, recent GPUs)",
+    )
     parser.add_argument("--min-size", type=int, help="model resize, short side px (checkpoint's)")
     parser.add_argument("--max-size", type=int, help="model resize, long side px (checkpoint's)")
     parser.add_argument(
@@ -76,6 +82,7 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
             "device": args.device,
             "torch_threads": args.torch_threads,
             "half": args.half,
+            "backbone_bf16": args.backbone_bf16,
             "min_size": args.min_size,
             "max_size": args.max_size,
             "accelerate": args.accelerate,

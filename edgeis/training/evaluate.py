@@ -99,14 +99,19 @@ def score_checkpoint(
     score_threshold: float = 0.5,
     min_size: int | None = None,
     max_size: int | None = None,
+    backbone_bf16: bool = False,
 ) -> dict[str, float | int]:
     """Held-out scores of a segmenter checkpoint, run exactly as the server runs it
     (``MaskRCNNSegmenter``: its resize unless ``min_size`` / ``max_size`` replace it, fp16
-    weights, score threshold)."""
+    weights, score threshold, ``backbone_bf16``: its backbone in bfloat16)."""
     from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig, MaskRCNNSegmenter
 
     config = MaskRCNNConfig(
-        weights=weights, score_threshold=score_threshold, min_size=min_size, max_size=max_size
+        weights=weights,
+        score_threshold=score_threshold,
+        min_size=min_size,
+        max_size=max_size,
+        backbone_bf16=backbone_bf16,
     )
     return score_segmenter(MaskRCNNSegmenter(config), specs, frames)
 
@@ -180,6 +185,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--min-size", type=int, help="resize's short side (the checkpoint's)")
     parser.add_argument("--max-size", type=int, help="resize's long side (the checkpoint's)")
+    parser.add_argument(
+        "--backbone-bf16", action="store_true", help="the backbone in bfloat16, as served with it"
+    )
     args = parser.parse_args(argv)
     specs, frames = scenes_from_args(args)
     if not 0.0 <= args.score_threshold <= 1.0:
@@ -194,6 +202,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         score_threshold=args.score_threshold,
         min_size=args.min_size,
         max_size=args.max_size,
+        backbone_bf16=args.backbone_bf16,
     )
     header = {
         "weights": str(args.weights),
@@ -202,6 +211,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "score_threshold": args.score_threshold,
         "min_size": args.min_size,
         "max_size": args.max_size,
+        "backbone_bf16": args.backbone_bf16,
     }
     print(json.dumps({**header, **summary}, indent=2))
     return 0

@@ -30,6 +30,7 @@ def build_segmenter(config: SegmenterConfig) -> Segmenter:
             arch=config.arch,
             device=config.device,
             half=config.half,
+            backbone_bf16=config.backbone_bf16,
             score_threshold=config.score_threshold,
             min_size=config.min_size,
             max_size=config.max_size,

@@ -43,7 +43,8 @@ class CheckpointMismatch(ValueError):
 class MaskRCNNConfig:
     """weights: checkpoint path. arch: expected architecture, None = the one the checkpoint
     names (a bare torchvision state dict is resnet50-fpn). device: torch device ("cpu", "cuda").
-    half: fp16 on CUDA.
+    half: fp16 on CUDA. backbone_bf16: the backbone in bfloat16 (``serving_layout``; pays on
+    hardware with native bfloat16 only; exclusive with ``half``).
     score_threshold: detections below it are dropped. mask_threshold: mask logits -> bool.
     min_size / max_size: the model's internal resize (pixels); None = the checkpoint's values.
     accelerate: use the tasks' priors (paper IV: anchor placement and RoI pruning)."""
@@ -52,11 +53,16 @@ class MaskRCNNConfig:
     arch: str | None = None
     device: str = "cpu"
     half: bool = False
+    backbone_bf16: bool = False
     score_threshold: float = 0.5
     mask_threshold: float = 0.5
     min_size: int | None = None
     max_size: int | None = None
     accelerate: bool = False
+
+    def __post_init__(self) -> None:
+        if self.half and self.backbone_bf16:
+            raise ValueError("half and backbone_bf16 exclude each other: choose one precision")
 
 
 def build_maskrcnn(arch: str, num_classes: int, *, min_size: int, max_size: int) -> torch.nn.Module:
@@ -135,9 +141,14 @@ def load_state(model: torch.nn.Module, state: dict[str, Any], origin: str) -> No
     model.load_state_dict(state)
 
 
-def serving_layout(model: torch.nn.Module, device: torch.device) -> torch.nn.Module:
+def serving_layout(
+    model: torch.nn.Module, device: torch.device, *, backbone_bf16: bool = False
+) -> torch.nn.Module:
     """``model`` (a torchvision Mask R-CNN) with, on the CPU, its backbone's weights in
-    channels-last memory and its feature maps handed on in the stock (contiguous) layout.
+    channels-last memory and its feature maps handed on in the stock (contiguous) layout; with
+    ``backbone_bf16``, on any device, the backbone's weights in bfloat16, its input cast to
+    bfloat16 and its maps handed on in the model's own dtype, so that the RPN, the RoI heads and
+    the boxes keep full precision.
 
     The compact model's convolutions run faster channels-last on this CPU, but RoIAlign and
     the mask head's convolutions slower on such maps (the heads alone, timed apart: 38.3
@@ -145,21 +156,41 @@ def serving_layout(model: torch.nn.Module, device: torch.device) -> torch.nn.Mod
     edgeis.server.bench_layout``: the bundled model's call took 0.92 x the time vanilla and
     0.89-0.91 x accelerated (synthetic medium and easy seed 7), boxes equal to 6e-5 px;
     ResNet-50's backbone was unchanged within noise. On CUDA the stock layout is kept: it was
-    not measured there.
+    not measured there. A bfloat16 backbone pays only where the hardware multiplies bfloat16
+    natively (CPUs with AMX or AVX512-BF16, recent GPUs; elsewhere it is emulated and slower),
+    so it is off unless asked for; ``bench_layout`` measures it.
     """
+    backbone = model.backbone
+    assert isinstance(backbone, torch.nn.Module)
+    dtype = next(backbone.parameters()).dtype
     if device.type == "cpu":
-        backbone = model.backbone
-        assert isinstance(backbone, torch.nn.Module)
         backbone.to(memory_format=torch.channels_last)
-        backbone.register_forward_hook(_contiguous_maps)
+    if backbone_bf16:
+        backbone.to(torch.bfloat16)
+        backbone.register_forward_pre_hook(_bfloat16_input)
+    if device.type == "cpu" or backbone_bf16:
+        backbone.register_forward_hook(_MapsAs(dtype))
     return model
 
 
-def _contiguous_maps(
-    module: torch.nn.Module, inputs: object, maps: dict[str, torch.Tensor]
-) -> OrderedDict[str, torch.Tensor]:
-    """Forward hook: the backbone's feature maps in the stock memory layout."""
-    return OrderedDict((name, m.contiguous()) for name, m in maps.items())
+def _bfloat16_input(module: torch.nn.Module, inputs: tuple[torch.Tensor]) -> tuple[torch.Tensor]:
+    """Forward pre-hook: the (B, 3, H, W) image batch in bfloat16."""
+    return (inputs[0].to(torch.bfloat16),)
+
+
+class _MapsAs:
+    """Forward hook: the backbone's feature maps in the stock memory layout and ``dtype``."""
+
+    def __init__(self, dtype: torch.dtype) -> None:
+        self.dtype = dtype
+
+    def __call__(
+        self, module: torch.nn.Module, inputs: object, maps: dict[str, torch.Tensor]
+    ) -> OrderedDict[str, torch.Tensor]:
+        return OrderedDict(
+            (name, m.to(self.dtype, memory_format=torch.contiguous_format))
+            for name, m in maps.items()
+        )
 
 
 class MaskRCNNSegmenter:
@@ -187,7 +218,11 @@ class MaskRCNNSegmenter:
             from edgeis.server.models.accelerated import AcceleratedMaskRCNN, AccelerationConfig
 
             model = AcceleratedMaskRCNN.from_model(model, AccelerationConfig())
-        self._model = serving_layout(model.to(self._device, self._dtype).eval(), self._device)
+        self._model = serving_layout(
+            model.to(self._device, self._dtype).eval(),
+            self._device,
+            backbone_bf16=config.backbone_bf16,
+        )
         drop_scores_below(self._model, config.score_threshold)  # the same detections, sooner
 
     @property
