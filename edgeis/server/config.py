@@ -23,8 +23,8 @@ class SegmenterConfig:
     weights: Mask R-CNN checkpoint path; None = the model bundled with the package
     (``edgeis/server/weights/compact-fpn.pt``). arch: Mask R-CNN architecture (None = the one the
     checkpoint names). device: torch device. half: fp16 on CUDA. backbone_bf16: the backbone in
-    bfloat16, the rest in full precision (pays on CPUs with AMX or AVX512-BF16 and on recent
-    GPUs only; exclusive with half). score_threshold: detections
+    bfloat16, the rest in full precision (for hardware with bfloat16 arithmetic: CPUs with AMX
+    or AVX512-BF16, recent GPUs; exclusive with half). score_threshold: detections
     below it are dropped. min_size / max_size: the model's internal resize of a frame's short /
     long side (pixels; None = the checkpoint's). accelerate: use the devices' priors (paper IV).
     torch_threads: CPU threads of the model process (None = torch's default, every core).

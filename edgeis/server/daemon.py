@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--backbone-bf16",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="run the backbone in bfloat16 (pays on CPUs with AMX / AVX512-BF16, recent GPUs)",
+        help="run the backbone in bfloat16 (for CPUs with AMX / AVX512-BF16, recent GPUs)",
     )
     parser.add_argument("--min-size", type=int, help="model resize, short side px (checkpoint's)")
     parser.add_argument("--max-size", type=int, help="model resize, long side px (checkpoint's)")

@@ -43,8 +43,8 @@ class CheckpointMismatch(ValueError):
 class MaskRCNNConfig:
     """weights: checkpoint path. arch: expected architecture, None = the one the checkpoint
     names (a bare torchvision state dict is resnet50-fpn). device: torch device ("cpu", "cuda").
-    half: fp16 on CUDA. backbone_bf16: the backbone in bfloat16 (``serving_layout``; pays on
-    hardware with native bfloat16 only; exclusive with ``half``).
+    half: fp16 on CUDA. backbone_bf16: the backbone in bfloat16 (``serving_layout``: for
+    hardware with bfloat16 arithmetic; exclusive with ``half``).
     score_threshold: detections below it are dropped. mask_threshold: mask logits -> bool.
     min_size / max_size: the model's internal resize (pixels); None = the checkpoint's values.
     accelerate: use the tasks' priors (paper IV: anchor placement and RoI pruning)."""
@@ -156,9 +156,10 @@ def serving_layout(
     edgeis.server.bench_layout``: the bundled model's call took 0.92 x the time vanilla and
     0.89-0.91 x accelerated (synthetic medium and easy seed 7), boxes equal to 6e-5 px;
     ResNet-50's backbone was unchanged within noise. On CUDA the stock layout is kept: it was
-    not measured there. A bfloat16 backbone pays only where the hardware multiplies bfloat16
-    natively (CPUs with AMX or AVX512-BF16, recent GPUs; elsewhere it is emulated and slower),
-    so it is off unless asked for; ``bench_layout`` measures it.
+    not measured there. A bfloat16 backbone was measured on an AMX CPU only (0.66-0.68 x the
+    served call, ``bench_layout``); where the hardware has no bfloat16 arithmetic (no AMX or
+    AVX512-BF16) it is converted in software and expected to be slower, so it is off unless
+    asked for: run ``bench_layout`` on the edge box first.
     """
     backbone = model.backbone
     assert isinstance(backbone, torch.nn.Module)
