@@ -43,8 +43,9 @@ def test_serving_layout_keeps_the_outputs_and_hands_on_contiguous_maps() -> None
     torch.manual_seed(0)
     stock = build_compact_maskrcnn(3, min_size=96, max_size=128).eval()
     served = serving_layout(copy.deepcopy(stock), torch.device("cpu"))
-    conv = served.backbone.body.stem[0].weight
+    conv = served.backbone.body.get_submodule("stem.0").weight
     assert conv.is_contiguous(memory_format=torch.channels_last) and not conv.is_contiguous()
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in served.backbone.modules())
     image = torch.rand(3, 96, 128)
     with torch.inference_mode():
         batch, _ = served.transform([image])
@@ -94,3 +95,19 @@ def test_backbone_bf16_flag_reaches_the_segmenter_config() -> None:
     parser = build_parser()
     assert config_from_args(parser.parse_args(["--backbone-bf16"])).segmenter.backbone_bf16
     assert not config_from_args(parser.parse_args([])).segmenter.backbone_bf16
+
+
+def test_serving_layout_folds_resnet50_batch_norms_and_refuses_a_training_model() -> None:
+    from edgeis.server.segmenters.maskrcnn import build_maskrcnn
+
+    torch.manual_seed(0)
+    stock = build_maskrcnn("resnet50-fpn", 3, min_size=96, max_size=128).eval()
+    served = serving_layout(copy.deepcopy(stock), torch.device("cpu"))
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in served.backbone.modules())
+    batch = torch.rand(1, 3, 96, 128)
+    with torch.inference_mode():
+        maps, expected = served.backbone(batch), stock.backbone(batch)
+    for name, m in maps.items():  # folding reorders float sums: equal to rounding
+        torch.testing.assert_close(m, expected[name], atol=1e-3, rtol=1e-3)
+    with pytest.raises(ValueError, match="eval model"):
+        serving_layout(stock.train(), torch.device("cpu"))

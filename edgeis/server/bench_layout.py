@@ -3,9 +3,10 @@ interleaved in one run (medians, and their ratio).
 
 1. A frame into the detection transform's batch: from a permuted (channels-last) view of the
    interleaved image, against ``image_tensor``'s contiguous planes.
-2. The whole model as torchvision lays it out, against ``serving_layout`` (channels-last
-   backbone) and ``serving_layout`` with a bfloat16 backbone (``--backbone-bf16`` of the
-   server), vanilla and with the paper's anchor placement and RoI pruning.
+2. The whole model as torchvision lays it out, against ``serving_layout`` without folding
+   the batch norms (channels-last backbone), ``serving_layout`` (batch norms folded too) and
+   ``serving_layout`` with a bfloat16 backbone (``--backbone-bf16`` of the server), vanilla
+   and with the paper's anchor placement and RoI pruning.
 
     python -m edgeis.server.bench_layout [--source synthetic:medium:seed=7 --frames 20]
 """
@@ -54,14 +55,19 @@ def bench_inputs(model: torch.nn.Module, image: np.ndarray, runs: int) -> tuple[
 
 
 def bench_models(source: str, frames: int, weights: str, repeats: int) -> dict[str, float]:
-    """Median ms a frame of the stock layout, the served one and the served one with a
-    bfloat16 backbone, vanilla and accelerated, each frame run by all six in an order that
-    rotates from frame to frame."""
+    """Median ms a frame of the stock layout, the served one without and with its batch norms
+    folded and the served one with a bfloat16 backbone, vanilla and accelerated, each frame run
+    by all eight in an order that rotates from frame to frame."""
     base, _ = load_model(weights, min_size=None, max_size=None)
     drop_scores_below(base, SCORE_THRESHOLD)
     cpu = torch.device("cpu")
     models = {
         "stock": AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(),
+        "unfolded": serving_layout(
+            AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(),
+            cpu,
+            fold_batch_norms=False,
+        ),
         "served": serving_layout(
             AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(), cpu
         ),
@@ -108,17 +114,20 @@ def main(argv: list[str] | None = None) -> int:
         )
         ms = bench_models(args.source, args.frames, args.weights, args.repeats)
     for variant in ("vanilla", "accelerated"):
-        stock, served, bf16 = (ms[f"{layout} {variant}"] for layout in ("stock", "served", "bf16"))
+        stock, unfolded, served, bf16 = (
+            ms[f"{layout} {variant}"] for layout in ("stock", "unfolded", "served", "bf16")
+        )
         print(
-            f"{variant:>11}: stock layout {stock:6.1f} ms, serving_layout {served:6.1f} ms "
-            f"({served / stock:.2f} x), with a bfloat16 backbone {bf16:6.1f} ms "
-            f"({bf16 / served:.2f} x serving_layout)"
+            f"{variant:>11}: stock layout {stock:6.1f} ms, channels-last {unfolded:6.1f} ms "
+            f"({unfolded / stock:.2f} x), batch norms folded too (serving_layout) {served:6.1f} "
+            f"ms ({served / unfolded:.2f} x channels-last), with a bfloat16 backbone "
+            f"{bf16:6.1f} ms ({bf16 / served:.2f} x serving_layout)"
         )
     print(
         "accelerated / vanilla: "
         + ", ".join(
             f"{layout} {ms[f'{layout} accelerated'] / ms[f'{layout} vanilla']:.3f}"
-            for layout in ("stock", "served", "bf16")
+            for layout in ("stock", "unfolded", "served", "bf16")
         )
     )
     return 0

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
+from torch.fx.experimental.optimization import fuse
 from torchvision.models.detection import MaskRCNN_ResNet50_FPN_Weights, maskrcnn_resnet50_fpn
 
 from edgeis.server.models.inputs import image_tensor
@@ -142,9 +143,16 @@ def load_state(model: torch.nn.Module, state: dict[str, Any], origin: str) -> No
 
 
 def serving_layout(
-    model: torch.nn.Module, device: torch.device, *, backbone_bf16: bool = False
+    model: torch.nn.Module,
+    device: torch.device,
+    *,
+    backbone_bf16: bool = False,
+    fold_batch_norms: bool = True,
 ) -> torch.nn.Module:
-    """``model`` (a torchvision Mask R-CNN) with, on the CPU, its backbone's weights in
+    """``model`` (a torchvision Mask R-CNN in eval mode) with its trunk's batch norms folded
+    into the convolutions before them (``fold_batch_norms``, ``torch.fx`` ``fuse``: 0.95-0.97 x
+    the call's time in float32 and in bfloat16, ``bench_layout``; float32 detections equal to
+    rounding); on the CPU, its backbone's weights in
     channels-last memory and its feature maps handed on in the stock (contiguous) layout; with
     ``backbone_bf16``, on any device, the backbone's weights in bfloat16, its input cast to
     bfloat16 and its maps handed on in the model's own dtype, so that the RPN, the RoI heads and
@@ -161,9 +169,13 @@ def serving_layout(
     AVX512-BF16) it is converted in software and expected to be slower, so it is off unless
     asked for: run ``bench_layout`` on the edge box first.
     """
+    if model.training:
+        raise ValueError("serving_layout folds batch norms into convolutions: give an eval model")
     backbone = model.backbone
     assert isinstance(backbone, torch.nn.Module)
     dtype = next(backbone.parameters()).dtype
+    if fold_batch_norms:
+        backbone.body = fuse(backbone.body)
     if device.type == "cpu":
         backbone.to(memory_format=torch.channels_last)
     if backbone_bf16:
