@@ -94,3 +94,30 @@ def test_settings_build_zenoh_config_and_reject_bad_endpoints():
     assert tcp_host_port("tcp/127.0.0.1:7447") == ("127.0.0.1", 7447)
     with pytest.raises(ValueError, match="tcp/HOST:PORT"):
         tcp_host_port("udp/127.0.0.1:7447")
+
+
+def test_a_zenoh_config_file_sets_the_session_and_flags_override_it(tmp_path):
+    """``--zenoh-config`` (deploy/zenoh/edge-server.json5: a client of the site router) is not
+    overwritten by the entry point's defaults; flags given on the command line still win."""
+    import argparse
+    from pathlib import Path
+
+    from edgeis.transport.settings import add_zenoh_arguments, zenoh_settings_from_args
+
+    deploy = Path(__file__).resolve().parents[1] / "deploy" / "zenoh" / "edge-server.json5"
+    parser = argparse.ArgumentParser()
+    add_zenoh_arguments(parser)
+    base = ZenohSettings.for_server("tcp/0.0.0.0:7447")
+    from_file = zenoh_settings_from_args(parser.parse_args(["--zenoh-config", str(deploy)]), base)
+    config = from_file.to_zenoh_config()
+    assert config.get_json("mode") == '"client"'
+    assert '"tcp/127.0.0.1:7447"' in config.get_json("connect/endpoints")
+    assert "0.0.0.0" not in config.get_json("listen/endpoints")
+    overridden = zenoh_settings_from_args(
+        parser.parse_args(["--zenoh-config", str(deploy), "--mode", "peer"]), base
+    )
+    assert overridden.to_zenoh_config().get_json("mode") == '"peer"'
+    # Without a file, unset fields take the project's defaults, not zenoh's (multicast on).
+    plain = ZenohSettings().to_zenoh_config()
+    assert plain.get_json("scouting/multicast/enabled") == "false"
+    assert plain.get_json("mode") == '"peer"'

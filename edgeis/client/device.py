@@ -201,7 +201,10 @@ class DeviceClient:
         if self.network is None:
             return settings
         if not settings.connect:
-            raise ValueError("--network needs a zenoh connect endpoint to shape")
+            raise ValueError(
+                "--network needs a zenoh connect endpoint to shape (--connect; the endpoints of"
+                " a --zenoh-config file are not shaped)"
+            )
         host, port = tcp_host_port(settings.connect[0])
         proxy = ShapingProxy(
             target_host=host, target_port=port, profile=self.network, seed=self.config.network_seed

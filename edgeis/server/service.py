@@ -137,7 +137,7 @@ class SegmentationServer:
             self.segmenter.name,
             self.config.max_batch,
             self.config.queue_capacity,
-            ",".join(self.config.zenoh.listen) or "(no listen endpoint)",
+            ",".join(self.config.zenoh.listen or ()) or "(no listen endpoint set here)",
         )
 
     async def close(self) -> None:

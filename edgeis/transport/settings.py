@@ -3,7 +3,8 @@
 Defaults work on one machine with multicast scouting off: the server listens on
 ``tcp/127.0.0.1:7447`` and clients connect there. In a deployment, point clients at the edge
 node's address (or at a zenoh router) with ``--connect``, or pass a full zenoh JSON5 file with
-``--zenoh-config`` (flags given on the command line override the file).
+``--zenoh-config`` (it replaces the entry point's session defaults; flags given on the command
+line override the file).
 
 Security (see ``edgeis.security`` and the README): ``tls`` (TLS or mutual TLS on ``tls/HOST:PORT``
 endpoints), ``usrpwd`` (user-password authentication), ``access_control_file`` (a JSON5 file
@@ -28,6 +29,23 @@ from edgeis.security.links import TlsSettings, UserPassword
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 Mode = Literal["peer", "client", "router"]
 _MODES: tuple[str, ...] = ("peer", "client", "router")
+# What an unset session field of ZenohSettings means when no config file gives it.
+SESSION_DEFAULTS: Mapping[str, Any] = {
+    "mode": "peer",
+    "connect": (),
+    "listen": (),
+    "multicast_scouting": False,
+    "gossip_scouting": True,
+    "reconnect_ms": (1000, 4000),
+}
+_SESSION_PATHS: Mapping[str, str] = {
+    "mode": "mode",
+    "connect": "connect/endpoints",
+    "listen": "listen/endpoints",
+    "multicast_scouting": "scouting/multicast/enabled",
+    "gossip_scouting": "scouting/gossip/enabled",
+    "reconnect_ms": "connect/retry",
+}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -38,18 +56,20 @@ class ZenohSettings:
     multicast_scouting: discover peers by UDP multicast (off by default: explicit endpoints).
     gossip_scouting: learn further peers from the connected ones (zenoh's default, on).
     reconnect_ms: (first, longest) wait between attempts to (re)connect a connect endpoint, ms.
-    config_file: a zenoh JSON5 configuration applied first; the other fields override it.
+    config_file: a zenoh JSON5 configuration applied first; the fields that are set override
+    it. A session field left None takes the file's value, or without a file ``SESSION_DEFAULTS``
+    (peer, no endpoints, multicast off, gossip on, reconnect 1-4 s).
     tls / usrpwd: link security (None: plain TCP, no authentication).
     access_control_file: JSON5 file with zenoh's ``access_control`` object (None: no ACL).
     max_message_bytes: largest zenoh message accepted, bytes (None: zenoh's default, 1 GiB).
     """
 
-    mode: Mode = "peer"
-    connect: tuple[str, ...] = ()
-    listen: tuple[str, ...] = ()
-    multicast_scouting: bool = False
-    gossip_scouting: bool = True
-    reconnect_ms: tuple[int, int] = (1000, 4000)
+    mode: Mode | None = None
+    connect: tuple[str, ...] | None = None
+    listen: tuple[str, ...] | None = None
+    multicast_scouting: bool | None = None
+    gossip_scouting: bool | None = None
+    reconnect_ms: tuple[int, int] | None = None
     config_file: Path | None = None
     tls: TlsSettings | None = None
     usrpwd: UserPassword | None = None
@@ -57,14 +77,17 @@ class ZenohSettings:
     max_message_bytes: int | None = None
 
     def __post_init__(self) -> None:
-        if self.mode not in _MODES:
+        if self.mode is not None and self.mode not in _MODES:
             raise ValueError(f"zenoh mode must be one of {_MODES}, got {self.mode!r}")
-        for endpoint in (*self.connect, *self.listen):
+        for endpoint in (*(self.connect or ()), *(self.listen or ())):
             if "/" not in endpoint:
                 raise ValueError(f"zenoh endpoint {endpoint!r} must look like 'tcp/HOST:PORT'")
-        first, longest = self.reconnect_ms
-        if not 0 < first <= longest:
-            raise ValueError(f"reconnect_ms must be 0 < first <= longest, got {self.reconnect_ms}")
+        if self.reconnect_ms is not None:
+            first, longest = self.reconnect_ms
+            if not 0 < first <= longest:
+                raise ValueError(
+                    f"reconnect_ms must be 0 < first <= longest, got {self.reconnect_ms}"
+                )
         if self.max_message_bytes is not None and self.max_message_bytes < 1024:
             raise ValueError(f"max_message_bytes must be >= 1024, got {self.max_message_bytes}")
 
@@ -105,13 +128,17 @@ class ZenohSettings:
             raise ValueError(f"unknown zenoh settings: {sorted(unknown)}")
         config_file = data.get("config_file")
         acl_file = data.get("access_control_file")
+
+        def given(key: str, convert: Any) -> Any:
+            return convert(data[key]) if key in data else None
+
         return cls(
-            mode=data.get("mode", "peer"),
-            connect=tuple(data.get("connect", ())),
-            listen=tuple(data.get("listen", ())),
-            multicast_scouting=bool(data.get("multicast_scouting", False)),
-            gossip_scouting=bool(data.get("gossip_scouting", True)),
-            reconnect_ms=tuple(data.get("reconnect_ms", (1000, 4000))),  # type: ignore[arg-type]
+            mode=data.get("mode"),
+            connect=given("connect", tuple),
+            listen=given("listen", tuple),
+            multicast_scouting=given("multicast_scouting", bool),
+            gossip_scouting=given("gossip_scouting", bool),
+            reconnect_ms=given("reconnect_ms", tuple),
             config_file=Path(config_file) if config_file else None,
             tls=TlsSettings.from_mapping(data["tls"]) if "tls" in data else None,
             usrpwd=UserPassword.from_mapping(data["usrpwd"]) if "usrpwd" in data else None,
@@ -120,21 +147,33 @@ class ZenohSettings:
         )
 
     def to_zenoh_config(self) -> zenoh.Config:
-        """The zenoh.Config these settings describe."""
+        """The zenoh.Config these settings describe: the config file (or zenoh's defaults),
+        then every session field that is set (without a file, unset ones take
+        ``SESSION_DEFAULTS``), then the security entries."""
         config = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
-        config.insert_json5("mode", json.dumps(self.mode))
-        config.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
-        config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
-        config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
-        config.insert_json5("scouting/gossip/enabled", json.dumps(self.gossip_scouting))
-        first, longest = self.reconnect_ms
-        retry = {"period_init_ms": first, "period_max_ms": longest, "period_increase_factor": 2}
-        config.insert_json5("connect/retry", json.dumps(retry))
+        for path, value in self._session_entries().items():
+            config.insert_json5(path, json.dumps(value))
         for path, value in self._security_entries().items():
             config.insert_json5(path, json.dumps(value))
         if self.access_control_file is not None:
             config.insert_json5("access_control", self.access_control_file.read_text("utf-8"))
         return config
+
+    def _session_entries(self) -> dict[str, Any]:
+        """zenoh config path -> value of each session field to apply."""
+        entries: dict[str, Any] = {}
+        for name, path in _SESSION_PATHS.items():
+            value = getattr(self, name)
+            if value is None and self.config_file is None:
+                value = SESSION_DEFAULTS[name]
+            if value is None:
+                continue
+            if name == "reconnect_ms":
+                first, longest = value
+                value = {"period_init_ms": first, "period_max_ms": longest,
+                         "period_increase_factor": 2}  # fmt: skip
+            entries[path] = list(value) if isinstance(value, tuple) else value
+        return entries
 
     def _security_entries(self) -> dict[str, Any]:
         entries: dict[str, Any] = {}
@@ -174,7 +213,19 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def zenoh_settings_from_args(args: argparse.Namespace, base: ZenohSettings) -> ZenohSettings:
-    """``base`` overridden by whatever zenoh flags were given on the command line."""
+    """``base`` overridden by whatever zenoh flags were given on the command line.
+
+    ``--zenoh-config FILE`` replaces ``base``'s session (mode, endpoints, scouting, reconnect:
+    the file's values, not the entry point's defaults or the TOML's); ``base``'s security
+    settings stay, and the other flags override the file."""
+    if args.zenoh_config is not None:
+        base = ZenohSettings(
+            config_file=args.zenoh_config,
+            tls=base.tls,
+            usrpwd=base.usrpwd,
+            access_control_file=base.access_control_file,
+            max_message_bytes=base.max_message_bytes,
+        )
     changes: dict[str, Any] = {}
     if args.mode is not None:
         changes["mode"] = args.mode
@@ -184,6 +235,4 @@ def zenoh_settings_from_args(args: argparse.Namespace, base: ZenohSettings) -> Z
         changes["listen"] = tuple(args.listen)
     if args.multicast_scouting is not None:
         changes["multicast_scouting"] = args.multicast_scouting
-    if args.zenoh_config is not None:
-        changes["config_file"] = args.zenoh_config
     return replace(base, **changes)
