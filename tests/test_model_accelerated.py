@@ -223,3 +223,18 @@ def test_pruning_rules() -> None:
     config = RoIPruningConfig(known_min_iou=0.3, fast_nms_iou=0.7)
     kept = prune_proposals(proposals, scores, prior, config).tolist()
     assert kept == [1, 3, 0]
+
+
+def test_priors_all_past_the_image_edge_search_the_whole_frame(models, images) -> None:
+    """A tracked object that left the view: its prior lies past the image, no window is left,
+    and the RPN searches the whole image as without priors (not an empty-window crash)."""
+    _, accelerated = models
+    beyond = [
+        ImagePriors.build([(1, (10.0, H + 20.0, 40.0, H + 50.0))], [(W + 20.0, 0.0, W + 30.0, 9.0)])
+    ]
+    stats = StageTimes()
+    with torch.no_grad():
+        got = accelerated(images[:1], priors=beyond, times=stats)[0]
+    assert stats.rpn_cells == stats.rpn_cells_total  # the stock RPN ran on every cell
+    n = got["boxes"].shape[0]
+    assert n > 0 and got["masks"].shape == (n, 1, H, W)

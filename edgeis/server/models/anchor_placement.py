@@ -121,6 +121,10 @@ class PriorGuidedRPN(RegionProposalNetwork):
             ],
             1,
         )
+        in_view = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+        if not bool(in_view.any()):
+            return None  # every region past the image's edge (objects that left the view)
+        boxes = boxes[in_view]
         per_level = []
         for grid, stride in zip(grids, strides, strict=True):
             windows = box_windows(boxes, stride, grid, cfg.pad_cells)
