@@ -29,8 +29,7 @@ def mask_to_rings(
     """
     if mask.ndim != 2:
         raise ValueError(f"mask must be 2-D, got shape {mask.shape}")
-    binary = np.ascontiguousarray(mask, dtype=np.uint8)
-    binary[binary != 0] = 1
+    binary = (mask != 0).view(np.uint8)  # a new array: the caller's mask is left as it was
     contours, _ = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     rings: list[np.ndarray] = []
     for contour in contours:
@@ -87,8 +86,12 @@ def mask_box(mask: np.ndarray) -> tuple[float, float, float, float] | None:
 def fit_rings(rings: Sequence[np.ndarray], *, max_rings: int, max_points: int) -> list[np.ndarray]:
     """At most ``max_rings`` rings (the largest by area), each simplified to <= ``max_points``.
 
-    Simplification doubles the Douglas-Peucker tolerance (from 0.5 px) until the ring fits.
+    Simplification doubles the Douglas-Peucker tolerance (from 0.5 px) until the ring fits; a
+    ring it thins to fewer than 3 points becomes a 3-point ring over them, as in
+    ``mask_to_rings``.
     """
+    if max_points < 3:
+        raise ValueError(f"max_points must be >= 3 (a ring's least), got {max_points}")
     largest = sorted(rings, key=lambda r: abs(cv2.contourArea(r)), reverse=True)[:max_rings]
     fitted = []
     for ring in largest:
@@ -96,5 +99,6 @@ def fit_rings(rings: Sequence[np.ndarray], *, max_rings: int, max_points: int) -
         while len(ring) > max_points:
             ring = cv2.approxPolyDP(ring.reshape(-1, 1, 2), epsilon, closed=True).reshape(-1, 2)
             epsilon *= 2
-        fitted.append(ring.astype(np.int32))
+        ring = ring.astype(np.int32)
+        fitted.append(_degenerate_to_ring(ring) if len(ring) < 3 else ring)
     return fitted

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -64,3 +65,22 @@ def test_mask_box_is_exclusive_and_none_when_empty():
     assert mask_box(mask) is None
     mask[2:5, 3:9] = True
     assert mask_box(mask) == (3.0, 2.0, 9.0, 5.0)
+
+
+def test_mask_to_rings_leaves_the_callers_mask_as_it_was():
+    mask = np.zeros((20, 20), np.uint8)
+    mask[5:12, 4:9] = 255
+    before = mask.copy()
+    assert len(mask_to_rings(mask)) == 1
+    assert np.array_equal(mask, before)
+
+
+def test_fit_rings_never_thins_a_ring_below_three_points():
+    line = np.zeros((60, 200), bool)
+    for x in range(200):  # a one-pixel jagged line: its contour simplifies towards 2 points
+        line[30 + (x % 2), x] = True
+    rings = mask_to_rings(line)
+    fitted = fit_rings(rings, max_rings=4, max_points=3)
+    assert fitted and all(len(r) == 3 and r.dtype == np.int32 for r in fitted)
+    with pytest.raises(ValueError, match="max_points"):
+        fit_rings(rings, max_rings=4, max_points=2)
