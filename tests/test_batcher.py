@@ -111,3 +111,19 @@ async def test_batch_waits_at_most_max_wait(executor):
     assert value == 10 and info.batch_size == 1
     assert 0.045 <= elapsed < 0.5
     task.cancel()
+
+
+async def test_a_runner_returning_the_wrong_count_fails_its_batch_not_the_batcher(executor):
+    calls: list[list[int]] = []
+
+    def short_once(items):
+        calls.append(list(items))
+        return [] if len(calls) == 1 else [2 * i for i in items]
+
+    batcher = Batcher(short_once, executor=executor, max_batch=4, max_wait_ms=0, queue_capacity=8)
+    task = await run_batcher(batcher)
+    with pytest.raises(RuntimeError, match="0 outcomes"):
+        await batcher.submit(1, timeout_s=5)
+    value, _ = await batcher.submit(3, timeout_s=5)  # the batcher still serves
+    assert value == 6 and not task.done()
+    task.cancel()

@@ -255,3 +255,20 @@ async def test_a_client_killed_mid_request_disturbs_neither_the_server_nor_other
     assert results == ["OK"] * 5
     assert server.replies_by_status[StatusCode.OK] == 6  # the dead one's reply went nowhere
     assert not [r for r in caplog.records if r.levelname in ("ERROR", "CRITICAL")]
+
+
+async def test_a_batcher_that_dies_leaves_the_server_answering_unavailable():
+    """If the batcher task ends on its own (a bug), the server withdraws liveliness and answers
+    UNAVAILABLE instead of leaving requests unanswered until their timeout."""
+    async with running(SlowSegmenter(delay_s=0.0), rate_limit_per_s=None) as (server, client, _):
+
+        async def broken_gather():
+            raise RuntimeError("batcher bug")
+
+        server.batcher._gather = broken_gather  # the next loop turn of the batcher fails
+        stub = EdgeStub(client, timeout_s=2.0)
+        # The batcher was already waiting in its old gather: this request is served, and the
+        # batcher's next turn fails.
+        assert await outcome(stub, request(1)) == "OK"
+        await asyncio.sleep(0.3)
+        assert await outcome(stub, request(2)) == "UNAVAILABLE"

@@ -14,7 +14,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Generic, TypeVar
 
 log = logging.getLogger(__name__)
@@ -58,7 +58,6 @@ class BatcherCounters:
     batched_requests: int = 0
     expired: int = 0
     rejected: int = 0
-    batch_sizes: list[int] = field(default_factory=list)
 
     @property
     def mean_batch_size(self) -> float:
@@ -76,7 +75,6 @@ class Batcher(Generic[T, R]):
         max_batch: int,
         max_wait_ms: float,
         queue_capacity: int,
-        keep_batch_sizes: int = 1024,
     ) -> None:
         if max_batch < 1 or queue_capacity < 1 or max_wait_ms < 0:
             raise ValueError("max_batch and queue_capacity must be >= 1, max_wait_ms >= 0")
@@ -85,7 +83,6 @@ class Batcher(Generic[T, R]):
         self._max_batch = max_batch
         self._max_wait_s = max_wait_ms / 1e3
         self._queue: asyncio.Queue[_Job[T, R]] = asyncio.Queue(maxsize=queue_capacity)
-        self._keep_batch_sizes = keep_batch_sizes
         self.counters = BatcherCounters()
         self.in_flight = 0
 
@@ -165,13 +162,12 @@ class Batcher(Generic[T, R]):
             outcomes = [error] * len(live)
         finally:
             self.in_flight = 0
-        if len(outcomes) != len(live):
-            raise RuntimeError(f"run_batch returned {len(outcomes)} outcomes for {len(live)} items")
+        if len(outcomes) != len(live):  # a broken runner fails its batch, not the batcher
+            log.error("run_batch returned %d outcomes for %d items", len(outcomes), len(live))
+            error = RuntimeError(f"run_batch returned {len(outcomes)} outcomes for {len(live)}")
+            outcomes = [error] * len(live)
         self.counters.batches += 1
         self.counters.batched_requests += len(live)
-        sizes = self.counters.batch_sizes
-        sizes.append(len(live))
-        del sizes[: -self._keep_batch_sizes]
         for job, outcome in zip(live, outcomes, strict=True):
             if job.future.done():
                 continue

@@ -92,7 +92,7 @@ class SegmentationServer:
         self._zenoh: AsyncZenoh | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._answering: set[asyncio.Task[None]] = set()
-        self._unanswered: dict[IncomingQuery, float] = {}  # query -> arrival, loop time
+        self._unanswered: dict[IncomingQuery, float] = {}  # query -> arrival, time.monotonic()
         self._pending_bytes = 0  # payload bytes of the unanswered queries
         self._closing = False
         self.rate_limiter = (
@@ -128,6 +128,8 @@ class SegmentationServer:
             asyncio.create_task(self.batcher.run(), name="batcher"),
             asyncio.create_task(self._publish_stats(), name="stats"),
         ]
+        for task in self._tasks:
+            task.add_done_callback(self._on_background_done)
         server_id = self.config.server_id
         self._zenoh.serve(server_queryable_key(server_id, SERVICE_SEGMENTATION), self._on_query)
         self._withdraw_liveliness = self._zenoh.declare_liveliness(server_liveliness_key(server_id))
@@ -139,6 +141,20 @@ class SegmentationServer:
             self.config.queue_capacity,
             ",".join(self.config.zenoh.listen or ()) or "(no listen endpoint set here)",
         )
+
+    def _on_background_done(self, task: asyncio.Task[None]) -> None:
+        """A batcher or stats task that ended on its own: the server cannot serve any more, so
+        it says why, withdraws liveliness (devices move to another server) and answers
+        UNAVAILABLE from then on, instead of leaving requests unanswered."""
+        if task.cancelled() or self._closing:
+            return
+        error = task.exception()
+        log.critical("server %s: its %s task ended (%r); no longer serving",
+                     self.config.server_id, task.get_name(), error, exc_info=error)  # fmt: skip
+        self._closing = True
+        if self._withdraw_liveliness is not None:
+            self._withdraw_liveliness()
+            self._withdraw_liveliness = None
 
     async def close(self) -> None:
         """Withdraw liveliness, answer every pending request with UNAVAILABLE, close zenoh."""
@@ -186,10 +202,11 @@ class SegmentationServer:
     # --- requests --------------------------------------------------------------------------
 
     def _on_query(self, query: IncomingQuery) -> None:
-        self._unanswered[query] = asyncio.get_running_loop().time()
+        self._unanswered[query] = time.monotonic()
         self._pending_bytes += len(query.payload)
         if self._closing:
-            self._reply(query, 0, StatusCode.UNAVAILABLE, "server is shutting down")
+            detail = "server is shutting down"
+            self._reply(query, self._request_id(query), StatusCode.UNAVAILABLE, detail)
             return
         if (
             len(self._unanswered) > self.config.max_pending_queries
@@ -204,16 +221,19 @@ class SegmentationServer:
     def _refuse_overloaded(self, query: IncomingQuery) -> None:
         """Answer RESOURCE_EXHAUSTED now, without queueing (the envelope read for its id)."""
         self.metrics.overloaded.inc()
-        try:
-            envelope = decode_request(query.payload, max_bytes=self.config.max_request_bytes)
-            rid = envelope.request_id
-        except ProtocolError as error:
-            rid = error.request_id or 0
+        rid = self._request_id(query)
         detail = (
             f"server overloaded: {len(self._unanswered) - 1} queries "
             f"({self._pending_bytes - len(query.payload)} bytes) pending"
         )
         self._reply(query, rid, StatusCode.RESOURCE_EXHAUSTED, detail)
+
+    def _request_id(self, query: IncomingQuery) -> int:
+        """The id a refusal answers to (the envelope read for it; 0 when it cannot be read)."""
+        try:
+            return decode_request(query.payload, max_bytes=self.config.max_request_bytes).request_id
+        except ProtocolError as error:
+            return error.request_id or 0
 
     async def _answer(self, query: IncomingQuery) -> None:
         request_id = 0
@@ -231,7 +251,9 @@ class SegmentationServer:
             if isinstance(message, Hello):
                 reply = self._hello(message)
             else:
-                reply = await self._infer(message, envelope.timeout_ms / 1e3)
+                # The client's deadline runs from the request's arrival (protocol.envelope).
+                deadline = self._unanswered[query] + envelope.timeout_ms / 1e3
+                reply = await self._infer(message, deadline)
             self._reply(query, request_id, StatusCode.OK, "", reply)
         except ProtocolError as error:
             rid = error.request_id if error.request_id is not None else request_id
@@ -283,8 +305,8 @@ class SegmentationServer:
             codecs=decodable_codecs(),
         )
 
-    async def _infer(self, request: InferRequest, timeout_s: float) -> InferReply:
-        deadline = time.monotonic() + timeout_s
+    async def _infer(self, request: InferRequest, deadline: float) -> InferReply:
+        """Answer ``request`` by ``deadline`` (``time.monotonic()`` seconds)."""
         self._clients[request.client_id] = time.monotonic()
         self._prune_clients()
         image = request.image
@@ -307,7 +329,9 @@ class SegmentationServer:
         prepare = getattr(self.segmenter, "prepare", None)  # optional hook, see Segmenter
         if prepare is not None and ref:
             try:
-                await asyncio.wait_for(asyncio.to_thread(prepare, ref), timeout_s)
+                await asyncio.wait_for(
+                    asyncio.to_thread(prepare, ref), max(0.0, deadline - time.monotonic())
+                )
             except SegmenterError as error:
                 raise RequestFailed(StatusCode.INVALID_ARGUMENT, str(error)) from None
             except TimeoutError:
@@ -365,7 +389,7 @@ class SegmentationServer:
         method = method if method in _METHODS else "other"
         self.metrics.requests.inc(method=method, status=status.name)
         if arrived is not None:
-            elapsed_s = asyncio.get_running_loop().time() - arrived
+            elapsed_s = time.monotonic() - arrived
             self.metrics.latency.observe(elapsed_s, method=method)
         if status not in (StatusCode.OK, StatusCode.INTERNAL):
             log.debug(
@@ -383,4 +407,7 @@ class SegmentationServer:
         key = server_stats_key(self.config.server_id)
         while True:
             await asyncio.sleep(self.config.stats_period_s)
-            self._zenoh.publish(key, encode_stats(self.stats()))
+            try:
+                self._zenoh.publish(key, encode_stats(self.stats()))
+            except Exception:  # one lost sample must not end the stats (discovery reads them)
+                log.exception("server %s: stats not published", self.config.server_id)

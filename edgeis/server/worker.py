@@ -29,7 +29,11 @@ class WorkerBatch:
         started = time.perf_counter()
         try:
             return self._run(requests)
-        except Exception:  # isolate below; the culprit is logged there
+        except Exception as error:  # isolate below; a request that fails alone is logged there
+            log.warning(
+                "a batch of %d failed (%s: %s); running its requests one by one",
+                len(requests), type(error).__name__, error,
+            )  # fmt: skip
             return [self._alone(request) for request in requests]
         finally:
             self._metrics.batch_size.observe(len(requests))
