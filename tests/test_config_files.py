@@ -43,6 +43,13 @@ def test_bad_model_resize_is_named():
         server_config_from_mapping({"segmenter": {"min_size": 256, "max_size": 200}})
 
 
+def test_limits_a_hello_reply_cannot_carry_are_refused_at_start():
+    with pytest.raises(ValueError, match=r"max_image_width must be 1\.\.8192, got 10000"):
+        server_config_from_mapping({"max_image_width": 10000})
+    with pytest.raises(ValueError, match=r"max_batch 1\.\.4096"):
+        server_config_from_mapping({"max_batch": 5000})
+
+
 def test_trace_path_comes_from_toml_or_the_flag():
     from edgeis.client.app import build_parser, config_from_args
 

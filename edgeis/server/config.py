@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from edgeis.protocol import MAX_MESSAGE_BYTES, validate_name
+from edgeis.protocol.limits import MAX_BATCH, MAX_IMAGE_SIDE
 from edgeis.server.models.resize import MIN_RESIZE_PX
 from edgeis.transport import ZenohSettings
 
@@ -104,8 +105,11 @@ class ServerConfig:
 
     def __post_init__(self) -> None:
         validate_name("server_id", self.server_id)
-        if self.queue_capacity < 1 or self.max_batch < 1:
-            raise ValueError("queue_capacity and max_batch must be >= 1")
+        if self.queue_capacity < 1 or not 1 <= self.max_batch <= MAX_BATCH:
+            raise ValueError(f"queue_capacity must be >= 1 and max_batch 1..{MAX_BATCH}")
+        for name in ("max_image_width", "max_image_height"):  # both go out in HelloReply
+            if not 1 <= getattr(self, name) <= MAX_IMAGE_SIDE:
+                raise ValueError(f"{name} must be 1..{MAX_IMAGE_SIDE}, got {getattr(self, name)}")
         if self.max_wait_ms < 0 or self.stats_period_s <= 0 or self.contour_epsilon_px < 0:
             raise ValueError("max_wait_ms, contour_epsilon_px must be >= 0; stats_period_s > 0")
         if not 1 <= self.max_request_bytes <= MAX_MESSAGE_BYTES:
