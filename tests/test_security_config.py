@@ -112,3 +112,20 @@ def test_certificate_tool_writes_a_ca_and_leaves(tmp_path, capsys):
     ca_before = (tmp_path / "ca.pem").read_bytes()
     certs_main(["--out", str(tmp_path), "--device", "cam-2"])  # the CA is reused
     assert (tmp_path / "ca.pem").read_bytes() == ca_before
+
+
+def test_certificate_names_cannot_escape_the_folder_or_overwrite_the_ca(tmp_path):
+    from edgeis.security.certs import CertificateAuthority
+
+    authority = CertificateAuthority(tmp_path / "pki")
+    ca_key = (tmp_path / "pki" / "ca.key").read_bytes()
+    for bad in ("ca", "../outside", ".hidden", "a/b", ""):
+        with pytest.raises(ValueError, match="certificate name"):
+            authority.issue(bad)
+    assert (tmp_path / "pki" / "ca.key").read_bytes() == ca_key
+    first = authority.issue("cam-1")
+    key = first.private_key.read_bytes()
+    with pytest.raises(ValueError, match="--replace"):
+        authority.issue("cam-1")
+    assert first.private_key.read_bytes() == key  # nothing written over
+    assert authority.issue("cam-1", replace=True).private_key.read_bytes() != key

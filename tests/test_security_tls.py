@@ -276,7 +276,7 @@ class Spy:
 @pytest.mark.parametrize("acl", [True, False], ids=["with ACL", "without ACL (control)"])
 async def test_a_site_router_keeps_devices_from_posing_as_servers(pki, tmp_path, acl):
     router_endpoint = tls_endpoint()
-    router_cert = pki.ca.issue("router", hosts=["127.0.0.1"], server=True)
+    router_cert = pki.ca.issue("router", hosts=["127.0.0.1"], server=True, replace=True)
     acl_file = None
     if acl:
         acl_file = tmp_path / "router-acl.json5"

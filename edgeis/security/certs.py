@@ -26,6 +26,8 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from edgeis.protocol.keys import NAME_RULE, is_valid_name
+
 DEFAULT_DAYS = 365
 _CA_KEY_USAGE = x509.KeyUsage(
     digital_signature=True,
@@ -126,12 +128,29 @@ class CertificateAuthority:
         hosts: Sequence[str] = (),
         server: bool = False,
         days: int = DEFAULT_DAYS,
+        replace: bool = False,
     ) -> Issued:
         """Sign a leaf certificate for ``common_name`` and write ``<cn>.pem`` / ``<cn>.key``.
 
         hosts: DNS names or IP addresses peers dial this node by (a server's subject alternative
         names; rustls checks them). server: usable as a TLS server (else as a TLS client only).
+        replace: write over an earlier certificate and key of that name (a key rotation).
+        ValueError for a name that is not a client or server id, that starts with a dot or
+        names the CA's own files, or (without ``replace``) whose files exist.
         """
+        if not is_valid_name(common_name) or common_name.startswith(".") or common_name == "ca":
+            raise ValueError(
+                f"certificate name {common_name!r}: give a client or server id ({NAME_RULE}),"
+                " not starting with a dot and not 'ca'"
+            )
+        issued = Issued(
+            self.directory / f"{common_name}.pem", self.directory / f"{common_name}.key"
+        )
+        existing = [path for path in (issued.certificate, issued.private_key) if path.exists()]
+        if existing and not replace:
+            raise ValueError(
+                f"{existing[0]} exists; pass --replace to issue {common_name!r} anew (rotation)"
+            )
         key = ec.generate_private_key(ec.SECP256R1())
         not_before, not_after = _validity(days)
         usages = [ExtendedKeyUsageOID.CLIENT_AUTH]
@@ -158,9 +177,6 @@ class CertificateAuthority:
             .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key), False)
             .sign(self._ca.key, hashes.SHA256())
         )
-        issued = Issued(
-            self.directory / f"{common_name}.pem", self.directory / f"{common_name}.key"
-        )
         _write_key(key, issued.private_key)
         _write_cert(cert, issued.certificate)
         return issued
@@ -176,13 +192,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--device", action="append", default=[], help="device CN (client id)")
     parser.add_argument("--days", type=int, default=DEFAULT_DAYS, help="leaf validity, days")
+    parser.add_argument(
+        "--replace", action="store_true", help="issue names that already have files anew"
+    )
     args = parser.parse_args(argv)
     authority = CertificateAuthority(args.out)
     print(f"CA          {authority.certificate}")
-    for name in args.server:
-        issued = authority.issue(name, hosts=args.host, server=True, days=args.days)
-        print(f"server      {issued.certificate} {issued.private_key}")
-    for name in args.device:
-        issued = authority.issue(name, days=args.days)
-        print(f"device      {issued.certificate} {issued.private_key}")
+    try:
+        for name in args.server:
+            issued = authority.issue(
+                name, hosts=args.host, server=True, days=args.days, replace=args.replace
+            )
+            print(f"server      {issued.certificate} {issued.private_key}")
+        for name in args.device:
+            issued = authority.issue(name, days=args.days, replace=args.replace)
+            print(f"device      {issued.certificate} {issued.private_key}")
+    except ValueError as error:
+        parser.error(str(error))
     return 0
