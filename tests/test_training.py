@@ -72,9 +72,13 @@ def test_train_writes_checkpoints_and_resumes(tmp_path: Path) -> None:
     train(config, tmp_path, resume=False, say=lines.append)
     state = load_training_state(tmp_path / "state.pt")
     assert state["step"] == 2 and (tmp_path / "model.pt").is_file()
-    train(replace(config, steps=3), tmp_path, resume=True, say=lines.append)
+    with pytest.raises(ValueError, match="--resume"):  # a second run would overwrite the first
+        train(config, tmp_path, resume=False, say=lines.append)
+    train(replace(config, steps=3, lr=5e-4), tmp_path, resume=True, say=lines.append)
     assert load_training_state(tmp_path / "state.pt")["step"] == 3
     assert any("resumed" in line for line in lines)
+    assert any("settings changed" in line and "lr: 0.001 -> 0.0005" in line for line in lines)
+    assert not any("steps:" in line for line in lines)  # pacing settings are not reported
     records = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in records if "loss" in r] == [1, 2, 3]
 
@@ -141,3 +145,10 @@ def test_train_flags_take_training_sizes() -> None:
     assert parser.parse_args(["--out", "x"]).train_sizes == ()
     with pytest.raises(SystemExit):
         parser.parse_args(["--out", "x", "--train-sizes", "256,32"])
+
+
+def test_train_config_refuses_intervals_that_would_divide_by_zero() -> None:
+    with pytest.raises(ValueError, match="eval_every must be >= 1, got 0"):
+        TrainConfig(eval_every=0)
+    with pytest.raises(ValueError, match="lr > 0"):
+        TrainConfig(lr=0.0)

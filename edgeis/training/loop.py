@@ -64,6 +64,16 @@ class TrainConfig:
     eval_at_end: bool = True
     data: DataConfig = field(default_factory=DataConfig)
 
+    def __post_init__(self) -> None:
+        for name in ("steps", "schedule_steps", "log_every", "checkpoint_every", "eval_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.warmup < 0 or self.lr <= 0 or not 0.0 <= self.lr_floor <= 1.0:
+            raise ValueError(
+                f"need warmup >= 0, lr > 0 and lr_floor in 0..1; got {self.warmup}, {self.lr}, "
+                f"{self.lr_floor}"
+            )
+
 
 def learning_rate(step: int, config: TrainConfig) -> float:
     """lr at ``step`` (0-based): linear warmup, then cosine from lr to lr * lr_floor."""
@@ -96,6 +106,31 @@ def serving_resize(model: torch.nn.Module, config: TrainConfig) -> Iterator[None
         transform.min_size, transform.max_size = saved
 
 
+# Settings that only say when to stop, log, save or evaluate, or how many threads run.
+_PACING_SETTINGS = frozenset(
+    {"steps", "threads", "log_every", "checkpoint_every", "eval_every", "eval_at_end"}
+)
+
+
+def changed_settings(saved: dict[str, object], now: dict[str, object]) -> list[str]:
+    """ "name: saved -> now" for each setting of a resumed run that differs from the saved run's
+    (``TrainConfig`` as dicts), pacing settings aside (they may change freely)."""
+    return [
+        f"{name}: {saved[name]!r} -> {now[name]!r}"
+        for name in sorted(set(saved) & set(now) - _PACING_SETTINGS)
+        if _plain(saved[name]) != _plain(now[name])
+    ]
+
+
+def _plain(value: object) -> object:
+    """Tuples as lists, as a saved config holds them."""
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
 def _append_log(path: Path, record: dict[str, object]) -> None:
     with path.open("a") as handle:
         handle.write(json.dumps(record) + "\n")
@@ -117,6 +152,11 @@ def train(
     optimizer = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     step, best, history = 0, -1.0, []
     state_path = out / "state.pt"
+    if not resume and state_path.exists():
+        raise ValueError(
+            f"{out} holds a run ({state_path.name}): pass --resume to go on with it, or give "
+            "another --out (starting over here would overwrite its checkpoints and log)"
+        )
     if resume and state_path.exists():
         state = load_training_state(state_path)
         load_state(model, state["model"], str(state_path))
@@ -124,6 +164,9 @@ def train(
         torch.set_rng_state(state["torch_rng"])
         step, best, history = state["step"], state["best"], state["history"]
         say(f"resumed from {state_path} at step {step}")
+        changed = changed_settings(state.get("config", {}), asdict(config))
+        if changed:  # a warm restart or a new schedule: allowed, and said
+            say("settings changed since the saved run: " + "; ".join(changed))
     elif resume:
         say(f"no {state_path} yet: starting from step 0")
     export = dict(
