@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import time
 
 import numpy as np
@@ -273,3 +274,20 @@ async def test_an_unwritable_trace_fails_before_the_run_starts(tmp_path):
     with pytest.raises(FileNotFoundError):
         await DeviceClient(config, source=SquareScene()).run(1.0)
     assert time.monotonic() - started < 2.0  # not after waiting for a server
+
+
+@pytest.mark.parametrize(("frames", "fps"), [(57, 25.0), (61, 29.97), (600, 30.0)])
+def test_a_whole_source_is_every_one_of_its_frames(frames: int, fps: float):
+    """len / fps seconds of a source hold all its frames (int(57 / 25 * 25) is 56)."""
+
+    class Clip(SquareScene):
+        def __len__(self) -> int:
+            return frames
+
+    clip = Clip()
+    clip.fps = fps
+    config = ClientConfig(client_id="dev-count", zenoh=ZenohSettings.for_client(free_endpoint()))
+    device = DeviceClient(config, source=clip)
+    assert device.frame_count(frames / fps) == frames
+    assert device.frame_count(1.0) == min(frames, math.ceil(fps))
+    assert device.frame_count(100.0) == frames and device.frame_count(1e-9) == 1

@@ -170,7 +170,7 @@ class DeviceClient:
                 stack.callback(self._model_executor.shutdown, wait=True)
             duration = min(seconds, len(self.source) / self.fps)
             if self.config.preload:  # on the device thread: the event loop keeps serving
-                frames = max(1, min(len(self.source), math.ceil(duration * self.fps)))
+                frames = self.frame_count(duration)
                 self.source = await asyncio.get_running_loop().run_in_executor(
                     self._executor, PreloadedSource, self.source, frames
                 )
@@ -212,6 +212,12 @@ class DeviceClient:
         await stack.enter_async_context(proxy)
         return dataclasses.replace(settings, connect=(f"tcp/127.0.0.1:{proxy.port}",))
 
+    def frame_count(self, duration: float) -> int:
+        """Frames captured in ``duration`` s at the source rate: those at times i / fps below
+        it (float noise aside, so a whole source's duration gives all of its frames), at least
+        one, at most the source's."""
+        return min(len(self.source), max(1, math.ceil(duration * self.fps - 1e-6)))
+
     async def _capture_loop(
         self,
         duration: float,
@@ -226,7 +232,7 @@ class DeviceClient:
         self._t0 = loop.time()
         offloads: set[asyncio.Task[None]] = set()
         next_index = 0
-        total = int(duration * self.fps)
+        total = self.frame_count(duration)
         while next_index < total:
             newest = min(int((loop.time() - self._t0) * self.fps), total - 1)
             if newest < next_index:
