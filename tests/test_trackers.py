@@ -111,6 +111,17 @@ def test_kcf_tracks_a_shifting_patch() -> None:
     assert abs(cx - 170.0) < 1.5 and abs(cy - 120.0) < 1.5
 
 
+def test_kcf_follows_a_thin_box_moving_along_its_long_side() -> None:
+    """A 6 x 120 px box has a non-square template (8 x 64 cells): vertical motion is measured
+    in the template's own vertical cells, not its horizontal ones."""
+    base = textured(4)
+    kcf = KcfTracker()
+    kcf.init(base[40 : 40 + H, 40 : 40 + W, 0], (160.0, 120.0, 6.0, 120.0))
+    for i in range(1, 6):
+        cx, cy, _, _ = kcf.track(base[40 + 3 * i : 40 + 3 * i + H, 40 : 40 + W, 0])
+    assert abs(cy - 105.0) < 2.0 and abs(cx - 160.0) < 1.5
+
+
 def test_unknown_tracker_is_refused() -> None:
     with pytest.raises(ValueError, match="unknown tracker"):
         build_tracker("nope", intrinsics=INTRINSICS)

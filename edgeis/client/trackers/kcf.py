@@ -77,8 +77,10 @@ class KcfTracker:
         assert best is not None
         self.peak, self._scale, response = best
         dy, dx = self._subpixel_peak(response)
-        px_per_t = self._base_window[0] * self._scale / self._tsize[0]
-        cx, cy = cx + dx * px_per_t, cy + dy * px_per_t
+        # Pixels per template cell, per axis: the template is not square for a thin box (both
+        # sides are rounded to even and at least 8 cells).
+        cx += dx * self._base_window[0] * self._scale / self._tsize[0]
+        cy += dy * self._base_window[1] * self._scale / self._tsize[1]
         w0, h0 = (
             self._base_window[0] / (1 + self.p.padding),
             self._base_window[1] / (1 + self.p.padding),
