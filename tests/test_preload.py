@@ -35,3 +35,13 @@ def test_the_client_flag_turns_preloading_on() -> None:
     parser = build_parser()
     assert config_from_args(parser.parse_args(["--preload"])).preload is True
     assert config_from_args(parser.parse_args([])).preload is False
+
+
+def test_drawing_on_a_preloaded_frame_leaves_the_stored_one_as_it_was() -> None:
+    preloaded = PreloadedSource(SyntheticSource("easy", seed=3), 2)
+    first = preloaded.frame(1)
+    first.image[:] = 0
+    assert first.truth is not None and first.truth.T_cw is not None
+    first.truth.T_cw[:] = 0
+    again = preloaded.frame(1)
+    assert again.image.any() and again.truth is not None and again.truth.T_cw.any()

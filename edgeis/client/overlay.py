@@ -87,7 +87,9 @@ class OverlayWriter:
                     raise OSError(f"cannot open {self._video_path} for MP4 writing")
             self._video.write(frame)
         if self._png_dir is not None:
-            cv2.imwrite(str(self._png_dir / f"{index:06d}.png"), frame)
+            path = self._png_dir / f"{index:06d}.png"
+            if not cv2.imwrite(str(path), frame):
+                raise OSError(f"cannot write {path}")
 
     def close(self) -> None:
         if self._video is not None:

@@ -68,9 +68,13 @@ class PreloadedSource:
         if stored.labels is not None:
             truth = GroundTruth(
                 instance_map=stored.labels.astype(np.int32), classes=stored.classes,
-                T_cw=stored.T_cw, object_poses=stored.object_poses,
+                T_cw=None if stored.T_cw is None else stored.T_cw.copy(),
+                object_poses={k: v.copy() for k, v in stored.object_poses.items()},
             )  # fmt: skip
-        return Frame(index=stored.index, time_s=stored.time_s, image=stored.image, truth=truth)
+        # A copy, as every source hands out (datasets.base): a caller may draw on it. About
+        # 0.1 ms for a 640 x 480 frame, against ~17 ms to render one.
+        image = stored.image.copy()
+        return Frame(index=stored.index, time_s=stored.time_s, image=image, truth=truth)
 
 
 def _compact(frame: Frame) -> _Stored:

@@ -243,8 +243,13 @@ def verdict(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 
 def _davis_specs(args: argparse.Namespace) -> list[str]:
+    if args.davis == "none":
+        return []
+    if args.davis and not Path(args.davis).is_dir():
+        raise ValueError(f"--davis {args.davis}: no such folder (give 'none' to bench without)")
     root = Path(args.davis) if args.davis else DEFAULT_DAVIS
-    if args.davis == "none" or not root.is_dir():
+    if not root.is_dir():  # the default data is optional: benched without it, and said so
+        print(f"no DAVIS clips at {root}: synthetic sources only")
         return []
     return [f"davis:{root}:{seq}" for seq in args.davis_sequences.split(",") if seq]
 

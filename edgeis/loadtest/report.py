@@ -2,13 +2,14 @@
 
 Targets (issue 6): every device keeps >= 29 fps on its loop, and its mask age p95 stays below
 3 x (its network round trip + model latency). The round trip is the profile's base RTT plus the
-time the device's median request takes to cross the uplink at the profile's rate; the model
+time the device's mean request takes to cross the uplink at the profile's rate; the model
 latency is the server's published median model time.
 """
 
 from __future__ import annotations
 
 import math
+import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -108,7 +109,7 @@ class StageResult:
             "seconds": self.seconds,
             "saturated": self.saturated,
             "fps_min": min(fps),
-            "fps_median": sorted(fps)[len(fps) // 2],
+            "fps_median": statistics.median(fps),
             "devices_meeting_targets": sum(d.meets_fps and d.meets_age for d in self.devices),
             "load_average": self.load_average,
             "requests_by_server": {s.server_id: s.requests for s in self.servers},
