@@ -36,7 +36,8 @@ class OracleSegmenter:
         self._latency_ms = latency_ms
         self._per_image_ms = per_image_ms
         self._sources: dict[str, FrameSource] = {}
-        self._opening = threading.Lock()
+        self._opening = threading.Lock()  # guards _sources and _ref_locks
+        self._ref_locks: dict[str, threading.Lock] = {}  # refs being opened
 
     def prepare(self, source_ref: str) -> None:
         """Open ``source_ref`` now (outside the model worker), so ``segment`` finds it ready."""
@@ -79,14 +80,30 @@ class OracleSegmenter:
         ]
 
     def _source(self, ref: str) -> FrameSource:
-        with self._opening:  # prepare() and segment() run in different threads
+        """The open source ``ref``; opened here if it is not yet. prepare() and segment() run in
+        different threads: the shared lock guards only the dicts, so opening one source holds
+        up the callers of that source alone, never the model worker on another."""
+        with self._opening:
             source = self._sources.get(ref)
-            if source is None:
-                try:
-                    source = open_source(ref)
-                except (ValueError, FileNotFoundError) as error:
-                    raise SegmenterError(f"cannot open source_ref {ref!r}: {error}") from error
+            if source is not None:
+                return source
+            ref_lock = self._ref_locks.setdefault(ref, threading.Lock())
+        with ref_lock:  # one opening per ref
+            with self._opening:
+                source = self._sources.get(ref)
+            if source is not None:  # opened while this caller waited
+                return source
+            try:
+                source = open_source(ref)
+            except (ValueError, FileNotFoundError) as error:
+                raise SegmenterError(f"cannot open source_ref {ref!r}: {error}") from error
+            finally:
+                if source is None:  # failed: the next caller tries again
+                    with self._opening:
+                        self._ref_locks.pop(ref, None)
+            with self._opening:
                 if len(self._sources) >= MAX_OPEN_SOURCES:
                     self._sources.pop(next(iter(self._sources)))
                 self._sources[ref] = source
+                self._ref_locks.pop(ref, None)
             return source
