@@ -15,6 +15,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -97,7 +98,8 @@ def start_server(
 
 
 def stop_server(server: subprocess.Popen[bytes], timeout_s: float = 10.0) -> int:
-    """SIGTERM the server and wait for it; SIGKILL it if it does not stop in time."""
+    """SIGTERM the server (or any child process) and wait for it; SIGKILL it if it does not
+    stop in time."""
     server.terminate()
     try:
         return server.wait(timeout_s)
@@ -142,14 +144,39 @@ def device_command(
     ]
 
 
-def wait_devices(
-    devices: Sequence[subprocess.Popen[bytes]], paths: Sequence[Path]
+# Beyond its run time a device may take this long: its wait for a server (``--server-wait``,
+# 60 s), its start-up and its preload.
+DEVICE_GRACE_S = 120.0
+
+
+def run_device_processes(
+    commands: Sequence[Sequence[str]], paths: Sequence[Path], *, run_s: float
 ) -> list[ClientReport]:
-    """Wait for every device process; their reports (ChildProcessError if any failed)."""
-    codes = [device.wait() for device in devices]
-    failed = [f"device-{n} (exit {code})" for n, code in enumerate(codes) if code != 0]
-    if failed:
-        raise ChildProcessError(f"devices failed: {', '.join(failed)}")
+    """Start one device process per command and wait for all of them, at most ``run_s`` +
+    DEVICE_GRACE_S; their reports, read from ``paths``. ChildProcessError if any failed or
+    overran. Any still running on the way out (a failure, a time-out, Ctrl-C) is stopped."""
+    devices: list[subprocess.Popen[bytes]] = []
+    limit_s = run_s + DEVICE_GRACE_S
+    deadline = time.monotonic() + limit_s
+    try:
+        for command in commands:
+            devices.append(subprocess.Popen(command))
+        failed = []
+        for n, device in enumerate(devices):
+            try:
+                code = device.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                raise ChildProcessError(
+                    f"device {n} still running {limit_s:.0f} s after its start"
+                ) from None
+            if code != 0:
+                failed.append(f"device {n} (exit {code})")
+        if failed:
+            raise ChildProcessError(f"devices failed: {', '.join(failed)}")
+    finally:
+        for device in devices:
+            if device.poll() is None:
+                stop_server(device)
     return [read_report(path) for path in paths]
 
 
@@ -158,21 +185,19 @@ def run_devices(endpoint: str, args: argparse.Namespace, workdir: Path) -> list[
     paths = [workdir / f"device-{n}.json" for n in range(args.clients)]
     if args.trace_dir is not None:
         args.trace_dir.mkdir(parents=True, exist_ok=True)
-    devices = [
-        subprocess.Popen(
-            device_command(
-                n,
-                endpoint,
-                source=f"synthetic:{args.preset}:seed={n}",
-                seconds=args.seconds,
-                network=args.network,
-                json_path=path,
-                extra=["--preload", *trace_flags(args.trace_dir, n)],
-            )
+    commands = [
+        device_command(
+            n,
+            endpoint,
+            source=f"synthetic:{args.preset}:seed={n}",
+            seconds=args.seconds,
+            network=args.network,
+            json_path=path,
+            extra=["--preload", *trace_flags(args.trace_dir, n)],
         )
         for n, path in enumerate(paths)
     ]
-    return wait_devices(devices, paths)
+    return run_device_processes(commands, paths, run_s=args.seconds)
 
 
 def trace_flags(trace_dir: Path | None, number: int) -> list[str]:

@@ -12,13 +12,18 @@ from __future__ import annotations
 import argparse
 import math
 import statistics
-import subprocess
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from edgeis.client.report import ClientReport
-from edgeis.demo import device_command, free_port, start_server, stop_server, wait_devices
+from edgeis.demo import (
+    device_command,
+    free_port,
+    run_device_processes,
+    start_server,
+    stop_server,
+)
 from edgeis.evaluation.edge_profiles import EdgeProfile
 from edgeis.evaluation.sim import DeviceTiming, SimConfig, simulate
 from edgeis.evaluation.systems import SystemSpec
@@ -95,14 +100,14 @@ def run_live(config: EvalConfig, system: SystemSpec, source: str, workdir: Path)
             1, endpoint, source=source, seconds=LIVE_WARMUP_S, network="none",
             json_path=warm_path,
         )  # fmt: skip
-        wait_devices([subprocess.Popen(warm)], [warm_path])
+        run_device_processes([warm], [warm_path], run_s=LIVE_WARMUP_S)
         path = workdir / f"{system.name}.json"
         command = device_command(
             0, endpoint, source=source, seconds=config.seconds, network=config.network,
             json_path=path,
             extra=["--preload", *system.client_flags(on_device_ms=_mobile_ms(config, system))],
         )  # fmt: skip
-        (report,) = wait_devices([subprocess.Popen(command)], [path])
+        (report,) = run_device_processes([command], [path], run_s=config.seconds)
     finally:
         stop_server(server)
     return report

@@ -19,6 +19,7 @@ import asyncio
 import contextlib
 import json
 import os
+import select
 import subprocess
 import sys
 import tempfile
@@ -27,7 +28,13 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from edgeis.demo import device_command, free_port, start_server, stop_server, wait_devices
+from edgeis.demo import (
+    device_command,
+    free_port,
+    run_device_processes,
+    start_server,
+    stop_server,
+)
 from edgeis.loadtest.mix import MixEntry, assign_networks, parse_mix
 from edgeis.loadtest.report import (
     DEVICE_COLUMNS,
@@ -125,6 +132,9 @@ def config_from_args(args: argparse.Namespace) -> LoadTestConfig:
     )
 
 
+ROUTER_START_S = 30.0  # the router prints "router ready" within this, or the test stops
+
+
 def server_ids(count: int) -> list[str]:
     """``edge-0`` .. ``edge-<count-1>``."""
     return [f"edge-{n}" for n in range(count)]
@@ -147,8 +157,10 @@ def site(config: LoadTestConfig) -> Iterator[str]:
     ]  # fmt: skip
     try:
         assert router.stdout is not None
-        if router.stdout.readline().strip() != b"router ready":  # servers in client mode
-            raise ChildProcessError("the zenoh router did not start")  # need it up to start
+        ready, _, _ = select.select([router.stdout], [], [], ROUTER_START_S)
+        if not ready or router.stdout.readline().strip() != b"router ready":
+            # servers in client mode need it up to start
+            raise ChildProcessError(f"the zenoh router did not start in {ROUTER_START_S:.0f} s")
         for server_id in server_ids(config.servers):
             endpoint = f"tcp/127.0.0.1:{free_port()}"
             servers.append(start_server(endpoint, server_args, server_id=server_id, extra=extra))
@@ -157,6 +169,7 @@ def site(config: LoadTestConfig) -> Iterator[str]:
         for server in servers:
             stop_server(server)
         stop_server(router)
+        router.stdout.close()
 
 
 async def run_stage(
@@ -173,21 +186,19 @@ async def run_stage(
     networks = assign_networks(config.mix, clients)
     paths = [workdir / f"stage-{clients}-device-{n}.json" for n in range(clients)]
     started = time.time()
-    devices = [
-        subprocess.Popen(
-            device_command(
-                n,
-                router,
-                source=f"synthetic:{config.preset}:seed={n}",
-                seconds=seconds,
-                network=networks[n],
-                json_path=paths[n],
-                extra=config.client_flags,
-            )
+    commands = [
+        device_command(
+            n,
+            router,
+            source=f"synthetic:{config.preset}:seed={n}",
+            seconds=seconds,
+            network=networks[n],
+            json_path=paths[n],
+            extra=config.client_flags,
         )
         for n in range(clients)
     ]
-    reports = await asyncio.to_thread(wait_devices, devices, paths)
+    reports = await asyncio.to_thread(run_device_processes, commands, paths, run_s=seconds)
     await asyncio.sleep(1.5)  # one more Stats period, so the stage's last requests are counted
     servers = tuple(watcher.log.summarise(since_s=started))
     model_ms = {s.server_id: s.model_ms_p50 for s in servers}
