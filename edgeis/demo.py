@@ -117,9 +117,11 @@ def device_command(
     network: str,
     json_path: Path,
     extra: Sequence[str] = (),
+    network_seed: int | None = None,
 ) -> list[str]:
     """The ``edgeis-client`` command line of device ``number`` (client id ``device-<number>``,
-    link seed ``number``) connecting to ``endpoint`` and writing its report to ``json_path``."""
+    link seed ``network_seed``, by default ``number``) connecting to ``endpoint`` and writing
+    its report to ``json_path``."""
     return [
         sys.executable,
         "-m",
@@ -137,7 +139,7 @@ def device_command(
         "--network",
         network,
         "--network-seed",
-        str(number),
+        str(number if network_seed is None else network_seed),
         "--json",
         str(json_path),
         *extra,
@@ -234,6 +236,8 @@ def demo(args: argparse.Namespace) -> int:
     """Start the server, run the devices, stop the server, print and save the table."""
     if args.clients < 1 or args.seconds <= 0:
         raise ValueError("--clients must be >= 1 and --seconds > 0")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
     endpoint = f"tcp/127.0.0.1:{args.port or free_port()}"
     server = start_server(endpoint, args, extra=["--backbone-bf16"] if args.backbone_bf16 else [])
     try:

@@ -147,3 +147,14 @@ def _children() -> set[int]:
     if not tasks.is_dir():
         pytest.skip("needs Linux /proc to list child processes")
     return {int(pid) for task in tasks.iterdir() for pid in (task / "children").read_text().split()}
+
+
+def test_a_device_command_seeds_its_link_as_asked(tmp_path):
+    from edgeis.demo import device_command
+
+    def seed_of(command: list[str]) -> str:
+        return command[command.index("--network-seed") + 1]
+
+    common = dict(source="synthetic:easy", seconds=1.0, network="lte", json_path=tmp_path / "r")
+    assert seed_of(device_command(2, "tcp/127.0.0.1:1", **common)) == "2"
+    assert seed_of(device_command(0, "tcp/127.0.0.1:1", network_seed=5, **common)) == "5"

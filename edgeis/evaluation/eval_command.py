@@ -188,6 +188,8 @@ def eval_command(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if args.plots is not None:
         plots.require_matplotlib()  # before the runs, not after
+    if args.json is not None:  # its folder too: a long run is not lost to a missing one
+        args.json.parent.mkdir(parents=True, exist_ok=True)
     document = run_eval(config, Progress(len(config.systems) * len(config.sources())))
     if args.json is not None:
         args.json.write_text(json.dumps(document, indent=2) + "\n")

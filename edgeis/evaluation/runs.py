@@ -84,8 +84,11 @@ def _mobile_ms(config: EvalConfig, system: SystemSpec) -> float:
     return config.mobile.latency_ms(accelerated=False)
 
 
-def run_live(config: EvalConfig, system: SystemSpec, source: str, workdir: Path) -> ClientReport:
-    """One ``edgeis-client`` process against a fresh ``edgeis-server`` (oracle, modelled time)."""
+def run_live(
+    config: EvalConfig, system: SystemSpec, source: str, workdir: Path, seed: int
+) -> ClientReport:
+    """One ``edgeis-client`` process against a fresh ``edgeis-server`` (oracle, modelled time),
+    its link seeded with ``seed``, as sim mode seeds it."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     model_ms = config.edge.latency_ms(accelerated=system.accelerated)
     server = start_server(
@@ -104,7 +107,7 @@ def run_live(config: EvalConfig, system: SystemSpec, source: str, workdir: Path)
         path = workdir / f"{system.name}.json"
         command = device_command(
             0, endpoint, source=source, seconds=config.seconds, network=config.network,
-            json_path=path,
+            json_path=path, network_seed=seed,
             extra=["--preload", *system.client_flags(on_device_ms=_mobile_ms(config, system))],
         )  # fmt: skip
         (report,) = run_device_processes([command], [path], run_s=config.seconds)
@@ -125,7 +128,7 @@ def run_one(config: EvalConfig, system: SystemSpec, seed: int, workdir: Path) ->
     if config.mode == "live":
         if system.sim_only:
             raise ValueError(f"system {system.name!r} exists in sim mode only")
-        return run_live(config, system, source, workdir)
+        return run_live(config, system, source, workdir, seed)
     raise ValueError(f"unknown mode {config.mode!r}; known: sim, live")
 
 

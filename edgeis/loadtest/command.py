@@ -253,6 +253,8 @@ def saturation_point(results: Sequence[StageResult]) -> int | None:
 def loadtest(args: argparse.Namespace) -> int:
     """``edgeis loadtest``: run the stages, print them, save them as JSON."""
     config = config_from_args(args)
+    if args.json is not None:  # its folder too: the stages are not lost to a missing one
+        args.json.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="edgeis-loadtest-") as workdir:
         results = asyncio.run(run_loadtest(config, Path(workdir)))
     point = saturation_point(results)
