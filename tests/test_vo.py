@@ -188,7 +188,7 @@ def test_frame_records_are_kept_for_a_span_of_frame_indices() -> None:
 
 def _frame_record(index: int, xy: np.ndarray, gray: np.ndarray) -> VoFrame:
     uids = np.arange(len(xy), dtype=np.int64)
-    return VoFrame(index=index, xy=xy.astype(np.float32), desc=np.zeros((len(xy), 32), np.uint8),
+    return VoFrame(index=index, xy=xy.astype(np.float32),
                    rows=uids, uids=uids, gray=gray, small=(gray, gray[::2, ::2]))  # fmt: skip
 
 
@@ -432,7 +432,7 @@ def test_initial_pair_uses_object_parallax_when_the_background_is_far() -> None:
         n = len(uv)
         rows = np.arange(n)
         small = (np.zeros((480, 640), np.uint8), np.zeros((240, 320), np.uint8))
-        return VoFrame(index=index, xy=uv.astype(np.float32), desc=np.zeros((n, 32), np.uint8),
+        return VoFrame(index=index, xy=uv.astype(np.float32),
                        rows=rows, uids=rows, gray=small[0], small=small)  # fmt: skip
 
     ref, cur = record(0, project(np.eye(4), xyz)), record(5, project(step, xyz))
@@ -454,7 +454,7 @@ def test_corners_looked_for_in_a_box_are_the_whole_image_ones() -> None:
 
     rng = np.random.default_rng(5)
     gray = cv2.GaussianBlur(rng.integers(0, 255, (240, 320), dtype=np.uint8), (3, 3), 0)
-    detector = OrbExtractor(FeatureParams(target=60, grid=(4, 4), detect=600, fast_threshold=5))
+    detector = OrbExtractor(FeatureParams(target=60, grid=(4, 4), fast_threshold=5))
     mask = np.zeros((240, 320), np.uint8)
     mask[60:130, 200:300] = 255
     whole = detector.detect(gray, mask, 60)

@@ -21,7 +21,6 @@ order; a request not answered within the client's timeout fails as ``RequestTime
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections import deque
 from collections.abc import Callable
@@ -301,8 +300,3 @@ class SimulatedDevice:
 def simulate(config: SimConfig) -> ClientReport:
     """Run one simulated device (see the module docstring) and return its report."""
     return SimulatedDevice(config).run()
-
-
-def with_seed(config: SimConfig, seed: int) -> SimConfig:
-    """``config`` with another link and scene seed."""
-    return dataclasses.replace(config, seed=seed)

@@ -12,8 +12,6 @@ import asyncio
 import statistics
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from edgeis.protocol import STATS_PATTERN, ProtocolError, Stats, decode_stats
 from edgeis.transport import AsyncZenoh, ZenohSettings
 
@@ -84,12 +82,6 @@ class StatsLog:
             model_ms_p50=last.model_ms_p50,
             clients=last.clients,
         )
-
-
-def queue_depth_percentile(log: StatsLog, server_id: str, q: float) -> float:
-    """Percentile ``q`` (0..100) of one server's sampled queue depth."""
-    depths = [s.queue_depth for s in log.samples.get(server_id, [])]
-    return float(np.percentile(depths, q)) if depths else float("nan")
 
 
 class StatsWatcher:

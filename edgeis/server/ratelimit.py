@@ -43,7 +43,6 @@ class RateLimiter:
         self._max_clients = max_clients
         self._clock = clock
         self._buckets: OrderedDict[str, _Bucket] = OrderedDict()
-        self.refused = 0
 
     def __len__(self) -> int:
         return len(self._buckets)
@@ -65,7 +64,6 @@ class RateLimiter:
         if bucket.tokens >= 1.0:
             bucket.tokens -= 1.0
             return True
-        self.refused += 1
         return False
 
     def retry_after_s(self, client: str) -> float:

@@ -53,7 +53,7 @@ class IncomingQuery:
     """A query delivered to a served key, handled on the event loop thread.
 
     key: the concrete key expression queried. payload: the request bytes (b"" when none).
-    Call ``reply`` (or ``reply_error``) exactly once; later calls are ignored.
+    Call ``reply`` exactly once; later calls are ignored.
     """
 
     key: str
@@ -64,10 +64,6 @@ class IncomingQuery:
     def reply(self, payload: bytes) -> None:
         """Send ``payload`` as the reply and finish the query."""
         self._finish(lambda: self._query.reply(self._query.key_expr, payload))
-
-    def reply_error(self, payload: bytes) -> None:
-        """Send ``payload`` as a zenoh error reply and finish the query."""
-        self._finish(lambda: self._query.reply_err(payload))
 
     def _finish(self, send: Callable[[], None]) -> None:
         if self._answered:

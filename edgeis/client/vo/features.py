@@ -1,15 +1,12 @@
-"""Corners spread over the image by grid bucketing; pyramidal Lucas-Kanade tracking of them
-frame to frame; ORB descriptors and motion-gated Hamming matching of them (for re-finding
-features).
+"""Corners spread over the image by grid bucketing, and pyramidal Lucas-Kanade tracking of them
+frame to frame.
 
-Corners are ORB's own (FAST-9 on the full-resolution image, ranked by corner response): the
-frame loop only tracks them by LK, so ORB's pyramid and orientation, which cost several times
-more than the FAST pass, are spent only where descriptors are wanted (``extract``).
-
+Corners are ORB's (FAST-9 on the full-resolution image, ranked by corner response), without
+ORB's pyramid, orientation and descriptors, which cost several times more than the FAST pass.
 Frame-to-frame ORB descriptor matching kept only about half of the features at 5 px of motion on
 the synthetic scenes (a feature lives ~2 frames), too few to carry an object over 10 frames; LK
-keeps most of them, so tracks are extended by LK and ORB supplies new corners where tracks are
-missing."""
+keeps most of them, so tracks are extended by LK and FAST supplies new corners where tracks are
+missing. (The descriptor matching was removed once nothing used it.)"""
 
 from __future__ import annotations
 
@@ -28,42 +25,20 @@ LK_FORWARD_BACKWARD_PX = 1.0
 
 @dataclass(frozen=True)
 class FeatureParams:
-    """target: features kept per image; grid: (columns, rows) of buckets; detect: ORB candidates;
-    fast_threshold: FAST corner threshold; levels: pyramid levels; ratio: Lowe ratio test;
-    max_hamming: largest accepted descriptor distance (bits of 256)."""
+    """target: features kept per image; grid: (columns, rows) of buckets; fast_threshold: FAST
+    corner threshold."""
 
     target: int = 400
     grid: tuple[int, int] = (10, 8)
-    detect: int = 2500
     fast_threshold: int = 12
-    levels: int = 4
-    ratio: float = 0.85
-    max_hamming: int = 64
 
 
 class OrbExtractor:
-    """ORB keypoints with at most ``target / cells`` of the strongest per grid cell."""
+    """ORB's FAST corners with at most ``target / cells`` of the strongest per grid cell."""
 
     def __init__(self, params: FeatureParams | None = None) -> None:
         self.p = params or FeatureParams()
-        self._orb = cv2.ORB_create(
-            nfeatures=self.p.detect,
-            nlevels=self.p.levels,
-            fastThreshold=self.p.fast_threshold,
-            edgeThreshold=19,
-            patchSize=19,
-        )
         self._fast = cv2.FastFeatureDetector_create(self.p.fast_threshold, True)
-
-    def extract(self, gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 2) float32 pixel positions and (N, 32) uint8 descriptors of (H, W) uint8 ``gray``."""
-        keypoints, _ = self._bucketed(gray, None, self.p.target)
-        if not keypoints:
-            return np.zeros((0, 2), np.float32), np.zeros((0, 32), np.uint8)
-        kept, desc = self._orb.compute(gray, keypoints)
-        if desc is None or not kept:
-            return np.zeros((0, 2), np.float32), np.zeros((0, 32), np.uint8)
-        return np.array([k.pt for k in kept], np.float32), desc
 
     def detect(
         self, gray: np.ndarray, mask: np.ndarray | None, limit: int,
@@ -74,16 +49,15 @@ class OrbExtractor:
         box: (x0, y0, x1, y1), end exclusive: corners are looked for only inside it (``mask``
         then covers the box), at a cost in proportion to its area; positions, the image-border
         margin and the bucket grid stay those of the whole (H, W) image."""
-        return self._bucketed(gray, mask, limit, box)[1]
+        return self._bucketed(gray, mask, limit, box)
 
     def _bucketed(
         self, gray: np.ndarray, mask: np.ndarray | None, limit: int,
         box: tuple[int, int, int, int] | None = None,
-    ) -> tuple[list, np.ndarray]:  # fmt: skip
-        """The strongest FAST corners, at most ``limit / cells`` per grid cell, and their
-        (N, 2) float32 positions in the whole image (the keypoints' own are in ``box`` when
-        one is given)."""
-        none: tuple[list, np.ndarray] = ([], np.zeros((0, 2), np.float32))
+    ) -> np.ndarray:  # fmt: skip
+        """(N, 2) float32 positions in the whole image of the strongest FAST corners, at most
+        ``limit / cells`` per grid cell."""
+        none = np.zeros((0, 2), np.float32)
         if limit <= 0:
             return none
         x0, y0 = (0, 0) if box is None else box[:2]
@@ -112,48 +86,7 @@ class OrbExtractor:
         rank = np.arange(len(order)) - starts
         chosen = order[rank < per_cell]
         chosen = chosen[np.argsort(-response[chosen])][:limit]
-        return [keypoints[i] for i in chosen], xy[chosen]
-
-
-def hamming_pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(N,) int Hamming distances between rows of (N, 32) uint8 ``a`` and ``b`` pairwise."""
-    a64 = np.ascontiguousarray(a).view(np.uint64)
-    b64 = np.ascontiguousarray(b).view(np.uint64)
-    return np.bitwise_count(a64 ^ b64).sum(1)
-
-
-def match_gated(
-    desc_a: np.ndarray,
-    predicted_a: np.ndarray,
-    desc_b: np.ndarray,
-    xy_b: np.ndarray,
-    radius: float,
-    params: FeatureParams,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Indices (ia, ib) of one-to-one matches of features a to features b.
-
-    predicted_a: (N, 2) where each feature a is expected in image b; only b features within
-    ``radius`` pixels of it are candidates; ratio test over those candidates, then mutual best.
-    """
-    if len(desc_a) == 0 or len(desc_b) == 0:
-        empty = np.zeros(0, np.int64)
-        return empty, empty
-    dx = predicted_a[:, 0, None] - xy_b[None, :, 0]
-    dy = predicted_a[:, 1, None] - xy_b[None, :, 1]
-    ca, cb = np.nonzero(dx * dx + dy * dy <= radius * radius)
-    dist = np.full(dx.shape, np.inf, np.float32)
-    dist[ca, cb] = hamming_pairs(desc_a[ca], desc_b[cb])
-    best = np.argmin(dist, 1)
-    rows = np.arange(len(desc_a))
-    first = dist[rows, best]
-    dist_second = dist.copy()
-    dist_second[rows, best] = np.inf
-    second = dist_second.min(1)
-    ok = (first <= params.max_hamming) & (first < params.ratio * second)
-    back = np.argmin(dist, 0)
-    ok &= back[best] == rows
-    ia = np.nonzero(ok)[0]
-    return ia, best[ia]
+        return xy[chosen]
 
 
 def lk_image(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -11,7 +11,7 @@ import numpy as np
 class VoFrame:
     """One processed frame.
 
-    index: frame index; xy: (N, 2) float32 feature pixels; desc: (N, 32) uint8 ORB descriptors;
+    index: frame index; xy: (N, 2) float32 feature pixels;
     rows / uids: (N,) int64 map row and unique id of each feature's track; T_cw: (4, 4) world ->
     camera, or None when the frame could not be localised; gray: (H, W) uint8, kept for the 2D
     fallback; small: ``features.lk_image`` of it (what LK tracks on: the image and its half);
@@ -20,7 +20,6 @@ class VoFrame:
 
     index: int
     xy: np.ndarray
-    desc: np.ndarray
     rows: np.ndarray
     uids: np.ndarray
     gray: np.ndarray

@@ -126,7 +126,7 @@ class VoMaskTracker:
         if not transfer_3d:
             self.name = "edgeis-2d"
         self._object_detector = OrbExtractor(
-            FeatureParams(target=OBJECT_FEATURES, grid=(4, 4), detect=600, fast_threshold=5)
+            FeatureParams(target=OBJECT_FEATURES, grid=(4, 4), fast_threshold=5)
         )
 
     def update(self, frame_index: int, image: np.ndarray, masks: Sequence[TrackedMask]) -> None:

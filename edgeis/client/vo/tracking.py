@@ -135,8 +135,7 @@ class VisualOdometry:
             xy = np.concatenate([xy, new[: len(new_rows)]])
             rows = np.concatenate([rows, new_rows])
             uids = np.concatenate([uids, new_uids])
-        desc = np.zeros((len(xy), 32), np.uint8)
-        frame = VoFrame(index=index, xy=xy, desc=desc, rows=rows, uids=uids, gray=gray, small=small)
+        frame = VoFrame(index=index, xy=xy, rows=rows, uids=uids, gray=gray, small=small)
         return frame, prev
 
     def add_features(self, index: int, xy: np.ndarray) -> int:
@@ -178,7 +177,6 @@ class VisualOdometry:
     @staticmethod
     def _append(frame: VoFrame, xy: np.ndarray, rows: np.ndarray, uids: np.ndarray) -> None:
         frame.xy = np.concatenate([frame.xy, xy.astype(np.float32)])
-        frame.desc = np.concatenate([frame.desc, np.zeros((len(xy), 32), np.uint8)])
         frame.rows = np.concatenate([frame.rows, rows])
         frame.uids = np.concatenate([frame.uids, uids])
 
