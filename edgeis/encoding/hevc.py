@@ -42,12 +42,11 @@ class HevcEncoder:
     """Encodes an (H, W, 3) uint8 BGR frame (even width and height) as one HEVC intra picture.
 
     codec: "hevc" (the whole frame at ``config.hevc_crf``) or "hevc-roi" (per-level QP offsets
-    from the layout). crf: overrides ``config.hevc_crf`` (the bench's uniform rows).
+    from the layout).
     """
 
     codec: str = "hevc-roi"
     config: EncodingConfig = field(default_factory=EncodingConfig)
-    crf: int | None = None
 
     def __post_init__(self) -> None:
         if self.codec not in HEVC_CODECS:
@@ -64,7 +63,7 @@ class HevcEncoder:
             raise CodecError(f"hevc (4:2:0) needs even width and height, got {width}x{height}")
         av = _av()
         frame = av.VideoFrame.from_ndarray(image, format="bgr24").reformat(format="yuv420p")
-        crf = self.config.hevc_crf if self.crf is None else self.crf
+        crf = self.config.hevc_crf
         if self.codec == "hevc-roi":
             if layout is None:
                 raise CodecError("hevc-roi needs the frame's region layout")

@@ -3,9 +3,12 @@
 A tile is ``tile_size`` pixels square; tile ``(r, c)`` covers rows ``r*tile_size ..`` and columns
 ``c*tile_size ..`` (tiles of the last row and column may be cut by the frame's edge). The grid
 is ``(ceil(H / tile_size), ceil(W / tile_size))`` ``uint8`` of ``TileClass`` values, the form
-``RegionLayout`` carries. A tile takes the most important class of what it touches:
-``NEW_CONTENT`` > ``DYNAMIC_OBJECT`` > ``STATIC_OBJECT`` > ``BACKGROUND``; objects' masks are
-dilated by ``margin_px`` first, so a mask transferred a few pixels off still lands in its tiles.
+``RegionLayout`` carries. A tile an object touches takes that object's class, ``DYNAMIC_OBJECT``
+over ``STATIC_OBJECT`` where both touch it (objects' masks are dilated by ``margin_px`` first,
+so a mask transferred a few pixels off still lands in its tiles); of the other tiles, those
+with new content (and their neighbours) are ``NEW_CONTENT``, the rest ``BACKGROUND``. New
+content does not take an object's tile: unexplained features there are most often the
+object's own, not yet labelled.
 
 Tile sizes must be a multiple of the encoder's block (``ENCODER_BLOCK_PX``) so no coded block
 straddles two tiles of differing quality.
