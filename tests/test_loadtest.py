@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 
 import pytest
@@ -63,6 +64,8 @@ def test_stats_log_summarises_a_stage_as_deltas():
     assert summary.requests == 40 and summary.batches == 20
     assert summary.mean_batch_size == pytest.approx((50 - 10) / 20)
     assert summary.queue_depth_mean == 3.0 and summary.queue_depth_max == 4
+    (silent,) = log.summarise(since_s=200.0)  # nothing published in the stage: said so
+    assert silent.samples == 0 and silent.requests == 0 and math.isnan(silent.model_ms_p50)
 
 
 def _report(fps: float, age_p95: float, answered: int = 10) -> ClientReport:

@@ -9,11 +9,14 @@ over the servers.
 from __future__ import annotations
 
 import asyncio
+import logging
 import statistics
 from dataclasses import dataclass, field
 
 from edgeis.protocol import STATS_PATTERN, ProtocolError, Stats, decode_stats
 from edgeis.transport import AsyncZenoh, ZenohSettings
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -41,6 +44,16 @@ class ServerSummary:
     def to_dict(self) -> dict[str, object]:
         return dict(self.__dict__)
 
+    @classmethod
+    def silent(cls, server_id: str) -> ServerSummary:
+        """A server that published nothing during the stage: no samples, nothing measured."""
+        nan = float("nan")
+        return cls(
+            server_id=server_id, samples=0, requests=0, errors=0, batches=0,
+            mean_batch_size=nan, queue_depth_mean=nan, queue_depth_max=0, model_ms_p50=nan,
+            clients=0,
+        )  # fmt: skip
+
 
 @dataclass
 class StatsLog:
@@ -60,8 +73,8 @@ class StatsLog:
         every = self.samples[server_id]
         before = [s for s in every if s.time_s < since_s]
         window = [s for s in every if s.time_s >= since_s]
-        if not window:
-            window = every[-1:]
+        if not window:  # silent through the stage (stopped, or cut off): said, not hidden
+            return ServerSummary.silent(server_id)
         base = before[-1] if before else None
         last = window[-1]
         requests = last.requests_total - (base.requests_total if base else 0)
@@ -89,6 +102,7 @@ class StatsWatcher:
 
     def __init__(self, connect: str) -> None:
         self.log = StatsLog()
+        self.malformed = 0  # Stats samples that did not decode
         self._settings = ZenohSettings(mode="peer", connect=(connect,), gossip_scouting=False)
         self._zenoh: AsyncZenoh | None = None
 
@@ -110,5 +124,6 @@ class StatsWatcher:
     def _on_stats(self, key: str, payload: bytes) -> None:
         try:
             self.log.add(decode_stats(payload))
-        except ProtocolError:
-            return  # a malformed sample is not the load test's concern
+        except ProtocolError as error:  # counted and logged; the load test goes on
+            self.malformed += 1
+            log.warning("malformed Stats on %s: %s", key, error)
