@@ -217,6 +217,8 @@ def transfer_eval(args: argparse.Namespace) -> int:
     for name in names:
         if name not in known:
             raise ValueError(f"unknown tracker {name!r}; known: {', '.join(known)}")
+    if args.sweep and args.json is None:
+        raise ValueError("--sweep draws its plot beside --json: give --json PATH")
     interval = SWEEP_MAX_INTERVAL if args.sweep else args.interval
     specs = [s for d in args.dataset for s in expand_datasets(d)]
     results: list[TransferResult] = []

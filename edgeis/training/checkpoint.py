@@ -43,7 +43,7 @@ def atomic_save(obj: Any, path: Path) -> None:
 
 def load_training_state(path: Path) -> dict[str, Any]:
     """The training state saved at ``path``; ValueError when it is not one."""
-    blob = torch.load(path, map_location="cpu", weights_only=False)
+    blob = torch.load(path, map_location="cpu", weights_only=True)  # tensors and plain data
     if not isinstance(blob, dict) or blob.get("format") != TRAIN_FORMAT:
         raise ValueError(f"{path} is not an edgeIS training state ({TRAIN_FORMAT})")
     return blob
