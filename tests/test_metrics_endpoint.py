@@ -163,3 +163,28 @@ def test_json_log_lines_carry_structured_fields(capsys):
     assert entry["msg"] == "hello from cam-1" and entry["level"] == "info"
     assert entry["event"] == "hello" and entry["client"] == "cam-1"
     assert entry["logger"] == "edgeis.server.service" and entry["t"] > 0
+
+
+async def test_a_metrics_port_in_use_fails_the_start_and_leaves_no_session_open():
+    import socket
+
+    import pytest
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        endpoint = free_endpoint()
+        config = ServerConfig(
+            server_id="edge-p", zenoh=ZenohSettings.for_server(endpoint), metrics_port=port
+        )
+        server = SegmentationServer(config, CornerSquareSegmenter())
+        with pytest.raises(OSError):
+            await server.start()
+        assert server._zenoh is None  # the session opened first was closed again
+        second = SegmentationServer(  # and its listen endpoint is free for the next start
+            ServerConfig(server_id="edge-p", zenoh=ZenohSettings.for_server(endpoint)),
+            CornerSquareSegmenter(),
+        )
+        await second.start()
+        await second.close()

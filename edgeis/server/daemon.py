@@ -133,8 +133,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(str(error))
     try:
         run(serve(config))
-    except (FileNotFoundError, ValueError) as error:  # unreadable weights, mismatched checkpoint
-        log.error("cannot start: %s", error)
+    except (OSError, ValueError) as error:  # unreadable weights, a mismatched checkpoint, a
+        log.error("cannot start: %s", error)  # metrics port in use
         return 2
     return 0
 

@@ -123,7 +123,12 @@ class SegmentationServer:
                 host=self.config.metrics_host,
                 port=self.config.metrics_port,
             )
-            await self.metrics_endpoint.start()
+            try:
+                await self.metrics_endpoint.start()
+            except OSError:  # e.g. the port is taken: leave no zenoh session open behind
+                await self._zenoh.close()
+                self._zenoh = None
+                raise
         self._tasks = [
             asyncio.create_task(self.batcher.run(), name="batcher"),
             asyncio.create_task(self._publish_stats(), name="stats"),
