@@ -66,10 +66,10 @@ async def test_full_queue_rejects_at_once(executor):
     await asyncio.sleep(0.05)  # the model is busy with 1
     queued = [asyncio.create_task(batcher.submit(i, timeout_s=5)) for i in (2, 3)]
     await asyncio.sleep(0)
-    started = time.monotonic()
+    # At once: the refusal comes before the coroutine's first suspension, not after a wait.
+    rejected = batcher.submit(4, timeout_s=5)
     with pytest.raises(QueueFull, match="full"):
-        await batcher.submit(4, timeout_s=5)
-    assert time.monotonic() - started < 0.05
+        rejected.send(None)
     assert [v for v, _ in await asyncio.gather(first, *queued)] == [2, 4, 6]
     assert batcher.counters.rejected == 1
     task.cancel()

@@ -11,7 +11,6 @@ image.
 from __future__ import annotations
 
 import struct
-import time
 
 import cv2
 import numpy as np
@@ -147,12 +146,26 @@ def test_a_header_that_lies_about_its_size_is_refused_before_decoding(claimed):
     [("jpeg", jpeg_bomb(40000, 30000)), ("jpeg", jpeg_bomb(20000, 20000)),
      ("png", png_claiming(8192, 8192)), ("png", png_claiming(0, 0))],
 )  # fmt: skip
-def test_decompression_bombs_are_refused_in_microseconds(codec, data):
+def test_decompression_bombs_are_refused_from_the_header_alone(codec, data, monkeypatch):
+    """Refused without decoding (OpenCV would spend seconds and gigabytes on these): no decoder
+    runs, and the check allocates no more than the payload's size."""
+    import tracemalloc
+
+    import cv2
+
+    def no_decoding(*args, **kwargs):
+        raise AssertionError("the header check decoded the image")
+
+    monkeypatch.setattr(cv2, "imdecode", no_decoding)
     image = ImagePayload(codec=codec, width=64, height=48, data=data)
-    started = time.perf_counter()
-    with pytest.raises(ImageHeaderError, match="announces"):
-        check_image_header(image)
-    assert time.perf_counter() - started < 0.01  # OpenCV would spend seconds and gigabytes
+    tracemalloc.start()
+    try:
+        with pytest.raises(ImageHeaderError, match="announces"):
+            check_image_header(image)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 1024 * 1024 + len(data)
 
 
 def tiled_payload(codec: str, width: int, height: int, layer: bytes) -> ImagePayload:

@@ -47,6 +47,7 @@ def test_batch_inference_returns_one_list_per_frame(checkpoint):
     ]
     results = segmenter.segment(tasks)
     assert len(results) == 2
+    assert all(results)  # threshold 0: the untrained model keeps detections, so they are checked
     for detections in results:
         for d in detections:
             assert d.mask.shape == (96, 128) and d.mask.dtype == bool

@@ -180,8 +180,8 @@ def test_backbone_restriction_keeps_boxes_in_frame_coordinates(models, images) -
         output = accelerated(images[:1], priors=[prior], times=times, acceleration=config)[0]
     assert times.rois > 0
     assert output["masks"].shape[-2:] == (H, W)
-    if len(output["boxes"]):
-        assert float(output["boxes"][:, 2].max()) > 60.0  # not stuck at the crop's origin
+    assert len(output["boxes"]) > 0  # score threshold 0: the crop's detections come back
+    assert float(output["boxes"][:, 2].max()) > 60.0  # not stuck at the crop's origin
 
 
 def test_batch_of_mixed_clients_matches_single_calls(models, images) -> None:

@@ -60,6 +60,7 @@ def test_segmenter_loads_the_checkpoint_and_segments(checkpoint) -> None:
     assert segmenter.class_names == CLASSES
     image = np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8)
     (detections,) = segmenter.segment([SegmentationTask(image=image, frame_id=0)])
+    assert detections  # threshold 0: there are detections to check
     for detection in detections:
         assert detection.mask.shape == (120, 160) and detection.mask.dtype == bool
 
@@ -88,7 +89,22 @@ def test_accelerated_segmenter_uses_each_tasks_priors(checkpoint) -> None:
         SegmentationTask(image=image, frame_id=1, new_content_boxes=((80.0, 20.0, 150.0, 90.0),)),
         SegmentationTask(image=image, frame_id=2),
     ]
+    model = segmenter.model
+    given: list = []
+    forward = model.forward
+
+    def recording(images, targets=None, priors=None, **kwargs):
+        given.append(priors)
+        return forward(images, targets, priors=priors, **kwargs)
+
+    model.forward = recording  # what the model is handed, per image
     results = segmenter.segment(tasks)
     assert len(results) == 3
     for detections in results:
         assert all(d.mask.shape == (120, 160) for d in detections)
+    (priors,) = given
+    known, new, none = priors
+    assert known.boxes.tolist() == [[10.0, 10.0, 50.0, 60.0]] and known.classes.tolist() == [1]
+    assert new.boxes.tolist() == [[80.0, 20.0, 150.0, 90.0]]
+    assert int(new.classes[0]) != 1  # a new-content box has no known class
+    assert none is None  # no priors: the full-frame search

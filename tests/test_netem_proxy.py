@@ -150,8 +150,10 @@ async def test_outage_holds_bytes_and_releases_them() -> None:
         writer.write(b"y" * 100)
         after = await recorder.wait_for(200) - start
     print(f"outage 0.3 s: first message {held * 1000:.1f} ms, next {after * 1000:.1f} ms")
-    assert 0.3 + 0.020 <= held <= 0.3 + 0.020 + 0.1
-    assert 0.020 <= after <= 0.020 + 0.02
+    # Never early; the upper bounds only guard against a hang (the exact delays are checked on
+    # a virtual clock in test_netem_link; wall-clock accuracy belongs to a benchmark).
+    assert 0.3 + 0.020 <= held <= 0.3 + 0.020 + 1.0
+    assert 0.020 <= after <= 0.020 + 1.0
 
 
 async def test_lossy_jittery_link_delivers_every_byte_in_order() -> None:
@@ -198,7 +200,7 @@ async def test_round_trip_through_proxy_pays_both_delays() -> None:
         rtt = time.monotonic() - start
         writer.close()
         await writer.wait_closed()
-    assert 0.040 <= rtt <= 0.040 + 0.03
+    assert 0.040 <= rtt <= 0.040 + 1.0  # never early; the upper bound guards against a hang
 
 
 async def test_unreachable_target_closes_the_client() -> None:

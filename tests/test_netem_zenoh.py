@@ -80,5 +80,5 @@ async def test_zenoh_query_through_proxy_sees_the_delay() -> None:
     )
     assert all(payload == b"x" * 64 for payload, _ in trips)
     assert min(t for _, t in trips) >= 2 * ONE_WAY_MS / 1000
-    assert max(t for _, t in trips) <= 2 * ONE_WAY_MS / 1000 + 0.2
+    assert max(t for _, t in trips) <= 2 * ONE_WAY_MS / 1000 + 2.0  # a hang guard only
     assert stats.connections >= 1 and stats.uplink.bytes > 0 and stats.downlink.bytes > 0

@@ -18,11 +18,12 @@ FAST, SLOW = "synthetic:easy:seed=3:frames=4", "synthetic:easy:seed=4:frames=4"
 
 def test_a_slow_opening_holds_up_only_its_own_source(monkeypatch) -> None:
     opened: list[str] = []
+    release = threading.Event()
 
     def open_slowly(ref: str):
         opened.append(ref)
         if ref == SLOW:
-            time.sleep(1.0)
+            assert release.wait(10.0), "the test never released the slow opening"
         return open_source(ref)
 
     monkeypatch.setattr(oracle_module, "open_source", open_slowly)
@@ -31,13 +32,14 @@ def test_a_slow_opening_holds_up_only_its_own_source(monkeypatch) -> None:
     image = open_source(FAST).frame(1).image
     slow = threading.Thread(target=oracle.prepare, args=(SLOW,))
     slow.start()
-    time.sleep(0.1)  # the slow source is being opened now
-    started = time.monotonic()
+    while SLOW not in opened:  # the slow source is being opened now
+        time.sleep(0.01)
     (found,) = oracle.segment([SegmentationTask(image=image, frame_id=1, source_ref=FAST)])
-    assert time.monotonic() - started < 0.5  # not behind the slow opening
+    assert slow.is_alive()  # segment() returned while the slow opening still blocks
     assert found and all(d.mask.shape == image.shape[:2] for d in found)
     waiter = threading.Thread(target=oracle.prepare, args=(SLOW,))  # waits, does not reopen
     waiter.start()
+    release.set()
     slow.join()
     waiter.join()
     assert opened.count(SLOW) == 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -125,5 +126,16 @@ def test_recorder_reports_the_first_mask_and_the_iou_from_it_on():
     assert math.isnan(quiet.report(1.0).mean_iou_after_first_mask)
 
 
-def test_process_rss_is_this_process_size():
-    assert 1.0 < process_rss_mb() < 1e6
+def test_process_rss_is_this_process_size_in_mib():
+    import numpy as np
+
+    status = Path("/proc/self/status")
+    if not status.is_file():
+        pytest.skip("needs /proc to read the kernel's own figure")
+    vm_rss_kib = next(int(line.split()[1]) for line in status.read_text().splitlines()
+                      if line.startswith("VmRSS:"))  # fmt: skip
+    assert process_rss_mb() == pytest.approx(vm_rss_kib / 1024, rel=0.05)
+    before = process_rss_mb()
+    block = np.ones(64 * 2**20, np.uint8)  # 64 MiB, touched
+    assert process_rss_mb() - before == pytest.approx(64, abs=8)
+    del block

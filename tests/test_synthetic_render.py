@@ -137,8 +137,19 @@ def test_box_silhouette_matches_projected_corners():
     assert result.depth()[240, 320] == pytest.approx(3.5, rel=1e-5)
 
 
-def test_render_benchmark_runs():
-    from edgeis.datasets.bench_render import time_preset
+def test_render_benchmark_times_every_frame_of_every_pass(monkeypatch):
+    from edgeis.datasets import SyntheticSource, bench_render
 
-    result = time_preset("easy", frames=3, motion="slow", seed=0)
-    assert result["objects"] == 3 and result["median_ms"] > 0 and result["cpu_median_ms"] >= 0
+    rendered: list[int] = []
+    frame = SyntheticSource.frame
+
+    def counting(self, index):
+        rendered.append(index)
+        return frame(self, index)
+
+    monkeypatch.setattr(SyntheticSource, "frame", counting)
+    result = bench_render.time_preset("easy", frames=3, motion="slow", seed=0, repeat=2)
+    assert len(rendered) == 3 + 3 * 2  # warm-up of the (up to 5) frames, then 2 passes of 3
+    assert result["objects"] == len(SyntheticSource("easy", seed=0, motion="slow").scene.objects)
+    assert 0 < result["median_ms"] <= result["p90_ms"] <= result["max_ms"]
+    assert result["setup_s"] > 0 and result["cpu_median_ms"] >= 0
