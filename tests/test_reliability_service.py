@@ -272,3 +272,16 @@ async def test_a_batcher_that_dies_leaves_the_server_answering_unavailable():
         assert await outcome(stub, request(1)) == "OK"
         await asyncio.sleep(0.3)
         assert await outcome(stub, request(2)) == "UNAVAILABLE"
+
+
+async def test_the_source_allow_list_refuses_other_prefixes_and_climbing_out_of_one():
+    allowed = ("folder:/data/clips/",)
+    async with running(SlowSegmenter(0.0), rate_limit_per_s=None, allowed_source_refs=allowed) as (
+        _,
+        client,
+        _endpoint,
+    ):
+        stub = EdgeStub(client, timeout_s=5.0)
+        assert await outcome(stub, request(1, source_ref="folder:/data/clips/a")) == "OK"
+        for ref in ("folder:/etc", "folder:/data/clips/../../etc"):
+            assert await outcome(stub, request(2, source_ref=ref)) == "INVALID_ARGUMENT", ref

@@ -326,7 +326,8 @@ class SegmentationServer:
         except ImageHeaderError as error:
             raise RequestFailed(StatusCode.INVALID_ARGUMENT, f"image: {error}") from None
         allowed, ref = self.config.allowed_source_refs, request.source_ref
-        if allowed is not None and ref and not ref.startswith(allowed):
+        # A prefix is a path for folder and file sources: ".." would climb out of it.
+        if allowed is not None and ref and (not ref.startswith(allowed) or ".." in ref):
             raise RequestFailed(
                 StatusCode.INVALID_ARGUMENT,
                 f"source_ref {ref[:80]!r} is not served here",

@@ -59,8 +59,12 @@ class StageTimes:
 
 
 class _Clock:
-    def __init__(self, device: torch.device) -> None:
-        self._cuda = device.type == "cuda"
+    """Stage laps, ms. On CUDA each lap waits for the device (``synchronize``) so a stage is
+    charged its own kernels; only when ``exact`` (someone reads the times), since the waits
+    cost the served call its overlap."""
+
+    def __init__(self, device: torch.device, *, exact: bool) -> None:
+        self._cuda = device.type == "cuda" and exact
         self._start = self._now()
 
     def _now(self) -> float:
@@ -119,7 +123,11 @@ class AcceleratedMaskRCNN(GeneralizedRCNN):
         if self.training or (times is None and (priors is None or all(p is None for p in priors))):
             return super().forward(images, targets)
         return self.infer(
-            images, priors or [None] * len(images), times or StageTimes(), acceleration
+            images,
+            priors or [None] * len(images),
+            times or StageTimes(),
+            acceleration,
+            exact_times=times is not None,
         )
 
     @torch.no_grad()
@@ -129,8 +137,11 @@ class AcceleratedMaskRCNN(GeneralizedRCNN):
         priors: Sequence[ImagePriors | None],
         times: StageTimes,
         acceleration: AccelerationConfig | None = None,
+        *,
+        exact_times: bool = True,
     ) -> list[dict[str, Tensor]]:
-        """Accelerated inference of one batch; stage times are added to ``times``."""
+        """Accelerated inference of one batch; stage times are added to ``times`` (on CUDA
+        each stage waits for the device unless ``exact_times`` is off)."""
         config = acceleration or self.acceleration
         if len(priors) != len(images):
             raise ValueError(f"{len(images)} images but {len(priors)} prior sets")
@@ -153,14 +164,17 @@ class AcceleratedMaskRCNN(GeneralizedRCNN):
             tensors = batch.tensors[full]
             sub = ImageList(tensors, [batch.image_sizes[i] for i in full])
             for i, d in zip(
-                full, self._detect(sub, [regions[i] for i in full], times, config), strict=True
+                full,
+                self._detect(sub, [regions[i] for i in full], times, config, exact_times),
+                strict=True,
             ):
                 detections[i] = d
         if cropped:
             sub, shifted = self._crop_batch(
                 batch, cropped, [crops[i] for i in cropped], [regions[i] for i in cropped]
             )
-            for i, d in zip(cropped, self._detect(sub, shifted, times, config), strict=True):
+            detected = self._detect(sub, shifted, times, config, exact_times)
+            for i, d in zip(cropped, detected, strict=True):
                 x0, y0 = crops[i][0], crops[i][1]
                 d["boxes"] = d["boxes"] + d["boxes"].new_tensor([x0, y0, x0, y0])
                 detections[i] = d
@@ -172,8 +186,9 @@ class AcceleratedMaskRCNN(GeneralizedRCNN):
         regions: list[ImagePriors | None],
         times: StageTimes,
         config: AccelerationConfig,
+        exact_times: bool,
     ) -> list[dict[str, Tensor]]:
-        clock = _Clock(batch.tensors.device)
+        clock = _Clock(batch.tensors.device, exact=exact_times)
         features = self.backbone(batch.tensors)
         times.backbone_ms += clock.lap()
         map_cells = sum(int(m.shape[-2]) * int(m.shape[-1]) for m in features.values())
