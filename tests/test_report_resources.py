@@ -127,15 +127,11 @@ def test_recorder_reports_the_first_mask_and_the_iou_from_it_on():
 
 
 def test_process_rss_is_this_process_size_in_mib():
-    import numpy as np
-
+    """Against the kernel's own VmRSS (KiB): a unit slip (KiB, pages) is off by 1000x or 4x.
+    (An allocation's growth is no check: the allocator may reuse pages already resident.)"""
     status = Path("/proc/self/status")
     if not status.is_file():
         pytest.skip("needs /proc to read the kernel's own figure")
     vm_rss_kib = next(int(line.split()[1]) for line in status.read_text().splitlines()
                       if line.startswith("VmRSS:"))  # fmt: skip
     assert process_rss_mb() == pytest.approx(vm_rss_kib / 1024, rel=0.05)
-    before = process_rss_mb()
-    block = np.ones(64 * 2**20, np.uint8)  # 64 MiB, touched
-    assert process_rss_mb() - before == pytest.approx(64, abs=8)
-    del block
