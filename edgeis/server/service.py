@@ -257,7 +257,8 @@ class SegmentationServer:
                 reply = self._hello(message)
             else:
                 # The client's deadline runs from the request's arrival (protocol.envelope).
-                deadline = self._unanswered[query] + envelope.timeout_ms / 1e3
+                arrived = self._unanswered.get(query, time.monotonic())
+                deadline = arrived + envelope.timeout_ms / 1e3
                 reply = await self._infer(message, deadline)
             self._reply(query, request_id, StatusCode.OK, "", reply)
         except ProtocolError as error:
