@@ -57,3 +57,17 @@ def test_trace_path_comes_from_toml_or_the_flag():
     args = build_parser().parse_args(["--trace", "t.jsonl"])
     assert config_from_args(args).trace == Path("t.jsonl")
     assert config_from_args(build_parser().parse_args([])).trace is None
+
+
+def test_a_value_of_the_wrong_type_is_a_clear_error_naming_the_file(tmp_path):
+    from edgeis.client.config import load_client_config
+    from edgeis.server.config import load_server_config
+
+    server = tmp_path / "server.toml"
+    server.write_text('max_batch = "four"\n')
+    with pytest.raises(ValueError, match=r"server\.toml: a value has the wrong type"):
+        load_server_config(server)
+    client = tmp_path / "client.toml"
+    client.write_text('[encoding]\ntile_size = "big"\n')
+    with pytest.raises(ValueError, match=r"client\.toml: a value has the wrong type"):
+        load_client_config(client)

@@ -109,6 +109,10 @@ def client_config_from_mapping(data: Mapping[str, Any]) -> ClientConfig:
 
 
 def load_client_config(path: Path) -> ClientConfig:
-    """Read a ClientConfig from a TOML file."""
+    """Read a ClientConfig from a TOML file; ValueError naming the file for a bad one."""
     with path.open("rb") as file:
-        return client_config_from_mapping(tomllib.load(file))
+        data = tomllib.load(file)
+    try:
+        return client_config_from_mapping(data)
+    except TypeError as error:  # e.g. tile_size = "big": a value of the wrong type
+        raise ValueError(f"{path}: a value has the wrong type ({error})") from error

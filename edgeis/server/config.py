@@ -159,6 +159,10 @@ def server_config_from_mapping(data: Mapping[str, Any]) -> ServerConfig:
 
 
 def load_server_config(path: Path) -> ServerConfig:
-    """Read a ServerConfig from a TOML file."""
+    """Read a ServerConfig from a TOML file; ValueError naming the file for a bad one."""
     with path.open("rb") as file:
-        return server_config_from_mapping(tomllib.load(file))
+        data = tomllib.load(file)
+    try:
+        return server_config_from_mapping(data)
+    except TypeError as error:  # e.g. max_batch = "four": a value of the wrong type
+        raise ValueError(f"{path}: a value has the wrong type ({error})") from error
