@@ -97,15 +97,15 @@ def start_server(
     return subprocess.Popen(command)
 
 
-def stop_server(server: subprocess.Popen[bytes], timeout_s: float = 10.0) -> int:
-    """SIGTERM the server (or any child process) and wait for it; SIGKILL it if it does not
-    stop in time."""
-    server.terminate()
+def stop_process(process: subprocess.Popen[bytes], timeout_s: float = 10.0) -> int:
+    """SIGTERM a child process (a server, a device, the router) and wait for it; SIGKILL it if
+    it does not stop in time."""
+    process.terminate()
     try:
-        return server.wait(timeout_s)
+        return process.wait(timeout_s)
     except subprocess.TimeoutExpired:
-        server.kill()
-        return server.wait()
+        process.kill()
+        return process.wait()
 
 
 def device_command(
@@ -178,7 +178,7 @@ def run_device_processes(
     finally:
         for device in devices:
             if device.poll() is None:
-                stop_server(device)
+                stop_process(device)
     return [read_report(path) for path in paths]
 
 
@@ -244,7 +244,7 @@ def demo(args: argparse.Namespace) -> int:
         with tempfile.TemporaryDirectory(prefix="edgeis-demo-") as workdir:
             reports = run_devices(endpoint, args, Path(workdir))
     finally:
-        server_rc = stop_server(server)
+        server_rc = stop_process(server)
     print(format_table(reports))
     if args.json is not None:
         rows = [

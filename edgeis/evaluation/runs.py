@@ -22,7 +22,7 @@ from edgeis.demo import (
     free_port,
     run_device_processes,
     start_server,
-    stop_server,
+    stop_process,
 )
 from edgeis.evaluation.edge_profiles import EdgeProfile
 from edgeis.evaluation.sim import DeviceTiming, SimConfig, simulate
@@ -112,7 +112,7 @@ def run_live(
         )  # fmt: skip
         (report,) = run_device_processes([command], [path], run_s=config.seconds)
     finally:
-        stop_server(server)
+        stop_process(server)
     return report
 
 

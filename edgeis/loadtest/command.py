@@ -33,7 +33,7 @@ from edgeis.demo import (
     free_port,
     run_device_processes,
     start_server,
-    stop_server,
+    stop_process,
 )
 from edgeis.loadtest.mix import MixEntry, assign_networks, parse_mix
 from edgeis.loadtest.report import (
@@ -167,8 +167,8 @@ def site(config: LoadTestConfig) -> Iterator[str]:
         yield router_endpoint
     finally:
         for server in servers:
-            stop_server(server)
-        stop_server(router)
+            stop_process(server)
+        stop_process(router)
         router.stdout.close()
 
 
