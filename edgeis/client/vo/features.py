@@ -48,15 +48,8 @@ class OrbExtractor:
 
         box: (x0, y0, x1, y1), end exclusive: corners are looked for only inside it (``mask``
         then covers the box), at a cost in proportion to its area; positions, the image-border
-        margin and the bucket grid stay those of the whole (H, W) image."""
-        return self._bucketed(gray, mask, limit, box)
-
-    def _bucketed(
-        self, gray: np.ndarray, mask: np.ndarray | None, limit: int,
-        box: tuple[int, int, int, int] | None = None,
-    ) -> np.ndarray:  # fmt: skip
-        """(N, 2) float32 positions in the whole image of the strongest FAST corners, at most
-        ``limit / cells`` per grid cell."""
+        margin and the bucket grid stay those of the whole (H, W) image. The strongest FAST
+        corners are kept, at most ``limit / cells`` per grid cell."""
         none = np.zeros((0, 2), np.float32)
         if limit <= 0:
             return none
@@ -71,11 +64,10 @@ class OrbExtractor:
         margin = LK_WINDOW[0] // 2 + 1  # LK needs its window inside the (half) image
         inner = (xy[:, 0] >= margin) & (xy[:, 0] < w - margin)
         inner &= (xy[:, 1] >= margin) & (xy[:, 1] < h - margin)
-        keypoints = [k for k, ok in zip(keypoints, inner, strict=True) if ok]
-        if not keypoints:
+        if not inner.any():
             return none
         xy = xy[inner]
-        response = np.array([k.response for k in keypoints], np.float32)
+        response = np.array([k.response for k in keypoints], np.float32)[inner]
         cell = (np.minimum(xy[:, 1] * rows / h, rows - 1).astype(int) * cols) + np.minimum(
             xy[:, 0] * cols / w, cols - 1
         ).astype(int)
