@@ -61,21 +61,15 @@ def bench_models(source: str, frames: int, weights: str, repeats: int) -> dict[s
     base, _ = load_model(weights, min_size=None, max_size=None)
     drop_scores_below(base, SCORE_THRESHOLD)
     cpu = torch.device("cpu")
+
+    def copied() -> AcceleratedMaskRCNN:
+        return AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval()
+
     models = {
-        "stock": AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(),
-        "unfolded": serving_layout(
-            AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(),
-            cpu,
-            fold_batch_norms=False,
-        ),
-        "served": serving_layout(
-            AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(), cpu
-        ),
-        "bf16": serving_layout(
-            AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval(),
-            cpu,
-            backbone_bf16=True,
-        ),
+        "stock": copied(),
+        "unfolded": serving_layout(copied(), cpu, fold_batch_norms=False),
+        "served": serving_layout(copied(), cpu),
+        "bf16": serving_layout(copied(), cpu, backbone_bf16=True),
     }
     picked, priors = bench_frames(source, frames, PriorNoise())
     images = [image_tensor(f.image) for f in picked]

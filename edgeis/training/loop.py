@@ -113,8 +113,8 @@ _PACING_SETTINGS = frozenset(
 
 
 def changed_settings(saved: dict[str, object], now: dict[str, object]) -> list[str]:
-    """ "name: saved -> now" for each setting of a resumed run that differs from the saved run's
-    (``TrainConfig`` as dicts), pacing settings aside (they may change freely)."""
+    """One line, ``name: saved -> now``, for each setting of a resumed run that differs from the
+    saved run's (``TrainConfig`` as dicts), pacing settings aside (they may change freely)."""
     return [
         f"{name}: {saved[name]!r} -> {now[name]!r}"
         for name in sorted(set(saved) & set(now) - _PACING_SETTINGS)
