@@ -261,16 +261,16 @@ def test_the_default_limit_applies_and_encoders_refuse_to_exceed_it() -> None:
         (msgpack.packb([1, 2]), "RequestEnvelope: expected a map, got list"),
         (msgpack.packb("hi"), "RequestEnvelope: expected a map, got str"),
         (msgpack.packb(None), "RequestEnvelope: expected a map, got None"),
-        (b"\xc1", "request: not valid msgpack (FormatError)"),
-        (msgpack.packb({1: 2}), "request: not valid msgpack (int is not allowed for map key "),
+        (b"\xc1", "request: not valid msgpack"),
+        (msgpack.packb({1: 2}), "request: a map key is neither str nor bytes"),
         (b"\xa2\xff\xfe", "request: a string is not valid UTF-8"),
         (b"\xd4\x01\x00", "request: msgpack ext types are not used by this protocol"),
         (b"\xc7\x00\x05", "request: msgpack ext type 5 is not used by this protocol"),
         (b"\xd6\xff\x00\x00\x00\x00", "request: msgpack ext types are not used by this protocol"),
-        (b"\x91" * 5000 + b"\x90", "request: not valid msgpack ("),
-        (msgpack.packb([0] * 4097), "request: not valid msgpack (4097 exceeds max_array_len(4096)"),
-        (msgpack.packb({str(i): 0 for i in range(65)}), "request: not valid msgpack (65 exceeds"),
-        (msgpack.packb("x" * 70000), "request: not valid msgpack (70000 exceeds max_str_len"),
+        (b"\x91" * 5000 + b"\x90", "request: not valid msgpack"),
+        (msgpack.packb([0] * 4097), "request: a string, binary, array or map is longer than"),
+        (msgpack.packb({str(i): 0 for i in range(65)}), "request: a string, binary, array or map"),
+        (msgpack.packb("x" * 70000), "request: a string, binary, array or map is longer"),
         (msgpack.packb([[{}] * 4096] * 16), "request: more than 65536 values in arrays and maps"),
         (msgpack.packb([[0] * 4096] * 16), "request: more than 65536 values in arrays and maps"),
     ],
@@ -284,6 +284,23 @@ def test_bytes_that_are_not_one_bounded_msgpack_map_are_malformed(
     assert str(caught.value).startswith(message), str(caught.value)
     assert caught.value.status == StatusCode.INVALID_ARGUMENT
     assert caught.value.request_id is None
+    assert "msgpack." not in str(caught.value) and "Error" not in str(caught.value)
+
+
+def test_a_map_with_a_key_twice_is_malformed() -> None:
+    # fixmap of 2 entries, both "id": a reader taking the first would see 1, the last 2
+    data = b"\x82\xa2id\x01\xa2id\x02"
+    with pytest.raises(MalformedMessage, match="the same key twice"):
+        decode_request(data)
+    nested = msgpack.packb({"v": 1, "b": 0})[:-1] + b"\x82\xa1x\x01\xa1x\x02"
+    with pytest.raises(MalformedMessage, match="the same key twice"):
+        decode_request(nested)
+
+
+def test_trailing_bytes_keep_the_request_id_of_the_whole_envelope() -> None:
+    with pytest.raises(MalformedMessage, match="3 bytes after the message") as caught:
+        decode_request(request_wire() + b"xyz")
+    assert caught.value.request_id == 42
 
 
 # Envelope field rejections.

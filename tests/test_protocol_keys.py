@@ -113,3 +113,44 @@ def test_key_builders_validate_every_name() -> None:
         server_liveliness_key("")
     with pytest.raises(InvalidKey, match=r"^server_id '\*\*'"):
         server_stats_key("**")
+
+
+def test_v2_request_keys_carry_the_client_id_and_parse_back() -> None:
+    from edgeis.protocol import client_query_key, client_queryable_key, parse_request_key
+
+    key = client_query_key("edge-a", "cam-1", SERVICE_SEGMENTATION, METHOD_INFER)
+    assert key == "edgeis/v2/srv/edge-a/cam-1/edgeis.Segmentation/Infer"
+    assert client_queryable_key("edge-a", SERVICE_SEGMENTATION) == (
+        "edgeis/v2/srv/edge-a/*/edgeis.Segmentation/*"
+    )
+    parsed = parse_request_key(key)
+    assert (parsed.server_id, parsed.client_id, parsed.method, parsed.layout) == (
+        "edge-a", "cam-1", METHOD_INFER, 2
+    )  # fmt: skip
+    old = parse_request_key(server_query_key("edge-a", SERVICE_SEGMENTATION, METHOD_INFER))
+    assert (old.server_id, old.client_id, old.layout) == ("edge-a", None, 1)
+
+
+@pytest.mark.parametrize(
+    "key",
+    [
+        "edgeis/v2/srv/edge-a/edgeis.Segmentation/Infer",  # v2 without a client chunk
+        "edgeis/v2/srv/edge-a/*/edgeis.Segmentation/Infer",
+        "edgeis/v2/srv/edge-a/cam 1/edgeis.Segmentation/Infer",
+        "edgeis/v1/srv/edge-a/cam-1/edgeis.Segmentation/Infer",  # v1 with one chunk too many
+        "edgeis/v3/srv/edge-a/cam-1/edgeis.Segmentation/Infer",
+    ],
+)
+def test_parse_request_key_refuses_other_layouts(key: str) -> None:
+    from edgeis.protocol import parse_request_key
+
+    with pytest.raises(InvalidKey):
+        parse_request_key(key)
+
+
+def test_a_bad_key_error_does_not_echo_the_key() -> None:
+    from edgeis.protocol import parse_request_key
+
+    with pytest.raises(InvalidKey) as caught:
+        parse_request_key("edgeis/v2/srv/" + "/home/server/secret")
+    assert "/home" not in str(caught.value)

@@ -1,7 +1,7 @@
 """edgeIS wire protocol, with no I/O: bytes in, typed messages out; typed messages in, bytes out.
 
 gRPC-style request/reply over zenoh queries. A client encodes a request envelope
-(``encode_request``) and sends it on ``keys.server_query_key(server, service, method)``; the server
+(``encode_request``) and sends it on ``keys.client_query_key(server, client, service, method)``; the server
 decodes the envelope (``decode_request``), then the body (``decode_request_body``), and answers
 with ``encode_reply``, which the client reads with ``decode_reply`` and ``decode_reply_body``.
 Servers publish ``Stats`` (``encode_stats``) on ``keys.server_stats_key``.
@@ -44,7 +44,11 @@ from .geometry import Box, Ring, TileClass
 from .keys import (
     LIVELINESS_PATTERN,
     STATS_PATTERN,
+    RequestKey,
+    client_query_key,
+    client_queryable_key,
     parse_query_key,
+    parse_request_key,
     server_id_from_liveliness_key,
     server_id_from_stats_key,
     server_liveliness_key,
@@ -112,6 +116,10 @@ __all__ = [
     "encode_request",
     "encode_stats",
     "parse_query_key",
+    "parse_request_key",
+    "RequestKey",
+    "client_query_key",
+    "client_queryable_key",
     "server_id_from_liveliness_key",
     "server_id_from_stats_key",
     "server_liveliness_key",

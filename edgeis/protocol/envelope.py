@@ -35,7 +35,7 @@ from .errors import (
 from .fields import FieldError, FloatRange, IntRange, Kind, Text, a_or_an, type_name
 from .limits import MAX_DETAIL_CHARS, MAX_MESSAGE_BYTES, MAX_TIMEOUT_MS, MAX_U64, PROTOCOL_VERSION
 from .messages import Hello, HelloReply, InferReply, InferRequest, Stats
-from .wire import pack, unpack
+from .wire import TrailingBytes, pack, unpack
 
 SERVICE_SEGMENTATION = "edgeis.Segmentation"
 METHOD_HELLO = "Hello"
@@ -228,7 +228,12 @@ def decode_stats(data: bytes, *, max_bytes: int = MAX_MESSAGE_BYTES) -> Stats:
 
 
 def _envelope_map(data: bytes, max_bytes: int, what: str, size_what: str) -> dict[str, Any]:
-    raw = unpack(data, max_bytes=max_bytes, what=size_what)
+    try:
+        raw = unpack(data, max_bytes=max_bytes, what=size_what)
+    except TrailingBytes as err:  # the envelope itself was whole: answer to its id
+        if isinstance(err.leading, dict):
+            err.request_id = _peek_request_id(err.leading)
+        raise
     if not isinstance(raw, dict):
         raise MalformedMessage(f"{what}: expected a map, got {type_name(raw)}")
     return raw

@@ -2,8 +2,9 @@
 
 Encoding: ``use_bin_type=True`` (bytes travel as bin, str as str), floats as float64, maps in
 insertion order, so equal messages give equal bytes. Decoding takes exactly one object
-(trailing bytes are an error), strings as UTF-8 ``str``, map keys only str or bytes, no ext types,
-and bounds every length: the message (``max_bytes``), a str (``WIRE_MAX_STR_BYTES``), an array
+(trailing bytes are an error), strings as UTF-8 ``str``, map keys only str or bytes and each at
+most once in a map (a duplicate is an error: two readers could otherwise see different values),
+no ext types, and bounds every length: the message (``max_bytes``), a str (``WIRE_MAX_STR_BYTES``), an array
 (``WIRE_MAX_ARRAY_LEN``), a map (``WIRE_MAX_MAP_LEN``), and the values in the whole message
 (``WIRE_MAX_VALUES``: arrays and maps, each counted with its elements or entries). The value count
 is checked as each array or map completes, so a hostile message of tiny values stops after about
@@ -26,6 +27,15 @@ class _Refused(Exception):
     """Raised from a decoder hook to stop decoding."""
 
 
+class TrailingBytes(MalformedMessage):
+    """Bytes follow the message; ``leading`` is the complete object before them, so a server can
+    still read the request id it should answer to."""
+
+    def __init__(self, message: str, leading: Any) -> None:
+        super().__init__(message)
+        self.leading = leading
+
+
 def pack(obj: Any, *, max_bytes: int, what: str) -> bytes:
     """msgpack bytes of a plain value; MessageTooLarge if over ``max_bytes``."""
     data: bytes = msgpack.packb(obj, use_bin_type=True)
@@ -45,12 +55,18 @@ def unpack(data: bytes | bytearray | memoryview, *, max_bytes: int, what: str) -
         raise MalformedMessage(f"{what}: empty message")
     values_left = WIRE_MAX_VALUES
 
-    def count_values(container: list[Any] | dict[Any, Any]) -> Any:
+    def count_values(container: list[Any]) -> Any:
         nonlocal values_left
         values_left -= 1 + len(container)
         if values_left < 0:
             raise _Refused(f"more than {WIRE_MAX_VALUES} values in arrays and maps")
         return container
+
+    def unique_map(pairs: list[tuple[Any, Any]]) -> dict[Any, Any]:
+        mapping = count_values(dict(pairs))
+        if len(mapping) != len(pairs):
+            raise _Refused("a map has the same key twice")
+        return mapping
 
     def refuse_ext(code: int, payload: bytes) -> Any:
         raise _Refused(f"msgpack ext type {code} is not used by this protocol")
@@ -68,12 +84,13 @@ def unpack(data: bytes | bytearray | memoryview, *, max_bytes: int, what: str) -
             max_ext_len=0,
             ext_hook=refuse_ext,
             list_hook=count_values,
-            object_hook=count_values,
+            object_pairs_hook=unique_map,
         )
     except msgpack.ExtraData as err:
         extra = len(err.extra)
         plural = "" if extra == 1 else "s"
-        raise MalformedMessage(f"{what}: {extra} byte{plural} after the message") from None
+        message = f"{what}: {extra} byte{plural} after the message"
+        raise TrailingBytes(message, err.unpacked) from None
     except _Refused as err:
         raise MalformedMessage(f"{what}: {err}") from None
     except UnicodeDecodeError:
@@ -83,9 +100,16 @@ def unpack(data: bytes | bytearray | memoryview, *, max_bytes: int, what: str) -
 
 
 def _explain(err: Exception) -> str:
+    """A fixed phrase for msgpack's error (its own text names library internals)."""
     text = str(err)
     if "incomplete" in text:
         return "truncated, the msgpack object is incomplete"
     if "max_ext_len" in text:
         return "msgpack ext types are not used by this protocol"
-    return f"not valid msgpack ({text or type(err).__name__})"
+    if "exceeds max_" in text:
+        return "a string, binary, array or map is longer than this protocol allows"
+    if "depth" in text.lower() or "recursion" in text.lower():
+        return "nested too deeply"
+    if "map key" in text:
+        return "a map key is neither str nor bytes"
+    return "not valid msgpack"
