@@ -46,7 +46,7 @@ def test_bad_model_resize_is_named():
 def test_limits_a_hello_reply_cannot_carry_are_refused_at_start():
     with pytest.raises(ValueError, match=r"max_image_width must be 1\.\.8192, got 10000"):
         server_config_from_mapping({"max_image_width": 10000})
-    with pytest.raises(ValueError, match=r"max_batch 1\.\.4096"):
+    with pytest.raises(ValueError, match=r"max_batch must be 1\.\.4096"):
         server_config_from_mapping({"max_batch": 5000})
 
 
@@ -65,9 +65,9 @@ def test_a_value_of_the_wrong_type_is_a_clear_error_naming_the_file(tmp_path):
 
     server = tmp_path / "server.toml"
     server.write_text('max_batch = "four"\n')
-    with pytest.raises(ValueError, match=r"server\.toml: a value has the wrong type"):
+    with pytest.raises(ValueError, match=r"server\.toml: max_batch must be an integer, got 'four'"):
         load_server_config(server)
     client = tmp_path / "client.toml"
     client.write_text('[encoding]\ntile_size = "big"\n')
-    with pytest.raises(ValueError, match=r"client\.toml: a value has the wrong type"):
+    with pytest.raises(ValueError, match=r"client\.toml: \[encoding\] tile_size must be an integer"):
         load_client_config(client)

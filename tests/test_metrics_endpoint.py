@@ -16,14 +16,7 @@ from edgeis.protocol import Hello, ImagePayload, InferRequest
 from edgeis.runtime import setup_logging
 from edgeis.server.config import ServerConfig
 from edgeis.server.daemon import build_parser, config_from_args
-from edgeis.server.metrics import (
-    CONTENT_TYPE,
-    Counter,
-    Gauge,
-    Histogram,
-    MetricsEndpoint,
-    Registry,
-)
+from edgeis.server.metrics import CONTENT_TYPE, MetricsEndpoint, ServerMetrics
 from edgeis.server.service import SegmentationServer
 from edgeis.transport import AsyncZenoh, ZenohSettings
 from tests.helpers import CornerSquareSegmenter, free_endpoint
@@ -45,24 +38,33 @@ def parse(text: str) -> dict[str, float]:
 
 
 def test_exposition_format():
-    registry = Registry()
-    requests = registry.register(Counter("t_requests_total", "Requests.", ("status",)))
-    latency = registry.register(Histogram("t_seconds", "Latency.", (0.1, 1.0)))
-    registry.register(Gauge("t_depth", "Depth.", read=lambda: 3))
-    requests.inc(status="OK")
-    requests.inc(2, status='we"ird\n')
-    for value in (0.05, 0.5, 5.0):
-        latency.observe(value)
-    text = registry.render()
+    depth = [3]
+    metrics = ServerMetrics(
+        queue_depth=lambda: depth[0], queue_capacity=lambda: 32, in_flight=lambda: 0,
+        clients=lambda: 2,
+    )  # fmt: skip
+    metrics.requests.inc(method="Infer", status="OK")
+    metrics.requests.inc(2, method="Infer", status='we"ird\n')
+    for value in (0.0005, 0.5, 50.0):
+        metrics.latency.observe(value, method="Infer")
+    depth[0] = 5
+    text = metrics.registry.render()
     samples = parse(text)
-    assert "# TYPE t_seconds histogram" in text
-    assert samples['t_requests_total{status="OK"}'] == 1
-    assert samples['t_requests_total{status="we\\"ird\\n"}'] == 2
-    assert samples['t_seconds_bucket{le="0.1"}'] == 1
-    assert samples['t_seconds_bucket{le="1"}'] == 2
-    assert samples['t_seconds_bucket{le="+Inf"}'] == 3
-    assert samples["t_seconds_count"] == 3 and samples["t_seconds_sum"] == 5.55
-    assert samples["t_depth"] == 3
+    assert "# TYPE edgeis_request_duration_seconds histogram" in text
+    assert samples['edgeis_requests_total{method="Infer",status="OK"}'] == 1
+    assert samples['edgeis_requests_total{method="Infer",status="we\\"ird\\n"}'] == 2
+    bucket = 'edgeis_request_duration_seconds_bucket{le="%s",method="Infer"}'
+    assert samples[bucket % "0.001"] == 1 and samples[bucket % "1.0"] == 2
+    assert samples[bucket % "+Inf"] == 3
+    assert samples['edgeis_request_duration_seconds_count{method="Infer"}'] == 3
+    assert samples["edgeis_queue_depth"] == 5  # read when scraped
+    assert samples["edgeis_clients"] == 2
+    assert samples["process_resident_memory_bytes"] > 1e6  # the library's process metrics
+    assert "process_cpu_seconds_total" in samples
+    assert not any(name.endswith("_created") for name in samples)
+    assert metrics.requests.value(method="Infer", status="OK") == 1
+    assert metrics.latency.count(method="Infer") == 3
+    assert metrics.request_count() == 3
 
 
 async def http(port: int, raw: bytes) -> tuple[str, bytes]:

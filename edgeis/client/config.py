@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from edgeis.client.keyframes import KeyframeConfig
+from edgeis.configfile import load_config
 from edgeis.client.policy import POLICIES
 from edgeis.encoding.config import EncodingConfig
 from edgeis.protocol import validate_name
@@ -109,10 +109,6 @@ def client_config_from_mapping(data: Mapping[str, Any]) -> ClientConfig:
 
 
 def load_client_config(path: Path) -> ClientConfig:
-    """Read a ClientConfig from a TOML file; ValueError naming the file for a bad one."""
-    with path.open("rb") as file:
-        data = tomllib.load(file)
-    try:
-        return client_config_from_mapping(data)
-    except TypeError as error:  # e.g. tile_size = "big": a value of the wrong type
-        raise ValueError(f"{path}: a value has the wrong type ({error})") from error
+    """Read a ClientConfig from a TOML file; ConfigError (a ValueError) naming the file and the
+    key for a bad one."""
+    return load_config(path, ClientConfig, client_config_from_mapping)

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from edgeis.configfile import load_config
 from edgeis.protocol import MAX_MESSAGE_BYTES, validate_name
 from edgeis.protocol.limits import MAX_BATCH, MAX_IMAGE_SIDE
 from edgeis.server.models.resize import MIN_RESIZE_PX
@@ -31,6 +31,8 @@ class SegmenterConfig:
     torch_threads: CPU threads of the model process (None = torch's default, every core).
     oracle_latency_ms / oracle_per_image_ms: the oracle's modelled latency per batch / per frame.
     oracle_class_names: class names the oracle reports (those of the synthetic scenes by default).
+    oracle_cache_bytes: memory the oracle's open sources may hold (their arrays), bytes; past it
+    the least recently used ones are closed.
     """
 
     name: str = "maskrcnn"
@@ -47,8 +49,11 @@ class SegmenterConfig:
     oracle_latency_ms: float = 0.0
     oracle_per_image_ms: float = 0.0
     oracle_class_names: tuple[str, ...] = ("background", "box", "cylinder", "pipe", "tank")
+    oracle_cache_bytes: int = 512 * 1024 * 1024
 
     def __post_init__(self) -> None:
+        if self.oracle_cache_bytes < 1:
+            raise ValueError(f"oracle_cache_bytes must be >= 1, got {self.oracle_cache_bytes}")
         if self.name not in SEGMENTERS:
             raise ValueError(f"unknown segmenter {self.name!r}; known: {SEGMENTERS}")
         if self.half and self.backbone_bf16:
@@ -78,10 +83,19 @@ class ServerConfig:
     rate_limit_per_s / rate_limit_burst: requests a second each client id may make on average /
     at once (None: no limit); over it, RESOURCE_EXHAUSTED. max_pending_queries /
     max_pending_bytes: queries accepted but not yet answered, and their payload bytes, beyond
-    which new ones are refused at once (bounds the server's memory under a flood).
-    allowed_source_refs: prefixes a request's source_ref must start with (None: any; the oracle
-    opens what it names). metrics_host / metrics_port: Prometheus endpoint (port None: off, 0: a
-    free port).
+    which new ones are refused at once, in zenoh's callback (bounds the server's memory under a
+    flood). max_pending_per_client: unanswered queries of one request-key identity (so one
+    flooding client cannot take every pending slot from the others).
+    new_clients_per_s / new_clients_burst: Hellos a second, server-wide, from identities the
+    server does not know yet (see ``admission``).
+    decode_workers / decode_queue: images decoded at once / waiting to be (``decodepool``).
+    decode_deadline_ms: the longest one image's decode may take before it is abandoned.
+    decode_pixels_per_s / decode_pixels_burst: each identity's decode budget, pixel-scans a
+    second and at once (None: no budget; see ``imageguard``).
+    allowed_source_refs: prefixes a request's source_ref must start with; empty (the default):
+    no request may name a source, so the oracle serves nothing. A prefix is a path for folder,
+    video, davis and kitti sources: a ref with ".." is refused. metrics_host / metrics_port:
+    Prometheus endpoint (port None: off, 0: a free port).
     """
 
     server_id: str = "edge-0"
@@ -99,14 +113,24 @@ class ServerConfig:
     rate_limit_burst: float = 30.0
     max_pending_queries: int = 1024
     max_pending_bytes: int = 256 * 1024 * 1024
-    allowed_source_refs: tuple[str, ...] | None = None
+    max_pending_per_client: int = 64
+    new_clients_per_s: float = 20.0
+    new_clients_burst: float = 64.0
+    decode_workers: int = 2
+    decode_queue: int = 16
+    decode_deadline_ms: float = 500.0
+    decode_pixels_per_s: float | None = 1920 * 1080 * 60.0
+    decode_pixels_burst: float = 1920 * 1080 * 64.0
+    allowed_source_refs: tuple[str, ...] = ()
     metrics_host: str = "127.0.0.1"
     metrics_port: int | None = None
 
     def __post_init__(self) -> None:
         validate_name("server_id", self.server_id)
-        if self.queue_capacity < 1 or not 1 <= self.max_batch <= MAX_BATCH:
-            raise ValueError(f"queue_capacity must be >= 1 and max_batch 1..{MAX_BATCH}")
+        if self.queue_capacity < 1:
+            raise ValueError(f"queue_capacity must be >= 1, got {self.queue_capacity}")
+        if not 1 <= self.max_batch <= MAX_BATCH:
+            raise ValueError(f"max_batch must be 1..{MAX_BATCH}, got {self.max_batch}")
         for name in ("max_image_width", "max_image_height"):  # both go out in HelloReply
             if not 1 <= getattr(self, name) <= MAX_IMAGE_SIDE:
                 raise ValueError(f"{name} must be 1..{MAX_IMAGE_SIDE}, got {getattr(self, name)}")
@@ -120,6 +144,20 @@ class ServerConfig:
             raise ValueError("rate_limit_burst and max_pending_queries must be >= 1")
         if self.max_pending_bytes < self.max_request_bytes:
             raise ValueError("max_pending_bytes must be >= max_request_bytes")
+        if self.max_pending_per_client < 1 or self.decode_workers < 1 or self.decode_queue < 0:
+            raise ValueError(
+                "max_pending_per_client and decode_workers must be >= 1, decode_queue >= 0"
+            )
+        if self.new_clients_per_s <= 0 or self.new_clients_burst < 1:
+            raise ValueError("new_clients_per_s must be > 0 and new_clients_burst >= 1")
+        if self.decode_deadline_ms <= 0:
+            raise ValueError(f"decode_deadline_ms must be > 0, got {self.decode_deadline_ms}")
+        if self.decode_pixels_per_s is not None and (
+            self.decode_pixels_per_s <= 0 or self.decode_pixels_burst < 1
+        ):
+            raise ValueError("decode_pixels_per_s must be > 0 and decode_pixels_burst >= 1")
+        if not isinstance(self.allowed_source_refs, tuple):
+            raise ValueError("allowed_source_refs must be a list of prefixes")
         if self.metrics_port is not None and not 0 <= self.metrics_port <= 65535:
             raise ValueError(f"metrics_port must be 0..65535, got {self.metrics_port}")
 
@@ -153,16 +191,14 @@ def server_config_from_mapping(data: Mapping[str, Any]) -> ServerConfig:
         top["segmenter"] = segmenter_config_from_mapping(top["segmenter"], "[segmenter]")
     if top.get("rate_limit_per_s") == 0:  # TOML has no None: 0 turns the limit off
         top["rate_limit_per_s"] = None
-    if top.get("allowed_source_refs") is not None:
+    if top.get("decode_pixels_per_s") == 0:  # as rate_limit_per_s: 0 turns the budget off
+        top["decode_pixels_per_s"] = None
+    if "allowed_source_refs" in top:
         top["allowed_source_refs"] = tuple(top["allowed_source_refs"])
     return ServerConfig(**top)
 
 
 def load_server_config(path: Path) -> ServerConfig:
-    """Read a ServerConfig from a TOML file; ValueError naming the file for a bad one."""
-    with path.open("rb") as file:
-        data = tomllib.load(file)
-    try:
-        return server_config_from_mapping(data)
-    except TypeError as error:  # e.g. max_batch = "four": a value of the wrong type
-        raise ValueError(f"{path}: a value has the wrong type ({error})") from error
+    """Read a ServerConfig from a TOML file; ConfigError (a ValueError) naming the file and the
+    key for a bad one."""
+    return load_config(path, ServerConfig, server_config_from_mapping)

@@ -1,30 +1,33 @@
-"""Prometheus metrics of the edge server, served as text exposition (format 0.0.4) over HTTP.
+"""Prometheus metrics of the edge server, served over a bounded HTTP endpoint.
 
-No dependency: a few metric types (``Counter``, ``Gauge``, ``Histogram``, thread-safe, labelled),
-a ``Registry`` that renders them, ``ServerMetrics`` (the metrics the server keeps) and
-``MetricsEndpoint``, an asyncio HTTP server answering ``GET /metrics``. Scrape with e.g.::
+``prometheus_client`` keeps the registry and renders the text exposition (it also adds the
+standard ``process_*`` metrics: CPU seconds, resident memory, open files, start time).
+``ServerMetrics`` holds what the server counts; ``MetricsEndpoint`` is an asyncio HTTP server
+answering ``GET /metrics``. Scrape with e.g.::
 
     scrape_configs: [{job_name: edgeis, static_configs: [{targets: ["edge-0:9464"]}]}]
 
 The endpoint is read-only and answers only GET of ``/metrics`` (and ``/`` for a health check);
 it reads at most ``MAX_REQUEST_HEAD_BYTES`` of a request within ``READ_TIMEOUT_S`` and serves at
-most ``MAX_CONNECTIONS`` at once, so a hostile scraper cannot hold the event loop. Bind it to
-loopback or a management network: its numbers (client count, load) are not for the public.
+most ``MAX_CONNECTIONS`` at once, so a hostile scraper cannot hold the event loop (the
+library's own HTTP server bounds none of these). Bind it to loopback or a management network:
+its numbers (client count, load) are not for the public.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-import math
-import os
-import threading
-import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
+
+import prometheus_client
+from prometheus_client import CollectorRegistry, generate_latest
+from prometheus_client.exposition import CONTENT_TYPE_PLAIN_0_0_4 as CONTENT_TYPE
 
 log = logging.getLogger(__name__)
 
-CONTENT_TYPE = "text/plain; version=0.0.4; charset=utf-8"
+prometheus_client.disable_created_metrics()  # no *_created series: scrapers derive them
+
 MAX_REQUEST_HEAD_BYTES = 8192
 READ_TIMEOUT_S = 5.0
 MAX_CONNECTIONS = 16
@@ -32,186 +35,57 @@ MAX_CONNECTIONS = 16
 LATENCY_BUCKETS_S = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
 BATCH_BUCKETS = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 64)
 
-LabelValues = tuple[str, ...]
 
-
-def _escape(value: str) -> str:
-    return value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-
-
-def _number(value: float) -> str:
-    if math.isinf(value):
-        return "+Inf" if value > 0 else "-Inf"
-    if math.isnan(value):
-        return "NaN"
-    return str(int(value)) if float(value).is_integer() and abs(value) < 2**53 else repr(value)
-
-
-def _labels(names: Sequence[str], values: Sequence[str], extra: str = "") -> str:
-    parts = [f'{n}="{_escape(v)}"' for n, v in zip(names, values, strict=True)]
-    if extra:
-        parts.append(extra)
-    return "{" + ",".join(parts) + "}" if parts else ""
-
-
-class _Metric:
-    kind = ""
-
-    def __init__(self, name: str, help_text: str, labelnames: Sequence[str] = ()) -> None:
-        self.name = name
-        self.help = help_text
-        self.labelnames = tuple(labelnames)
-        self._lock = threading.Lock()
-
-    def _key(self, labels: dict[str, str]) -> LabelValues:
-        if set(labels) != set(self.labelnames):
-            raise ValueError(f"{self.name} takes labels {self.labelnames}, got {sorted(labels)}")
-        return tuple(str(labels[n]) for n in self.labelnames)
-
-    def header(self) -> list[str]:
-        return [f"# HELP {self.name} {self.help}", f"# TYPE {self.name} {self.kind}"]
-
-    def samples(self) -> list[str]:
-        raise NotImplementedError
-
-
-class Counter(_Metric):
-    """A monotonically increasing count per label set."""
-
-    kind = "counter"
-
-    def __init__(self, name: str, help_text: str, labelnames: Sequence[str] = ()) -> None:
-        super().__init__(name, help_text, labelnames)
-        self._values: dict[LabelValues, float] = {}
-
-    def inc(self, amount: float = 1.0, **labels: str) -> None:
-        """Add ``amount`` (>= 0) to the count of ``labels``."""
-        if amount < 0:
-            raise ValueError("a counter only goes up")
-        key = self._key(labels)
-        with self._lock:
-            self._values[key] = self._values.get(key, 0.0) + amount
-
-    def value(self, **labels: str) -> float:
-        with self._lock:
-            return self._values.get(self._key(labels), 0.0)
-
-    def samples(self) -> list[str]:
-        with self._lock:
-            items = sorted(self._values.items())
-        return [f"{self.name}{_labels(self.labelnames, k)} {_number(v)}" for k, v in items]
-
-
-class Gauge(_Metric):
-    """A value read when scraped: set with ``set`` or computed by ``read`` (no labels then)."""
-
-    kind = "gauge"
-
-    def __init__(
-        self,
-        name: str,
-        help_text: str,
-        labelnames: Sequence[str] = (),
-        *,
-        read: Callable[[], float] | None = None,
-    ) -> None:
-        super().__init__(name, help_text, labelnames)
-        if read is not None and labelnames:
-            raise ValueError("a gauge with a read function has no labels")
-        self._read = read
-        self._values: dict[LabelValues, float] = {}
-
-    def set(self, value: float, **labels: str) -> None:
-        key = self._key(labels)
-        with self._lock:
-            self._values[key] = float(value)
-
-    def samples(self) -> list[str]:
-        if self._read is not None:
-            return [f"{self.name} {_number(float(self._read()))}"]
-        with self._lock:
-            items = sorted(self._values.items())
-        return [f"{self.name}{_labels(self.labelnames, k)} {_number(v)}" for k, v in items]
-
-
-class Histogram(_Metric):
-    """Observations counted in cumulative buckets (upper bounds ``buckets``, then +Inf)."""
-
-    kind = "histogram"
-
-    def __init__(
-        self,
-        name: str,
-        help_text: str,
-        buckets: Iterable[float],
-        labelnames: Sequence[str] = (),
-    ) -> None:
-        super().__init__(name, help_text, labelnames)
-        self.buckets = tuple(sorted(float(b) for b in buckets))
-        if not self.buckets:
-            raise ValueError("a histogram needs at least one bucket")
-        # per label set: [count in each bucket (not cumulative) + the +Inf bucket], sum
-        self._counts: dict[LabelValues, list[int]] = {}
-        self._sums: dict[LabelValues, float] = {}
-
-    def observe(self, value: float, **labels: str) -> None:
-        key = self._key(labels)
-        index = next((i for i, b in enumerate(self.buckets) if value <= b), len(self.buckets))
-        with self._lock:
-            counts = self._counts.setdefault(key, [0] * (len(self.buckets) + 1))
-            counts[index] += 1
-            self._sums[key] = self._sums.get(key, 0.0) + value
-
-    def count(self, **labels: str) -> int:
-        with self._lock:
-            return sum(self._counts.get(self._key(labels), ()))
-
-    def samples(self) -> list[str]:
-        with self._lock:
-            items = sorted((k, list(c), self._sums[k]) for k, c in self._counts.items())
-        lines = []
-        for key, counts, total in items:
-            running = 0
-            for bound, count in zip((*self.buckets, math.inf), counts, strict=True):
-                running += count
-                le = f'le="{_number(bound)}"'
-                lines.append(f"{self.name}_bucket{_labels(self.labelnames, key, le)} {running}")
-            lines.append(f"{self.name}_sum{_labels(self.labelnames, key)} {_number(total)}")
-            lines.append(f"{self.name}_count{_labels(self.labelnames, key)} {running}")
-        return lines
-
-
-class Registry:
-    """Metrics in the order registered; ``render`` gives the text exposition."""
-
-    def __init__(self) -> None:
-        self._metrics: list[_Metric] = []
-
-    def register(self, metric: _Metric) -> _Metric:
-        if any(m.name == metric.name for m in self._metrics):
-            raise ValueError(f"metric {metric.name} registered twice")
-        self._metrics.append(metric)
-        return metric
+class Registry(CollectorRegistry):
+    """A prometheus_client registry that renders itself (``render``: the text exposition,
+    format 0.0.4)."""
 
     def render(self) -> str:
-        lines: list[str] = []
-        for metric in self._metrics:
-            lines += metric.header()
-            lines += metric.samples()
-        return "\n".join(lines) + "\n"
+        return generate_latest(self).decode("utf-8")
 
 
-def process_rss_bytes() -> int:
-    """This process's resident set size, bytes (0 where /proc is not available)."""
-    try:
-        with open("/proc/self/statm", encoding="ascii") as statm:
-            return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, IndexError):
-        return 0
+class _Series:
+    """One labelled prometheus_client metric called as ``inc(**labels)`` / ``observe(v,
+    **labels)``, and read back (``value``, ``count``, ``total``) from its registry."""
+
+    def __init__(self, metric: prometheus_client.metrics.MetricWrapperBase,
+                 registry: CollectorRegistry, name: str) -> None:  # fmt: skip
+        self._metric = metric
+        self._registry = registry
+        self._name = name
+
+    def _child(self, labels: dict[str, str]) -> prometheus_client.metrics.MetricWrapperBase:
+        return self._metric.labels(**labels) if labels else self._metric
+
+    def inc(self, amount: float = 1.0, **labels: str) -> None:
+        """Add ``amount`` (>= 0) to a counter."""
+        self._child(labels).inc(amount)
+
+    def observe(self, value: float, **labels: str) -> None:
+        """One observation of a histogram."""
+        self._child(labels).observe(value)
+
+    def _sample(self, suffix: str, labels: dict[str, str]) -> float:
+        value = self._registry.get_sample_value(self._name + suffix, labels)
+        return 0.0 if value is None else value
+
+    def value(self, **labels: str) -> float:
+        """A counter's count for ``labels`` (0 before the first ``inc``)."""
+        return self._sample("_total", labels)
+
+    def count(self, **labels: str) -> int:
+        """A histogram's observations for ``labels``."""
+        return int(self._sample("_count", labels))
+
+    def total(self, **labels: str) -> float:
+        """The sum of a histogram's observations for ``labels``."""
+        return self._sample("_sum", labels)
 
 
 class ServerMetrics:
-    """What the edge server counts; the gauges read the live objects passed in when scraped.
+    """What the edge server counts, in its own registry (one per server, so several servers in
+    one process, as in the tests, do not collide); the gauges read the live objects passed in
+    when scraped.
 
     queue_depth / queue_capacity / in_flight / clients: callables giving the current values.
     """
@@ -225,71 +99,65 @@ class ServerMetrics:
         clients: Callable[[], float],
     ) -> None:
         self.registry = Registry()
-        add = self.registry.register
-        self.requests = add(
-            Counter(
-                "edgeis_requests_total",
-                "Requests answered, by method and reply status.",
-                ("method", "status"),
-            )
+        reg = self.registry
+
+        def counter(name: str, text: str, labels: Sequence[str] = ()) -> _Series:
+            metric = prometheus_client.Counter(name, text, labels, registry=reg)
+            return _Series(metric, reg, name)
+
+        def histogram(name: str, text: str, buckets: Sequence[float],
+                      labels: Sequence[str] = ()) -> _Series:  # fmt: skip
+            metric = prometheus_client.Histogram(name, text, labels, registry=reg, buckets=buckets)
+            return _Series(metric, reg, name)
+
+        def gauge(name: str, text: str, read: Callable[[], float]) -> None:
+            prometheus_client.Gauge(name, text, registry=reg).set_function(read)
+
+        self.requests = counter(
+            "edgeis_requests", "Requests answered, by method and reply status.",
+            ("method", "status"),
+        )  # fmt: skip
+        self.latency = histogram(
+            "edgeis_request_duration_seconds", "Time from a query's arrival to its reply, by method.",
+            LATENCY_BUCKETS_S, ("method",),
+        )  # fmt: skip
+        self.queued = histogram(
+            "edgeis_queue_wait_seconds", "Time an Infer request waited before its batch started.",
+            LATENCY_BUCKETS_S,
+        )  # fmt: skip
+        self.model = histogram(
+            "edgeis_batch_duration_seconds",
+            "Time one batch spent in the worker thread: decode, model, contours.",
+            LATENCY_BUCKETS_S,
         )
-        self.latency = add(
-            Histogram(
-                "edgeis_request_duration_seconds",
-                "Time from a query's arrival to its reply, by method.",
-                LATENCY_BUCKETS_S,
-                ("method",),
-            )
+        self.batch_size = histogram("edgeis_batch_size", "Requests per model call.", BATCH_BUCKETS)
+        self.rate_limited = counter(
+            "edgeis_rate_limited", "Requests refused by the per-client rate limit."
         )
-        self.queued = add(
-            Histogram(
-                "edgeis_queue_wait_seconds",
-                "Time an Infer request waited before its batch started.",
-                LATENCY_BUCKETS_S,
-            )
+        self.overloaded = counter(
+            "edgeis_overload_dropped",
+            "Queries answered at once because too many were pending on the event loop.",
         )
-        self.model = add(
-            Histogram(
-                "edgeis_batch_duration_seconds",
-                "Time one batch spent in the worker thread: decode, model, contours.",
-                LATENCY_BUCKETS_S,
-            )
-        )
-        self.batch_size = add(
-            Histogram("edgeis_batch_size", "Requests per model call.", BATCH_BUCKETS)
-        )
-        self.rate_limited = add(
-            Counter("edgeis_rate_limited_total", "Requests refused by the per-client rate limit.")
-        )
-        self.overloaded = add(
-            Counter(
-                "edgeis_overload_dropped_total",
-                "Queries answered at once because too many were pending on the event loop.",
-            )
-        )
-        add(Gauge("edgeis_queue_depth", "Requests waiting for the model.", read=queue_depth))
-        add(Gauge("edgeis_queue_capacity", "Most requests that may wait.", read=queue_capacity))
-        add(Gauge("edgeis_in_flight", "Requests in the running batch.", read=in_flight))
-        add(Gauge("edgeis_clients", "Clients seen in the last 30 s.", read=clients))
-        add(
-            Gauge(
-                "process_resident_memory_bytes",
-                "Resident memory size in bytes.",
-                read=process_rss_bytes,
-            )
-        )
-        started = time.time()
-        add(
-            Gauge(
-                "process_start_time_seconds",
-                "Start time of the process since the epoch, seconds.",
-                read=lambda: started,
-            )
+        gauge("edgeis_queue_depth", "Requests waiting for the model.", queue_depth)
+        gauge("edgeis_queue_capacity", "Most requests that may wait.", queue_capacity)
+        gauge("edgeis_in_flight", "Requests in the running batch.", in_flight)
+        gauge("edgeis_clients", "Clients seen in the last 30 s.", clients)
+        prometheus_client.ProcessCollector(registry=reg)
+        prometheus_client.PlatformCollector(registry=reg)
+
+    def request_count(self) -> float:
+        """Requests answered so far, every method and status."""
+        return sum(
+            sample.value
+            for metric in self.registry.collect()
+            if metric.name == "edgeis_requests"
+            for sample in metric.samples
+            if sample.name == "edgeis_requests_total"
         )
 
 
 class MetricsEndpoint:
-    """Serves ``registry.render()`` on ``http://host:port/metrics``; use ``async with``.
+    """Serves ``render()`` (a ``Registry.render``) on ``http://host:port/metrics``; use ``async with``.
 
     port 0 picks a free port (read ``port`` once started).
     """

@@ -13,6 +13,7 @@ missing, unexpected or mis-shaped parameters.
 
 from __future__ import annotations
 
+import pickle
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -103,7 +104,13 @@ def read_checkpoint(path: Path, arch: str | None) -> Checkpoint:
     """Read ``path``; ``arch`` None accepts the architecture the checkpoint names."""
     if not path.is_file():
         raise FileNotFoundError(f"Mask R-CNN weights not found: {path}")
-    blob = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError) as error:  # not a torch.save file
+        raise CheckpointMismatch(
+            f"{path} is not a readable torch checkpoint (corrupt, truncated or another format:"
+            f" {type(error).__name__})"
+        ) from error
     if isinstance(blob, dict) and blob.get("format") == CHECKPOINT_FORMAT:
         if arch is not None and blob["arch"] != arch:
             raise CheckpointMismatch(f"{path} holds a {blob['arch']!r} model, not {arch!r}")

@@ -1,0 +1,176 @@
+"""TOML config files checked against the config dataclasses, key by key.
+
+TOML values are checked against the type hints of the dataclass a table builds (``int``,
+``float``, ``bool``, ``str``, ``Path``, ``Literal[...]``, ``tuple[str, ...]``, ``tuple[int, int]``,
+``X | None``, nested dataclasses as sub-tables) before any dataclass is built, so a wrong value
+is refused with the file, the key and the type it should have::
+
+    deploy/server.toml: max_batch must be an integer, got 2.5 (float)
+    deploy/client.toml: [encoding] tile_size must be an integer, got 'big' (string)
+
+Range checks stay in each dataclass's ``__post_init__``; their ValueError gets the file's name
+in front. ``bool`` is not accepted where a number is expected (Python counts it as an int).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import types
+import typing
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A config file that cannot be used; the message names the file and the key."""
+
+
+_TOML_TYPE_NAMES = {
+    bool: "boolean",
+    int: "integer",
+    float: "float",
+    str: "string",
+    list: "array",
+    dict: "table",
+}
+
+
+def _toml_type(value: Any) -> str:
+    return _TOML_TYPE_NAMES.get(type(value), type(value).__name__)
+
+
+def _toml_repr(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value)
+
+
+def _optional_inner(hint: Any) -> Any:
+    """``X`` of ``X | None`` (TOML has no null, so a given value must be an X); else ``hint``."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        inner = [a for a in typing.get_args(hint) if a is not type(None)]
+        if len(inner) == 1:
+            return inner[0]
+    return hint
+
+
+def describe_type(hint: Any, *, note_optional: bool = False) -> str:
+    """The type a value of ``hint`` must have, in words ("an integer", "one of 'a', 'b'");
+    ``note_optional`` adds " (optional)" for ``X | None``."""
+    optional = note_optional and _optional_inner(hint) is not hint
+    hint = _optional_inner(hint)
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is typing.Literal:
+        text = "one of " + ", ".join(repr(a) for a in args)
+    elif origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+        text = f"an array of {describe_type(args[0]).removeprefix('a ').removeprefix('an ')}s"
+    elif origin is tuple:
+        text = f"an array of {len(args)} " + ", ".join(
+            describe_type(a).removeprefix("a ").removeprefix("an ") for a in args
+        )
+    elif dataclasses.is_dataclass(hint):
+        text = "a table"
+    else:
+        text = {
+            bool: "a boolean",
+            int: "an integer",
+            float: "a number",
+            str: "a string",
+            Path: "a path (string)",
+        }.get(hint, getattr(hint, "__name__", str(hint)))
+    return text + (" (optional)" if optional else "")
+
+
+def _matches(hint: Any, value: Any) -> bool:
+    hint = _optional_inner(hint)
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is typing.Literal:
+        return value in args
+    if origin is tuple:
+        if not isinstance(value, list):
+            return False
+        if len(args) == 2 and args[1] is Ellipsis:
+            return all(_matches(args[0], item) for item in value)
+        return len(value) == len(args) and all(
+            _matches(a, item) for a, item in zip(args, value, strict=True)
+        )
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if hint in (str, Path):
+        return isinstance(value, str)
+    if dataclasses.is_dataclass(hint):
+        return isinstance(value, dict)
+    return True  # a type no TOML value describes: left to the dataclass
+
+
+def check_table(cls: type, table: Mapping[str, Any], where: str = "") -> None:
+    """Refuse keys ``cls`` does not have and values of the wrong type, recursing into the
+    sub-tables of dataclass fields; ``where`` ("[segmenter]") prefixes the key in errors."""
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    prefix = f"{where} " if where else ""
+    unknown = sorted(set(table) - set(names))
+    if unknown:
+        known = ", ".join(names)
+        raise ConfigError(f"{prefix}unknown key(s) {', '.join(unknown)}; known: {known}")
+    for key, value in table.items():
+        hint = hints[key]
+        if not _matches(hint, value):
+            raise ConfigError(
+                f"{prefix}{key} must be {describe_type(hint)}, got {_toml_repr(value)} ({_toml_type(value)})"
+            )
+        inner = _optional_inner(hint)
+        if dataclasses.is_dataclass(inner):
+            sub = f"[{where.strip('[]')}.{key}]" if where else f"[{key}]"
+            check_table(inner, value, sub)
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """The parsed TOML document at ``path``; ConfigError naming the file if it cannot be read."""
+    try:
+        with path.open("rb") as file:
+            return tomllib.load(file)
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot read ({error.strerror or error})") from error
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"{path}: not valid TOML ({error})") from error
+
+
+def load_config(path: Path, cls: type[T], build: Callable[[Mapping[str, Any]], T]) -> T:
+    """``build(document)`` of the TOML file at ``path`` after checking it against ``cls``; every
+    error (a type, a range, an unknown key) is a ConfigError that starts with the file's name."""
+    data = read_toml(path)
+    try:
+        check_table(cls, data)
+        return build(data)
+    except (ValueError, TypeError) as error:
+        raise ConfigError(f"{path}: {error}") from error
+
+
+def field_default(cls: type, name: str) -> Any:
+    """The default value of field ``name`` of dataclass ``cls`` (its factory's product)."""
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
+            raise KeyError(f"{cls.__name__}.{name} has no default")
+    raise KeyError(f"{cls.__name__} has no field {name!r}")
+
+
+def default_text(cls: type, name: str, unit: str = "") -> str:
+    """``"(default: 4)"`` for a --help text, the default read from the dataclass (``%`` doubled
+    for argparse)."""
+    value = field_default(cls, name)
+    shown = "none" if value is None else value
+    text = f"(default: {shown}{' ' + unit if unit else ''})"
+    return text.replace("%", "%%")
