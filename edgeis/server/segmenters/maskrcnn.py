@@ -37,6 +37,10 @@ ARCHITECTURES = ("resnet50-fpn", "compact-fpn")
 DEFAULT_WEIGHTS_NAME = "compact-fpn.pt"
 
 
+_UNREADABLE = (pickle.UnpicklingError, RuntimeError, EOFError, KeyError, IndexError, ValueError,
+               TypeError, AttributeError, UnicodeDecodeError)  # fmt: skip
+
+
 class CheckpointMismatch(ValueError):
     """A checkpoint's parameters do not fit the requested architecture."""
 
@@ -106,7 +110,7 @@ def read_checkpoint(path: Path, arch: str | None) -> Checkpoint:
         raise FileNotFoundError(f"Mask R-CNN weights not found: {path}")
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError) as error:  # not a torch.save file
+    except _UNREADABLE as error:  # not a torch.save file: torch's reader fails in many ways
         raise CheckpointMismatch(
             f"{path} is not a readable torch checkpoint (corrupt, truncated or another format:"
             f" {type(error).__name__})"
