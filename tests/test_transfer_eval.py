@@ -90,3 +90,22 @@ def test_kitti_pose_accuracy(shared_data: Path, tmp_path: Path) -> None:
     assert row["posed"] >= 45 and row["path_m"] > 50
     assert row["ate_percent"] < 2.0
     assert row["rpe_rot_deg"] < 0.3
+
+
+def test_reference_row_is_the_plain_chained_dis_warp(tmp_path: Path, capsys) -> None:
+    """``--reference`` adds a row after the trackers asked for; ``flow`` (DIS medium, chained
+    soft warp) scores the same as it; every row carries its per-frame times."""
+    out = tmp_path / "r.json"
+    code = main(
+        ["transfer-eval", "--dataset", "synthetic:easy:frames=12", "--trackers", "flow",
+         "--reference", "--interval", "5", "--json", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    rows = json.loads(out.read_text())["results"]
+    assert [r["tracker"] for r in rows] == ["flow", "reference"]
+    assert rows[0]["per_frame_iou"] == rows[1]["per_frame_iou"]
+    for row in rows:
+        assert len(row["per_frame_ms"]) == 12 and min(row["per_frame_ms"]) > 0
+    summary = [line for line in capsys.readouterr().out.splitlines() if "mean over" in line]
+    assert [line.split()[-4] for line in summary] == ["flow", "reference"]
+    assert all(float(line.split()[-1]) > 0 for line in summary)  # the p95 ms column

@@ -26,6 +26,7 @@ import numpy as np
 
 from edgeis.camera import CameraIntrinsics
 from edgeis.client.tracker import TRACKERS, MaskTracker, TrackedMask, build_tracker
+from edgeis.client.trackers.flow import ChainedDisReference
 from edgeis.datasets import FrameSource, GroundTruth, open_source
 from edgeis.evaluation.metrics import (
     DEFAULT_MIN_VISIBLE_PX,
@@ -37,6 +38,7 @@ from edgeis.evaluation.pose_eval import PoseResult, evaluate_poses
 from edgeis.evaluation.transfer_bound import BOUND_ALL_NAME, BOUND_NAME, BOUNDS
 
 SWEEP_MAX_INTERVAL = 30
+REFERENCE_NAME = "reference"
 
 
 @dataclass
@@ -54,6 +56,7 @@ class TransferResult:
     ms_median: float = math.nan
     ms_p95: float = math.nan
     methods: dict[str, int] = field(default_factory=dict)
+    per_frame_ms: list[float] = field(default_factory=list)  # predict wall time of every frame
 
 
 def edge_masks(truth: GroundTruth, frame_index: int) -> list[TrackedMask]:
@@ -131,6 +134,7 @@ def evaluate_transfer(
         ms_median=float(np.median(times)) if times else math.nan,
         ms_p95=float(np.percentile(times, 95)) if times else math.nan,
         methods=dict(methods),
+        per_frame_ms=times,
     )
 
 
@@ -188,6 +192,15 @@ def draw_sweep(results: Sequence[TransferResult], path: Path) -> None:
         raise OSError(f"could not write {path}")
 
 
+def make_tracker(name: str, source: FrameSource, focal: float | None) -> MaskTracker:
+    """The tracker or bound called ``name`` for ``source`` (focal: pixels given to trackers)."""
+    if name in BOUNDS:
+        return BOUNDS[name](source)
+    if name == REFERENCE_NAME:
+        return ChainedDisReference()
+    return build_tracker(name, intrinsics=with_focal(source, focal))
+
+
 def add_transfer_eval_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--dataset", action="append", required=True,
@@ -199,6 +212,11 @@ def add_transfer_eval_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"comma-separated; also {BOUND_NAME!r}: the part of each object the edge frame saw "
         "(ground truth; synthetic scenes only), which bounds any transfer, and "
         f"{BOUND_ALL_NAME!r}: the part any edge frame so far saw",
+    )  # fmt: skip
+    parser.add_argument(
+        "--reference", action="store_true",
+        help=f"add a {REFERENCE_NAME!r} row: each keyframe mask warped by chained full-frame DIS "
+        "optical flow (preset medium), the plain dense-flow yardstick",
     )  # fmt: skip
     parser.add_argument("--delay", type=int, default=0, help="frames until an edge result lands")
     parser.add_argument("--frames", type=int, help="at most this many frames per sequence")
@@ -213,12 +231,13 @@ def add_transfer_eval_arguments(parser: argparse.ArgumentParser) -> None:
 def transfer_eval(args: argparse.Namespace) -> int:
     """Run the command; print one line per sequence and tracker."""
     names = [n.strip() for n in args.trackers.split(",") if n.strip()]
-    known = (*TRACKERS, *BOUNDS)
+    known = (*TRACKERS, *BOUNDS, REFERENCE_NAME)
     for name in names:
         if name not in known:
             raise ValueError(f"unknown tracker {name!r}; known: {', '.join(known)}")
     if args.sweep and args.json is None:
         raise ValueError("--sweep draws its plot beside --json: give --json PATH")
+    extra = [REFERENCE_NAME] if args.reference and REFERENCE_NAME not in names else []
     interval = SWEEP_MAX_INTERVAL if args.sweep else args.interval
     specs = [s for d in args.dataset for s in expand_datasets(d)]
     results: list[TransferResult] = []
@@ -239,11 +258,8 @@ def transfer_eval(args: argparse.Namespace) -> int:
                 flush=True,
             )
             continue
-        for name in names:
-            tracker: MaskTracker = (
-                BOUNDS[name](source) if name in BOUNDS
-                else build_tracker(name, intrinsics=with_focal(source, args.focal))
-            )  # fmt: skip
+        for name in [*names, *extra]:
+            tracker = make_tracker(name, source, args.focal)
             result = evaluate_transfer(
                 source, tracker, interval=interval, delay=args.delay, frames=args.frames
             )
@@ -253,9 +269,14 @@ def transfer_eval(args: argparse.Namespace) -> int:
                 f"{result.false_rate_075:9.3f} {result.ms_median:7.1f} {result.ms_p95:7.1f}",
                 flush=True,
             )
-    for name in names if results else []:
-        mine = [r.mean_iou for r in results if r.tracker == name]
-        print(f"{'mean over sequences':<52} {name:<9} {np.nanmean(mine):6.3f}")
+    for name in [*names, *extra] if results else []:
+        mine = [r for r in results if r.tracker == name]
+        ms = np.concatenate([r.per_frame_ms for r in mine]) if mine else np.zeros(0)
+        p50, p95 = (np.median(ms), np.percentile(ms, 95)) if len(ms) else (math.nan, math.nan)
+        print(
+            f"{'mean over sequences (ms: all frames)':<52} {name:<9} "
+            f"{np.nanmean([r.mean_iou for r in mine]):6.3f} {'':9} {p50:7.1f} {p95:7.1f}"
+        )
     if args.json is not None:
         rows = [dataclasses.asdict(r) for r in results] + [dataclasses.asdict(p) for p in poses]
         args.json.parent.mkdir(parents=True, exist_ok=True)

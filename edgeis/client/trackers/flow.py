@@ -50,12 +50,16 @@ class DenseFlowWarp:
 
 
 class FlowTracker(ReplayTracker):
-    """Carries each mask by dense DIS flow between consecutive frames (soft masks, no rounding)."""
+    """Carries each mask by dense DIS flow between consecutive frames (soft masks, no rounding).
+
+    The default preset, medium, is the dense-flow baseline at its usual strength: the faster
+    presets carry masks less well on real video (their coarser patches smear the flow across
+    object boundaries)."""
 
     name = "flow"
     method = "flow"
 
-    def __init__(self, preset: str = "fast") -> None:
+    def __init__(self, preset: str = "medium") -> None:
         super().__init__()
         self._flow = DenseFlowWarp(preset)
 
@@ -65,6 +69,18 @@ class FlowTracker(ReplayTracker):
     def _step(self, obj: ObjectState, prev: np.ndarray, cur: np.ndarray) -> ObjectState:
         obj.mask = self._flow.warp(obj.mask)
         return obj
+
+
+class ChainedDisReference(FlowTracker):
+    """The yardstick of mask transfer: each keyframe mask warped by chained full-frame DIS flow,
+    preset medium, as a soft mask read at 0.5. Fixed, so that it stays the same bar whatever
+    ``flow`` and the other trackers become."""
+
+    name = "reference"
+    method = "reference"
+
+    def __init__(self) -> None:
+        super().__init__("medium")
 
 
 ROI_MARGIN_PX = 96  # flow is computed this far around an object's mask (largest motion caught)

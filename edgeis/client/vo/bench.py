@@ -1,12 +1,16 @@
 """Benchmark: per-frame time of the ``edgeis`` mask tracker at 640 x 480 on one core.
 
     python -m edgeis.client.vo.bench [--source synthetic:medium:seed=0] [--frames 100]
-        [--interval 10] [--core N]
+        [--interval 10] [--core N] [--json PATH]
 
 Frames are rendered first; then the tracker runs as in ``edgeis transfer-eval`` (ground-truth
 masks every ``interval`` frames, delivered at once) pinned to one CPU core with OpenCV on one
-thread. Prints the median and p95 of ``predict`` (the per-frame cost the device pays; wall time,
-and the thread's CPU time, which a shared machine inflates less) and the median of each stage:
+thread. After each frame's ``predict`` the same core runs one full-frame DIS optical flow call
+(preset medium, previous to current grey frame): the dense-flow yardstick, timed interleaved with
+the tracker so that both see the same machine load, and the tracker's cost is printed as a ratio
+to it (absolute times differ by 2 x between machines; the ratio much less). Prints the median and
+p95 of ``predict`` (the per-frame cost the device pays; wall time, and the thread's CPU time,
+which a shared machine inflates less) and the median of each stage:
 features (LK tracking, corner top-up), pose (PnP, initialisation, triangulation), objects
 (matching each object's tracks, its motion and depths), masks (contour projection, 2D warps and
 flow, occlusion, labelling). ``update`` (an edge result arriving, every ``interval`` frames) is
@@ -16,8 +20,10 @@ timed apart.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -28,20 +34,25 @@ from edgeis.datasets import open_source
 from edgeis.evaluation.transfer_eval import edge_masks
 
 STAGES = ("features", "pose", "objects", "masks")
-BUDGET_MEDIAN_MS, BUDGET_P95_MS = 15.0, 33.0  # issue 3 targets (paper: 28 ms on an iPhone 11)
+# Budget as a share of one full-frame DIS-medium call timed in the same run: median, p95.
+BUDGET_MEDIAN_RATIO, BUDGET_P95_RATIO = 0.5, 1.0
 
 
 def run_benchmark(source_spec: str, frames: int, interval: int) -> dict[str, object]:
     """Per-frame ``predict`` wall ms and CPU ms of this thread (lists), per-stage wall ms (dict
-    of lists), ``update`` wall ms (list)."""
+    of lists), ``update`` wall ms (list), and the wall ms of one full-frame DIS-medium call on
+    each frame after the first (list, ``dis_medium``)."""
     source = open_source(source_spec)
     rendered = [source.frame(i) for i in range(min(frames, len(source)))]
     tracker = build_tracker("edgeis", intrinsics=source.intrinsics)
     assert isinstance(tracker, VoMaskTracker)
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     predict_ms: list[float] = []
     cpu_ms: list[float] = []
     update_ms: list[float] = []
+    dis_ms: list[float] = []
     stages: dict[str, list[float]] = {name: [] for name in STAGES}
+    previous: np.ndarray | None = None
     for frame in rendered:
         tracker.vo.clock.take()
         started, cpu = time.perf_counter(), time.thread_time()
@@ -49,13 +60,38 @@ def run_benchmark(source_spec: str, frames: int, interval: int) -> dict[str, obj
         predict_ms.append((time.perf_counter() - started) * 1e3)
         cpu_ms.append((time.thread_time() - cpu) * 1e3)
         split = tracker.vo.clock.take()
+        gray = cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY)
+        if previous is not None:
+            started = time.perf_counter()
+            dis.calc(previous, gray, None)
+            dis_ms.append((time.perf_counter() - started) * 1e3)
+        previous = gray
         for name in STAGES:
             stages[name].append(split.get(name, 0.0))
         if frame.index % interval == 0 and frame.truth is not None:
             started = time.perf_counter()
             tracker.update(frame.index, frame.image, edge_masks(frame.truth, frame.index))
             update_ms.append((time.perf_counter() - started) * 1e3)
-    return {"predict": predict_ms, "cpu": cpu_ms, "stages": stages, "update": update_ms}
+    return {
+        "predict": predict_ms, "cpu": cpu_ms, "stages": stages, "update": update_ms,
+        "dis_medium": dis_ms,
+    }  # fmt: skip
+
+
+def summarise(result: dict[str, object]) -> dict[str, float]:
+    """Medians and p95s (ms) of ``run_benchmark``'s ``result``, and the tracker's cost as a ratio
+    to the median full-frame DIS-medium call of the same run (nan without one)."""
+    predict = np.asarray(result["predict"], float)
+    dis = np.asarray(result["dis_medium"], float)
+    dis_median = float(np.median(dis)) if len(dis) else float("nan")
+    median, p95 = float(np.median(predict)), float(np.percentile(predict, 95))
+    return {
+        "predict_median_ms": median,
+        "predict_p95_ms": p95,
+        "dis_medium_median_ms": dis_median,
+        "median_ratio": median / dis_median,
+        "p95_ratio": p95 / dis_median,
+    }
 
 
 def main() -> None:
@@ -64,22 +100,29 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--interval", type=int, default=10)
     parser.add_argument("--core", type=int, help="CPU core to pin to (default: the last)")
+    parser.add_argument("--json", type=Path, help="write the timings and the summary here")
     args = parser.parse_args()
     cores = sorted(os.sched_getaffinity(0))
     core = cores[-1] if args.core is None else args.core
     os.sched_setaffinity(0, {core})
     cv2.setNumThreads(1)
+    if args.frames < 2:
+        parser.error("--frames must be at least 2 (the DIS yardstick runs between two frames)")
     result = run_benchmark(args.source, args.frames, args.interval)
-    predict = np.array(result["predict"])
-    median, p95 = float(np.median(predict)), float(np.percentile(predict, 95))
+    summary = summarise(result)
     print(
-        f"edgeis tracker, {args.source}, {len(predict)} frames, interval {args.interval}, "
-        f"core {core}"
+        f"edgeis tracker, {args.source}, {len(result['predict'])} frames, "
+        f"interval {args.interval}, core {core}"
     )
     print(
-        f"predict  median {median:6.1f} ms ({median / BUDGET_MEDIAN_MS:4.2f} x budget "
-        f"{BUDGET_MEDIAN_MS:.0f})  p95 {p95:6.1f} ms ({p95 / BUDGET_P95_MS:4.2f} x budget "
-        f"{BUDGET_P95_MS:.0f})"
+        f"predict  median {summary['predict_median_ms']:6.1f} ms  "
+        f"p95 {summary['predict_p95_ms']:6.1f} ms"
+    )
+    print(
+        f"DIS medium, full frame: median {summary['dis_medium_median_ms']:6.1f} ms a call; "
+        f"predict / DIS: median {summary['median_ratio']:4.2f} x (budget "
+        f"{BUDGET_MEDIAN_RATIO:.1f}), p95 {summary['p95_ratio']:4.2f} x (budget "
+        f"{BUDGET_P95_RATIO:.1f})"
     )
     cpu = np.array(result["cpu"])
     print(
@@ -97,6 +140,10 @@ def main() -> None:
     update = np.array(result["update"])
     if len(update):
         print(f"update   median {np.median(update):6.1f} ms (once per edge result)")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"source": args.source, "core": core, **result,
+                                         "summary": summary}))
 
 
 if __name__ == "__main__":

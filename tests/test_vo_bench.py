@@ -1,0 +1,19 @@
+"""The VO tracker benchmark: the DIS-medium yardstick is timed in the same run, and the ratio."""
+
+from __future__ import annotations
+
+import math
+
+from edgeis.client.vo.bench import run_benchmark, summarise
+
+
+def test_benchmark_times_the_dis_yardstick_beside_the_tracker() -> None:
+    result = run_benchmark("synthetic:easy:frames=6", frames=6, interval=3)
+    assert len(result["predict"]) == 6 and len(result["dis_medium"]) == 5
+    assert len(result["update"]) == 2
+    summary = summarise(result)
+    assert summary["dis_medium_median_ms"] > 0
+    assert math.isclose(
+        summary["median_ratio"], summary["predict_median_ms"] / summary["dis_medium_median_ms"]
+    )
+    assert summary["p95_ratio"] >= summary["median_ratio"]
