@@ -124,9 +124,8 @@ def check_table(cls: type, table: Mapping[str, Any], where: str = "") -> None:
     for key, value in table.items():
         hint = hints[key]
         if not _matches(hint, value):
-            raise ConfigError(
-                f"{prefix}{key} must be {describe_type(hint)}, got {_toml_repr(value)} ({_toml_type(value)})"
-            )
+            got = f"{_toml_repr(value)} ({_toml_type(value)})"
+            raise ConfigError(f"{prefix}{key} must be {describe_type(hint)}, got {got}")
         inner = _optional_inner(hint)
         if dataclasses.is_dataclass(inner):
             sub = f"[{where.strip('[]')}.{key}]" if where else f"[{key}]"

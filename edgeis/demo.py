@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from edgeis.client.report import ClientReport
+from edgeis.datasets.synthetic.scene import PRESETS
+from edgeis.netem.profiles import PROFILE_NAMES
 
 COLUMNS = (
     ("client", "client_id", "{}"),
@@ -37,9 +39,16 @@ COLUMNS = (
 
 
 def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--clients", type=int, default=2, help="devices to run")
-    parser.add_argument("--seconds", type=float, default=10.0, help="run time per device (s)")
-    parser.add_argument("--preset", default="medium", help="synthetic scene preset")
+    parser.add_argument(
+        "--clients", type=int, default=2, help="devices to run (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--seconds", type=float, default=10.0, help="run time per device (s; default: %(default)s)"
+    )
+    parser.add_argument(
+        "--preset", default="medium", choices=tuple(PRESETS),
+        help="synthetic scene preset (default: %(default)s)",
+    )  # fmt: skip
     parser.add_argument(
         "--segmenter", choices=("maskrcnn", "oracle"), default="maskrcnn",
         help="the edge's model: the bundled Mask R-CNN (default) or the ground-truth oracle",
@@ -51,8 +60,14 @@ def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
         "--backbone-bf16", action="store_true",
         help="the Mask R-CNN backbone in bfloat16 (faster on CPUs with AMX or AVX512-BF16)",
     )  # fmt: skip
-    parser.add_argument("--network", default="none", help="netem profile for every device")
-    parser.add_argument("--port", type=int, default=0, help="server port (0 = a free one)")
+    parser.add_argument(
+        "--network", default="none", metavar="PROFILE",
+        help=f"emulated link of every device: {', '.join(PROFILE_NAMES)} (default: %(default)s)",
+    )  # fmt: skip
+    parser.add_argument("--port", type=int, default=0, help="server port (default: 0, a free one)")
+    parser.add_argument(
+        "--quiet", action="store_true", help="no status lines from the server and devices"
+    )
     parser.add_argument("--json", type=Path, help="write the per-client rows to this file")
     parser.add_argument(
         "--trace-dir", type=Path,
@@ -67,15 +82,30 @@ def free_port() -> int:
         return int(probe.getsockname()[1])
 
 
+def require_free_port(port: int) -> None:
+    """ValueError unless TCP ``port`` on 127.0.0.1 can be bound now (another server there would
+    answer the demo's devices in its place)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError as error:
+            raise ValueError(
+                f"port {port} is in use ({error.strerror}); is another server running there? "
+                "Choose another --port, or 0 for a free one"
+            ) from error
+
+
 def start_server(
     endpoint: str,
     args: argparse.Namespace,
     *,
     server_id: str = "demo-edge",
     extra: Sequence[str] = (),
+    quiet: bool = True,
 ) -> subprocess.Popen[bytes]:
     """Start ``edgeis-server`` called ``server_id`` listening on ``endpoint`` as a child
-    process; ``extra`` are further ``edgeis-server`` flags (e.g. ``--mode client --connect``)."""
+    process; ``extra`` are further ``edgeis-server`` flags (e.g. ``--mode client --connect``);
+    ``quiet``: without its periodic status line."""
     command = [
         sys.executable,
         "-m",
@@ -90,6 +120,7 @@ def start_server(
         "warning",
         "--torch-threads",
         "1",  # the devices share this host: the model takes one core, not all of them
+        *(["--quiet"] if quiet else []),
         *extra,
     ]
     if args.weights is not None:
@@ -118,10 +149,11 @@ def device_command(
     json_path: Path,
     extra: Sequence[str] = (),
     network_seed: int | None = None,
+    quiet: bool = True,
 ) -> list[str]:
     """The ``edgeis-client`` command line of device ``number`` (client id ``device-<number>``,
     link seed ``network_seed``, by default ``number``) connecting to ``endpoint`` and writing
-    its report to ``json_path``."""
+    its report to ``json_path``; ``quiet``: without its periodic status line."""
     return [
         sys.executable,
         "-m",
@@ -142,6 +174,7 @@ def device_command(
         str(number if network_seed is None else network_seed),
         "--json",
         str(json_path),
+        *(["--quiet"] if quiet else []),
         *extra,
     ]
 
@@ -162,7 +195,8 @@ def run_device_processes(
     deadline = time.monotonic() + limit_s
     try:
         for command in commands:
-            devices.append(subprocess.Popen(command))
+            # each writes its report to its JSON file: its own table on stdout is not wanted
+            devices.append(subprocess.Popen(command, stdout=subprocess.DEVNULL))
         failed = []
         for n, device in enumerate(devices):
             try:
@@ -196,6 +230,7 @@ def run_devices(endpoint: str, args: argparse.Namespace, workdir: Path) -> list[
             network=args.network,
             json_path=path,
             extra=["--preload", *trace_flags(args.trace_dir, n)],
+            quiet=args.quiet,
         )
         for n, path in enumerate(paths)
     ]
@@ -238,8 +273,12 @@ def demo(args: argparse.Namespace) -> int:
         raise ValueError("--clients must be >= 1 and --seconds > 0")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
+    if args.port:
+        require_free_port(args.port)
     endpoint = f"tcp/127.0.0.1:{args.port or free_port()}"
-    server = start_server(endpoint, args, extra=["--backbone-bf16"] if args.backbone_bf16 else [])
+    server = start_server(
+        endpoint, args, extra=["--backbone-bf16"] if args.backbone_bf16 else [], quiet=args.quiet
+    )
     try:
         with tempfile.TemporaryDirectory(prefix="edgeis-demo-") as workdir:
             reports = run_devices(endpoint, args, Path(workdir))

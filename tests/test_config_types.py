@@ -42,7 +42,7 @@ CLIENT_CASES = [
     ("preload = 1", r"preload must be a boolean"),
     ("fps = false", r"fps must be a number, got false"),
     ("[on_device]\nname = 3", r"\[on_device\] name must be a string"),
-    ('jpeg_quality = 101', r"jpeg_quality must be 1\.\.100, got 101"),
+    ("jpeg_quality = 101", r"jpeg_quality must be 1\.\.100, got 101"),
 ]
 
 

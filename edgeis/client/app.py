@@ -5,81 +5,146 @@
                   [--tracker edgeis] [--policy keyframe] [--codec jpeg-tiles] [--max-in-flight 1]
                   [--on-device oracle|maskrcnn [--on-device-ms 400] [--on-device-weights PATH]]
 
-Writes the device's report as one JSON object to --json PATH, or prints it.
+While it runs, a status line every few seconds on stderr (``--quiet``: none); at the end, a
+table of the device's report on stdout, and the report as JSON in ``--json PATH`` (``-``: JSON
+on stdout instead of the table). SIGINT / SIGTERM end the run early: the report of the frames
+so far is still written. ``--require-server`` exits 3 when no edge server is found.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import dataclasses
 import json
+import logging
 import math
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+
+import zenoh
 
 from edgeis.client.config import ENCODER_NAMES, ClientConfig, load_client_config
 from edgeis.client.device import DeviceClient
 from edgeis.client.policy import POLICIES
 from edgeis.client.report import ClientReport
+from edgeis.client.status import STATUS_PERIOD_S, endpoint_text, log_status, summary_table
 from edgeis.client.tracker import TRACKERS
-from edgeis.runtime import run, setup_logging
+from edgeis.configfile import default_text
+from edgeis.netem.profiles import PROFILE_NAMES, TRACE_PREFIX
+from edgeis.runtime import (
+    add_watch_arguments,
+    positive_float,
+    run,
+    setup_logging,
+    show_status,
+    zenoh_message,
+)
 from edgeis.server.config import SegmenterConfig
 from edgeis.transport import add_zenoh_arguments, zenoh_settings_from_args
 
+NO_SERVER_EXIT = 3
+status_log = logging.getLogger("edgeis.status")
+
+
+class NoServer(Exception):
+    """``--require-server`` and no edge server was found within the wait."""
+
 
 def build_parser() -> argparse.ArgumentParser:
+    C = ClientConfig  # the defaults shown come from it
     parser = argparse.ArgumentParser(prog="edgeis-client", description=__doc__.split("\n")[0])
     parser.add_argument("--config", type=Path, help="client TOML config (flags override it)")
-    parser.add_argument("--client-id")
+    parser.add_argument("--client-id", help=f"name of this device {default_text(C, 'client_id')}")
     parser.add_argument(
-        "--source", help="synthetic:PRESET | davis:ROOT:SEQ | folder:DIR | video:PATH"
-    )
-    parser.add_argument("--seconds", type=float, default=30.0, help="how long to run (s)")
-    parser.add_argument("--fps", type=float, help="capture rate (default: the source's)")
-    parser.add_argument("--server-id", help="use this edge server instead of choosing by load")
-    parser.add_argument("--tracker", choices=TRACKERS)
-    parser.add_argument(
-        "--policy", choices=POLICIES, help="when frames are sent (knobs: [keyframe] in --config)"
+        "--source",
+        help="synthetic:PRESET | davis:ROOT:SEQ | folder:DIR | video:PATH "
+        f"{default_text(C, 'source')}",
     )
     parser.add_argument(
-        "--codec", choices=ENCODER_NAMES, help="frame encoder (knobs: [encoding] in --config)"
+        "--seconds",
+        type=positive_float,
+        default=30.0,
+        help="how long to run (s; default: %(default)s)",
     )
-    parser.add_argument("--max-in-flight", type=int, help="requests outstanding at most (K)")
+    parser.add_argument("--fps", type=positive_float, help="capture rate (default: the source's)")
     parser.add_argument(
-        "--timeout", type=float, dest="request_timeout_s", help="request timeout (s)"
+        "--server-id", help="use this edge server (default: choose by liveliness and load)"
     )
     parser.add_argument(
-        "--server-wait",
-        type=float,
-        dest="server_wait_s",
-        help="how long to wait for an edge server at start (s)",
+        "--tracker", choices=TRACKERS, help=f"mask tracker {default_text(C, 'tracker')}"
     )
-    parser.add_argument("--network-seed", type=int, help="seed of the emulated link")
-    parser.add_argument("--jpeg-quality", type=int)
-    parser.add_argument("--network", help="netem profile between device and edge (default none)")
+    parser.add_argument(
+        "--policy", choices=POLICIES,
+        help=f"when frames are sent (knobs: [keyframe] in --config) {default_text(C, 'policy')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--codec", choices=ENCODER_NAMES,
+        help=f"frame encoder (knobs: [encoding] in --config) {default_text(C, 'codec')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--max-in-flight", type=int, metavar="K",
+        help=f"requests outstanding at most {default_text(C, 'max_in_flight')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--timeout", type=positive_float, dest="request_timeout_s", metavar="S",
+        help=f"request timeout {default_text(C, 'request_timeout_s', 's')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--server-wait", type=float, dest="server_wait_s", metavar="S",
+        help="how long to wait for an edge server at start "
+        f"{default_text(C, 'server_wait_s', 's')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--require-server", action="store_true",
+        help=f"exit {NO_SERVER_EXIT} when no edge server is found in the wait (default: track "
+        "locally without one)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--network-seed",
+        type=int,
+        help=f"seed of the emulated link {default_text(C, 'network_seed')}",
+    )
+    parser.add_argument(
+        "--jpeg-quality", type=int, metavar="Q",
+        help=f"1..100, of the whole-frame still codecs {default_text(C, 'jpeg_quality')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--network", metavar="PROFILE",
+        help=f"emulated link between device and edge: {', '.join(PROFILE_NAMES)} or "
+        f"{TRACE_PREFIX}UP[,DOWN] (trace files) {default_text(C, 'network')}",
+    )  # fmt: skip
     parser.add_argument("--video", type=Path, dest="video_out", help="write an overlay MP4")
     parser.add_argument("--png-dir", type=Path, help="write overlay PNGs into this folder")
-    parser.add_argument("--json", type=Path, help="also write the report to this file")
+    parser.add_argument(
+        "--json", type=Path, metavar="PATH",
+        help="write the report as JSON to PATH ('-': on stdout, instead of the table)",
+    )  # fmt: skip
     parser.add_argument(
         "--trace", type=Path, help="write one JSON line per frame and per edge result here"
     )
     parser.add_argument(
         "--on-device",
         choices=("oracle", "maskrcnn"),
-        help="run this segmenter on the device instead of offloading (mobile-only)",
+        help="run this segmenter on the device instead of offloading (mobile-only; default: "
+        "offload)",
     )
     parser.add_argument(
         "--on-device-ms", type=float, default=0.0,
-        help="--on-device oracle: modelled model time per frame (ms)",
+        help="--on-device oracle: modelled model time per frame (ms; default: %(default)s)",
     )  # fmt: skip
-    parser.add_argument("--on-device-weights", type=Path, help="--on-device maskrcnn checkpoint")
+    parser.add_argument(
+        "--on-device-weights", type=Path,
+        help="--on-device maskrcnn checkpoint (default: the bundled model)",
+    )  # fmt: skip
     parser.add_argument(
         "--preload", action="store_true", default=None,
         help="read the run's frames into memory before it starts (as a camera delivers them "
-        "for free; a synthetic frame otherwise costs the device ~17 ms to render)",
+        "for free; a synthetic frame otherwise costs the device ~17 ms to render; default: off)",
     )  # fmt: skip
-    parser.add_argument("--log-level", default="warning")
+    add_watch_arguments(parser, log_level="warning", status_period_s=STATUS_PERIOD_S)
     add_zenoh_arguments(parser)
     return parser
 
@@ -126,25 +191,103 @@ def report_json(report: ClientReport) -> str:
     return json.dumps(data, indent=2)
 
 
-async def _run(config: ClientConfig, seconds: float) -> ClientReport:
-    return await DeviceClient(config).run(seconds)
+async def _watch_for_server(client: DeviceClient) -> None:
+    """Raise NoServer once the device has wanted to send with no server known (its start-up
+    wait for one is over then) before any answer came."""
+    recorder = client.recorder
+    while not (recorder.no_server > 0 and not recorder.server_id):
+        await asyncio.sleep(0.1)
+    raise NoServer(
+        f"no edge server found on {endpoint_text(client.config)} within "
+        f"{client.config.server_wait_s:g} s (--server-wait)"
+    )
+
+
+async def run_device(
+    config: ClientConfig, seconds: float, *, status_period_s: float | None,
+    require_server: bool,
+) -> tuple[ClientReport, bool]:  # fmt: skip
+    """Run one device; its report and whether a signal (SIGINT, SIGTERM) ended it early (the
+    report then covers the frames processed until the signal)."""
+    client = DeviceClient(config)
+    if config.on_device is None:
+        status_log.info(
+            "%s: looking for an edge server on %s (up to %g s)",
+            config.client_id, endpoint_text(config), config.server_wait_s,
+        )  # fmt: skip
+    loop = asyncio.get_running_loop()
+    main = asyncio.ensure_future(client.run(seconds))
+    interrupted = False
+
+    def on_signal() -> None:
+        nonlocal interrupted
+        interrupted = True
+        main.cancel()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, on_signal)
+    helpers = []
+    if status_period_s is not None:
+        helpers.append(asyncio.ensure_future(log_status(config, client.recorder, status_period_s)))
+    watcher = asyncio.ensure_future(_watch_for_server(client)) if require_server else None
+    try:
+        waiting = {main} | ({watcher} if watcher is not None else set())
+        await asyncio.wait(waiting, return_when=asyncio.FIRST_COMPLETED)
+        if watcher is not None and watcher.done() and not main.done():
+            main.cancel()
+            await asyncio.gather(main, return_exceptions=True)
+            watcher.result()  # raises NoServer
+        try:
+            return await main, False
+        except asyncio.CancelledError:
+            if not interrupted:
+                raise
+        frames = client.recorder.frames
+        elapsed = loop.time() - client.capture_time(0) if frames else 0.0
+        return client.recorder.report(round(elapsed, 3)), True
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+        for task in (*helpers, *([watcher] if watcher is not None else [])):
+            task.cancel()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     setup_logging(args.log_level)
+    show_status(args.quiet)
     try:
         config = config_from_args(args)
-        report = run(_run(config, args.seconds))
+        report, interrupted = run(
+            run_device(
+                config, args.seconds, require_server=args.require_server,
+                status_period_s=None if args.quiet else args.status_every,
+            )
+        )  # fmt: skip
+    except NoServer as error:
+        print(f"edgeis-client: {error}", file=sys.stderr)
+        return NO_SERVER_EXIT
     except (ValueError, OSError) as error:
         print(f"edgeis-client: {error}", file=sys.stderr)
         return 2
+    except zenoh.ZError as error:
+        print(f"edgeis-client: cannot open the zenoh session: {zenoh_message(error)}",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    if interrupted:
+        print(f"edgeis-client: stopped after {report.seconds:.1f} s; the report covers the "
+              f"{report.frames} frames so far", file=sys.stderr)  # fmt: skip
+    if config.on_device is None and report.offloads_answered == 0:
+        print(f"edgeis-client: no edge server answered during the run (looked on "
+              f"{endpoint_text(config)})", file=sys.stderr)  # fmt: skip
     text = report_json(report)
-    if args.json:
-        args.json.write_text(text + "\n")
-    else:
+    if args.json is not None and str(args.json) == "-":
         print(text)
+        return 0
+    if args.json is not None:
+        args.json.write_text(text + "\n")
+    print(summary_table(report))
     return 0
 
 

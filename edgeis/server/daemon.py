@@ -14,57 +14,106 @@ import argparse
 import asyncio
 import dataclasses
 import logging
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from edgeis.runtime import run, setup_logging, stop_on_signals
-from edgeis.server.config import SEGMENTERS, ServerConfig, load_server_config
+import zenoh
+
+from edgeis.configfile import default_text
+from edgeis.runtime import (
+    add_watch_arguments,
+    run,
+    setup_logging,
+    show_status,
+    stop_on_signals,
+    zenoh_message,
+)
+from edgeis.server.config import SEGMENTERS, SegmenterConfig, ServerConfig, load_server_config
 from edgeis.server.segmenters import build_segmenter
 from edgeis.server.service import SegmentationServer
+from edgeis.server.status import STATUS_PERIOD_S, log_status
 from edgeis.transport import add_zenoh_arguments, zenoh_settings_from_args
 
 log = logging.getLogger("edgeis.server")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    S, G = ServerConfig, SegmenterConfig  # the defaults shown come from these
     parser = argparse.ArgumentParser(prog="edgeis-server", description=__doc__.split("\n")[0])
     parser.add_argument("--config", type=Path, help="server TOML config (flags override it)")
-    parser.add_argument("--server-id", help="server name used in key expressions")
-    parser.add_argument("--segmenter", choices=SEGMENTERS)
-    parser.add_argument("--weights", type=Path, help="Mask R-CNN checkpoint file")
-    parser.add_argument("--arch", help="Mask R-CNN architecture")
-    parser.add_argument("--device", help="torch device, e.g. cpu or cuda")
+    parser.add_argument(
+        "--server-id", help=f"server name used in key expressions {default_text(S, 'server_id')}"
+    )
+    parser.add_argument(
+        "--segmenter", choices=SEGMENTERS, help=f"the model served {default_text(G, 'name')}"
+    )
+    parser.add_argument(
+        "--weights", type=Path, help="Mask R-CNN checkpoint file (default: the bundled model)"
+    )
+    parser.add_argument("--arch", help="Mask R-CNN architecture (default: the checkpoint's)")
+    parser.add_argument(
+        "--device", help=f"torch device, e.g. cpu or cuda {default_text(G, 'device')}"
+    )
     parser.add_argument(
         "--torch-threads", type=int, help="CPU threads of the model (default: torch's choice)"
     )
-    parser.add_argument("--half", action=argparse.BooleanOptionalAction, default=None)
+    parser.add_argument(
+        "--half", action=argparse.BooleanOptionalAction, default=None,
+        help="fp16 weights and activations on CUDA (default: off)",
+    )  # fmt: skip
     parser.add_argument(
         "--backbone-bf16",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="run the backbone in bfloat16 (for CPUs with AMX / AVX512-BF16, recent GPUs)",
+        help="run the backbone in bfloat16 (for CPUs with AMX / AVX512-BF16, recent GPUs; "
+        "default: off)",
     )
-    parser.add_argument("--min-size", type=int, help="model resize, short side px (checkpoint's)")
-    parser.add_argument("--max-size", type=int, help="model resize, long side px (checkpoint's)")
+    parser.add_argument(
+        "--min-size", type=int, help="model resize, short side px (default: the checkpoint's)"
+    )
+    parser.add_argument(
+        "--max-size", type=int, help="model resize, long side px (default: the checkpoint's)"
+    )
     parser.add_argument(
         "--accelerate",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="use the devices' priors: anchor placement and RoI pruning (paper IV)",
-    )
-    parser.add_argument("--oracle-latency-ms", type=float, help="oracle's modelled ms per batch")
-    parser.add_argument("--oracle-per-image-ms", type=float, help="oracle's modelled ms per frame")
-    parser.add_argument("--max-batch", type=int)
-    parser.add_argument("--max-wait-ms", type=float)
-    parser.add_argument("--queue-capacity", type=int)
-    parser.add_argument(
-        "--rate-limit", type=float, metavar="PER_S", help="requests/s per client id (0 = off)"
+        help="use the devices' priors: anchor placement and RoI pruning (paper IV; default: off)",
     )
     parser.add_argument(
-        "--metrics-port", type=int, metavar="PORT", help="serve Prometheus metrics on this port"
+        "--oracle-latency-ms", type=float,
+        help=f"oracle's modelled ms per batch {default_text(G, 'oracle_latency_ms')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--oracle-per-image-ms", type=float,
+        help=f"oracle's modelled ms per frame {default_text(G, 'oracle_per_image_ms')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--max-batch", type=int, metavar="N",
+        help=f"most requests per model call {default_text(S, 'max_batch')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--max-wait-ms", type=float, metavar="MS",
+        help="how long a batch waits to fill after its first request "
+        f"{default_text(S, 'max_wait_ms', 'ms')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--queue-capacity", type=int, metavar="N",
+        help=f"requests that may wait for the model {default_text(S, 'queue_capacity')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rate-limit", type=float, metavar="PER_S",
+        help=f"requests/s per client id, 0 = off {default_text(S, 'rate_limit_per_s')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--metrics-port", type=int, metavar="PORT",
+        help="serve Prometheus metrics on this port (default: off; 0 = a free port)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--metrics-host", help=f"address of the metrics endpoint {default_text(S, 'metrics_host')}"
     )
-    parser.add_argument("--metrics-host", help="address of the metrics endpoint (127.0.0.1)")
-    parser.add_argument("--log-level", default="info")
+    add_watch_arguments(parser, log_level="info", status_period_s=STATUS_PERIOD_S)
     parser.add_argument("--log-json", action="store_true", help="one JSON object per log line")
     add_zenoh_arguments(parser)
     return parser
@@ -113,30 +162,44 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
     )
 
 
-async def serve(config: ServerConfig) -> None:
-    """Run the server until SIGINT or SIGTERM."""
+async def serve(config: ServerConfig, *, status_period_s: float | None = STATUS_PERIOD_S) -> None:
+    """Run the server until SIGINT or SIGTERM, logging a status line every
+    ``status_period_s`` (None: never)."""
     segmenter = await asyncio.to_thread(build_segmenter, config.segmenter)
     stop = asyncio.Event()
     stop_on_signals(stop)
-    async with SegmentationServer(config, segmenter):
+    async with SegmentationServer(config, segmenter) as server:
+        ticker = None
+        if status_period_s is not None:
+            ticker = asyncio.create_task(log_status(server, status_period_s), name="status")
         await stop.wait()
         log.info("signal received, shutting down")
+        if ticker is not None:
+            ticker.cancel()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     setup_logging(args.log_level, json_lines=args.log_json)
+    show_status(args.quiet)
     try:
         config = config_from_args(args)
     except (ValueError, OSError) as error:
-        parser.error(str(error))
+        return fail(str(error))
     try:
-        run(serve(config))
+        run(serve(config, status_period_s=None if args.quiet else args.status_every))
     except (OSError, ValueError) as error:  # unreadable weights, a mismatched checkpoint, a
-        log.error("cannot start: %s", error)  # metrics port in use
-        return 2
+        return fail(f"cannot start: {error}")  # metrics port in use
+    except zenoh.ZError as error:  # a listen port in use, an endpoint zenoh cannot open
+        return fail(f"cannot open the zenoh session: {zenoh_message(error)}")
     return 0
+
+
+def fail(message: str) -> int:
+    """Say ``message`` on one line of stderr; the exit status of a user's mistake (2)."""
+    print(f"edgeis-server: {message}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":
