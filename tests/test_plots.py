@@ -166,3 +166,27 @@ def test_missing_matplotlib_names_the_extra(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
     with pytest.raises(PlotError, match=r"pip install 'edgeis\[plots\]'"):
         plots.plot_latency_accuracy(_document([_row("edgeis")]), tmp_path / "x.png")
+
+
+def test_transfer_sweep_is_a_matplotlib_figure_of_the_mean_curves(tmp_path):
+    from edgeis.evaluation.transfer_eval import TransferResult, draw_sweep
+
+    def result(sequence: str, tracker: str, curve: list[float]) -> TransferResult:
+        return TransferResult(sequence=sequence, tracker=tracker, interval=4, mean_iou=0.8,
+                              false_rate_075=0.1, frames=10, iou_by_distance=curve)  # fmt: skip
+
+    results = [
+        result("a", "edgeis", [0.9, 0.8, 0.7]),
+        result("b", "edgeis", [0.7, 0.6]),  # a shorter sequence: its mean uses the one it has
+        result("a", "hold", [0.6, 0.4, float("nan")]),
+    ]
+    path = tmp_path / "sweep.png"
+    draw_sweep(results, path)
+    image = cv2.imread(str(path))
+    assert image is not None and image.shape[1] >= 600
+    title, data = read_plot_data(path)
+    assert "distance from the keyframe" in title
+    assert data["edgeis"] == pytest.approx([0.8, 0.7, 0.7])
+    assert data["hold"][:2] == pytest.approx([0.6, 0.4]) and data["hold"][2] is None
+    with pytest.raises(PlotError, match="no tracker results"):
+        plots.plot_transfer_sweep({}, tmp_path / "empty.png")

@@ -1,4 +1,5 @@
-"""The paper's figures (Section VI, Figs. 9-16) as PNG files, from ``edgeis eval`` JSON.
+"""The paper's figures (Section VI, Figs. 9-16) and the transfer sweep as PNG files, from the
+JSON that ``edgeis eval`` and ``edgeis transfer-eval`` write.
 
 Every function takes eval documents (``{"systems": [row, ...], "config": {...}}``, as
 ``edgeis eval --json`` writes them) or an ``edgeis bench edge --json`` result, writes one PNG
@@ -326,7 +327,10 @@ def plot_resources(document: Document, path: Path, *, system: str = "edgeis") ->
         memory.plot(run["t_s"], run["rss_mb"], marker=".", label=f"run {n}")
     peak_cpu = max(max(run["cpu_percent"]) for run in series)
     cpu.set(ylabel="CPU (% of one core)", ylim=(0, max(100.0, peak_cpu * 1.05)))
-    memory.set(xlabel="time since start (s)", ylabel="memory (RSS, MiB)")
+    peak_rss = max(max(run["rss_mb"]) for run in series)
+    # from zero: a flat line must look flat, not zoomed into a fraction of a MiB
+    memory.set(xlabel="time since start (s)", ylabel="memory (RSS, MiB)",
+               ylim=(0, max(peak_rss * 1.15, 1.0)))  # fmt: skip
     memory.ticklabel_format(axis="y", useOffset=False, style="plain")
     for axes in (cpu, memory):
         axes.grid(alpha=0.3)
@@ -386,6 +390,29 @@ def plot_ablation(documents: Sequence[Document], path: Path) -> Path:
         "edgeis_gain_vs_best_effort": gain,
     }
     return _save(figure, path, "Fig. 16. Effectiveness of each Component", data)
+
+
+def plot_transfer_sweep(
+    curves: Mapping[str, Sequence[float]], path: Path, *, title_detail: str = ""
+) -> Path:
+    """``edgeis transfer-eval --sweep``: mean IoU against frames since the edge result, one line
+    per tracker (``curves``: tracker -> IoU at distance 1, 2, ...; NaN where no frame was
+    scored)."""
+    if not curves:
+        raise PlotError("transfer sweep: no tracker results to plot")
+    figure, (axes,) = _figure()
+    for name, curve in curves.items():
+        points = [(d + 1, v) for d, v in enumerate(curve) if _finite(v) is not None]
+        if points:
+            axes.plot(*zip(*points, strict=True), marker=".", markersize=3, label=name)
+    axes.set(xlabel="frames since the edge result", ylabel="mean IoU", ylim=(0, 1.0))
+    axes.set_xlim(left=0)
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize=7)
+    if title_detail:
+        axes.set_title(title_detail, fontsize=8)
+    data = {name: [_finite(v) for v in curve] for name, curve in curves.items()}
+    return _save(figure, path, "Mask transfer accuracy against distance from the keyframe", data)
 
 
 def eval_figures(document: Document, directory: Path) -> tuple[list[Path], list[str]]:

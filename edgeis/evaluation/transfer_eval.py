@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
 import json
 import math
 import time
@@ -21,7 +20,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from edgeis.camera import CameraIntrinsics
@@ -163,33 +161,20 @@ def with_focal(source: FrameSource, focal: float | None) -> CameraIntrinsics:
 
 
 def draw_sweep(results: Sequence[TransferResult], path: Path) -> None:
-    """A PNG of mean IoU against frame distance from the keyframe, one line per tracker."""
-    width, height, margin = 800, 500, 60
-    image = np.full((height, width, 3), 255, np.uint8)
-    cv2.rectangle(image, (margin, margin // 2), (width - 20, height - margin), (0, 0, 0), 1)
-    colours = [(200, 60, 20), (20, 140, 20), (20, 20, 200), (160, 20, 160), (0, 160, 200)]
-    trackers = sorted({r.tracker for r in results})
-    span = max((len(r.iou_by_distance) for r in results), default=1) or 1
+    """A PNG of mean IoU against frame distance from the keyframe, one line per tracker (the
+    mean over sequences at each distance; ``edgeis.evaluation.plots``)."""
+    from edgeis.evaluation.plots import plot_transfer_sweep
 
-    def point(distance: int, value: float) -> tuple[int, int]:
-        x = margin + (width - 20 - margin) * distance / span
-        y = height - margin - (height - 1.5 * margin) * value
-        return int(x), int(y)
-
-    for tick in range(0, 11, 2):
-        cv2.putText(image, f"{tick / 10:.1f}", (10, point(0, tick / 10)[1] + 5), 0, 0.45, 0)
-    cv2.putText(image, "frames since edge result", (width // 2 - 90, height - 20), 0, 0.5, 0)
-    for number, name in enumerate(trackers):
+    span = max((len(r.iou_by_distance) for r in results), default=0)
+    curves = {}
+    for name in sorted({r.tracker for r in results}):
         rows = [r.iou_by_distance for r in results if r.tracker == name]
-        curve = np.nanmean(np.array([row + [math.nan] * (span - len(row)) for row in rows]), 0)
-        colour = colours[number % len(colours)]
-        points = [point(d + 1, v) for d, v in enumerate(curve) if not math.isnan(v)]
-        for a, b in itertools.pairwise(points):
-            cv2.line(image, a, b, colour, 2, cv2.LINE_AA)
-        cv2.putText(image, name, (width - 140, 50 + 20 * number), 0, 0.55, colour, 2)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), image):
-        raise OSError(f"could not write {path}")
+        padded = np.array([row + [math.nan] * (span - len(row)) for row in rows], float)
+        with np.errstate(all="ignore"):  # a distance no sequence reached stays NaN
+            curves[name] = [float(np.nanmean(column)) if np.isfinite(column).any() else math.nan
+                            for column in padded.T]  # fmt: skip
+    sequences = len({r.sequence for r in results})
+    plot_transfer_sweep(curves, path, title_detail=f"{sequences} sequences")
 
 
 def make_tracker(name: str, source: FrameSource, focal: float | None) -> MaskTracker:
