@@ -63,3 +63,59 @@ def test_systemd_units_start_installed_console_scripts(unit):
 def test_field_launcher_runs_the_load_test():
     text = (DEPLOY / "field-8.sh").read_text()
     assert "loadtest --clients 8 --mix wifi-5ghz:5,lte:3" in text
+
+
+def _verifiable_copy(tmp_path: Path) -> Path:
+    """deploy/systemd copied with the programs it starts pointed at ones that exist here (this
+    venv's console scripts, /bin/true for zenohd), and the client template as one instance."""
+    import shutil
+    import sys
+
+    units = tmp_path / "units"
+    shutil.copytree(DEPLOY / "systemd", units)
+    bin_dir = Path(sys.executable).parent
+    for unit in units.glob("*.service"):
+        text = unit.read_text()
+        text = text.replace("/opt/edgeis/.venv/bin/", f"{bin_dir}/")
+        text = text.replace("/usr/bin/zenohd", shutil.which("true") or "/bin/true")
+        unit.write_text(text)
+    template = units / "edgeis-client@.service"
+    shutil.copy(template, units / "edgeis-client@glasses-1.service")
+    return units
+
+
+def test_systemd_units_pass_systemd_analyze_verify(tmp_path):
+    import os
+    import shutil
+    import subprocess
+
+    analyze = shutil.which("systemd-analyze")
+    if analyze is None:
+        pytest.skip("systemd-analyze is not installed")
+    units = _verifiable_copy(tmp_path)
+    names = ["edgeis-server.service", "zenohd.service", "edgeis-client@glasses-1.service"]
+    env = {**os.environ, "SYSTEMD_UNIT_PATH": f"{units}:"}
+    result = subprocess.run([analyze, "verify", *(str(units / n) for n in names)],
+                            capture_output=True, text=True, env=env, timeout=60)  # fmt: skip
+    problems = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 0 and not problems, result.stderr
+
+
+def test_units_and_container_name_paths_that_exist_or_are_installed():
+    client = (DEPLOY / "systemd" / "edgeis-client@.service").read_text()
+    assert "{time}" in client  # one report per run, not one overwritten every hour
+    zenohd = (DEPLOY / "systemd" / "zenohd.service").read_text()
+    assert "ExecStart=/usr/bin/zenohd" in zenohd and "apt install zenoh" in zenohd
+    container = (DEPLOY / "Containerfile.edge").read_text()
+    assert "--weights /models/model.pt" in container and ":/models/model.pt:ro" in container
+
+
+def test_client_report_path_gets_the_run_start_time():
+    import time
+
+    from edgeis.client.app import run_path
+
+    started = time.strptime("2026-12-21 19:05:01", "%Y-%m-%d %H:%M:%S")
+    path = run_path(Path("/var/lib/edgeis/report-g1-{time}.json"), started)
+    assert path == Path("/var/lib/edgeis/report-g1-20261221T190501Z.json")
+    assert run_path(Path("r.json"), started) == Path("r.json")

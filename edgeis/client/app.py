@@ -21,6 +21,7 @@ import logging
 import math
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -120,7 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--png-dir", type=Path, help="write overlay PNGs into this folder")
     parser.add_argument(
         "--json", type=Path, metavar="PATH",
-        help="write the report as JSON to PATH ('-': on stdout, instead of the table)",
+        help="write the report as JSON to PATH ('-': on stdout, instead of the table); {time} "
+        "in PATH becomes the run's UTC start time (one file per run)",
     )  # fmt: skip
     parser.add_argument(
         "--trace", type=Path, help="write one JSON line per frame and per edge result here"
@@ -180,6 +182,11 @@ def config_from_args(args: argparse.Namespace) -> ClientConfig:
     return dataclasses.replace(
         config, zenoh=zenoh_settings_from_args(args, config.zenoh), **changes
     )
+
+
+def run_path(path: Path, started: time.struct_time) -> Path:
+    """``path`` with ``{time}`` replaced by ``started`` as UTC ``YYYYmmddTHHMMSSZ``."""
+    return Path(str(path).replace("{time}", time.strftime("%Y%m%dT%H%M%SZ", started)))
 
 
 def report_json(report: ClientReport) -> str:
@@ -257,6 +264,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     setup_logging(args.log_level)
     show_status(args.quiet)
+    started = time.gmtime()
     try:
         config = config_from_args(args)
         report, interrupted = run(
@@ -286,7 +294,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(text)
         return 0
     if args.json is not None:
-        args.json.write_text(text + "\n")
+        run_path(args.json, started).write_text(text + "\n")
     print(summary_table(report))
     return 0
 
