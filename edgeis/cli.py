@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from edgeis.runtime import setup_logging
+from edgeis.runtime import LOG_LEVELS, setup_logging
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,12 @@ COMMANDS: dict[str, Command] = {
         "loadtest",
         "the field load test: N devices, edge servers, ramp",
     ),
+    "field": Command(
+        "edgeis.evaluation.field.command",
+        "add_field_arguments",
+        "field_command",
+        "a field of devices sharing edge servers, on a virtual clock",
+    ),
     "eval": Command(
         "edgeis.evaluation.eval_command",
         "add_eval_arguments",
@@ -62,14 +68,36 @@ COMMANDS: dict[str, Command] = {
 }
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Help that shows each option's default: "(default: X)" is added to an option's help
+    unless it already speaks of its default or has none (None, False, "")."""
+
+    def __init__(self, prog: str, **kwargs: object) -> None:
+        super().__init__(prog, max_help_position=32, **kwargs)  # type: ignore[arg-type]
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        unset = default is None or default is False or default == "" or default == argparse.SUPPRESS
+        shown = not unset and action.option_strings
+        if shown and "default" not in text and not isinstance(action, argparse._HelpAction):
+            text = f"{text} (default: %(default)s)".lstrip()
+        return text
+
+
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     """The parser; only the subcommand named in ``argv`` (if any) gets its flags loaded."""
-    parser = argparse.ArgumentParser(prog="edgeis", description=__doc__.split("\n")[0])
-    parser.add_argument("--log-level", default="warning")
+    parser = argparse.ArgumentParser(
+        prog="edgeis", description=__doc__.split("\n")[0], formatter_class=DefaultsHelpFormatter
+    )
+    parser.add_argument("--log-level", default="warning", choices=LOG_LEVELS)
     commands = parser.add_subparsers(dest="command", required=True)
     chosen = next((word for word in argv if word in COMMANDS), None)
     for name, command in COMMANDS.items():
-        subparser = commands.add_parser(name, help=command.help)
+        subparser = commands.add_parser(
+            name, help=command.help, description=command.help,
+            formatter_class=DefaultsHelpFormatter,
+        )  # fmt: skip
         if name == chosen:
             module = importlib.import_module(command.module)
             getattr(module, command.add_arguments)(subparser)

@@ -9,7 +9,8 @@ import pytest
 
 from edgeis.camera import CameraIntrinsics
 from edgeis.client.config import ClientConfig
-from edgeis.client.device import Captured, DeviceClient
+from edgeis.client.device import DeviceClient
+from edgeis.client.pipeline import FrameStep
 from edgeis.client.edge import EdgeStub
 from edgeis.client.keyframes import KeyframeSignals, ObjectSignal
 from edgeis.client.tracker import TrackedMask
@@ -122,7 +123,8 @@ def test_prepare_partitions_by_signals_and_sends_new_content_boxes():
         new_content_xy=new_points,
         objects=(ObjectSignal(instance_id=4, pose_change=0.0, confidence=1.0, dynamic=False),),
     )
-    offload = device.prepare_offload(Captured(frame=frame, shown=[static], signals=signals))
+    step = FrameStep(frame=frame, shown=[static], signals=signals)
+    offload = device.pipeline.encode(step, capture_time_s=1.0, now_s=0.0).request
     tiles = offload.image.regions.tiles
     assert tiles.shape == (3, 4)
     assert tiles[1, 1] == TileClass.STATIC_OBJECT and TileClass.DYNAMIC_OBJECT not in tiles

@@ -70,7 +70,8 @@ def _fake_run(calls: Counter):
         for index in range(int(cell.seconds * 30)):
             recorder.busy(index / 30, 0.012)
             score = FrameScore(ious={1: ious[system.name]}, false_positives=0)
-            recorder.frame(12.0, 100.0, score, capture_s=index / 30, has_result=True)
+            recorder.frame(12.0, 100.0, capture_s=index / 30, has_result=True)
+            recorder.scored(score, has_result=True)
         return recorder.report(cell.seconds)
 
     return run

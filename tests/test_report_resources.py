@@ -100,7 +100,8 @@ def test_recorder_report_carries_histogram_and_series():
     recorder = ClientRecorder(client_id="d", tracker="t", resources=VirtualSampler())
     for index in range(45):
         recorder.busy(index / 30, 0.01)
-        recorder.frame(10.0, None, _score(0.9, 0.2), capture_s=index / 30, has_result=False)
+        recorder.frame(10.0, None, capture_s=index / 30, has_result=False)
+        recorder.scored(_score(0.9, 0.2), has_result=False)
     report = recorder.report(1.5)
     assert sum(report.iou_histogram) == report.objects_scored == 90
     assert report.resources["t_s"] == [1.0, 1.5]
@@ -113,15 +114,15 @@ def test_recorder_reports_the_first_mask_and_the_iou_from_it_on():
     for index in range(30):
         has_result = index >= 10  # the first edge result is shown on frame 10
         iou = 0.8 if has_result else 0.0  # before it every object scores 0
-        recorder.frame(
-            10.0, None, _score(iou, iou), capture_s=index / 30, has_result=has_result
-        )  # fmt: skip
+        recorder.frame(10.0, None, capture_s=index / 30, has_result=has_result)
+        recorder.scored(_score(iou, iou), has_result=has_result)
     report = recorder.report(1.0)
     assert report.first_mask_s == pytest.approx(10 / 30)
     assert report.mean_iou_after_first_mask == pytest.approx(0.8)
     assert report.mean_iou == pytest.approx(0.8 * 20 / 30)
     quiet = ClientRecorder(client_id="d", tracker="t", resources=VirtualSampler())
-    quiet.frame(10.0, None, _score(0.0, 0.0), capture_s=0.0, has_result=False)
+    quiet.frame(10.0, None, capture_s=0.0, has_result=False)
+    quiet.scored(_score(0.0, 0.0), has_result=False)
     assert math.isnan(quiet.report(1.0).first_mask_s)
     assert math.isnan(quiet.report(1.0).mean_iou_after_first_mask)
 

@@ -2,8 +2,9 @@
 
     python -m edgeis.client.bench_device [--source synthetic:medium:seed=0] [--frames 60]
 
-``process_frame`` is camera (rendering) + tracking + scoring; ``prepare_offload`` is region
-partition + encoding + priors for a frame whose shown masks are the ground truth.
+``process`` is camera (rendering) + tracking + keyframe signals (the device pipeline's first
+step, with scoring attached as the live device has it); ``encode`` is region partition +
+encoding + priors for a frame whose shown masks are the ground truth.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import dataclasses
 from edgeis.benchmarking import median_ms
 from edgeis.client.config import ClientConfig
 from edgeis.client.device import DeviceClient
-from edgeis.client.overlay import OverlayWriter
 from edgeis.client.tracker import TrackedMask
 
 
@@ -28,10 +28,10 @@ def main() -> None:
     if args.codec:
         config = dataclasses.replace(config, codec=args.codec)
     device = DeviceClient(config)
-    writer = OverlayWriter(video_path=None, png_dir=None, fps=device.fps)
+    pipeline, source = device.pipeline, device.source
     indices = iter(range(10**9))
-    process_ms = median_ms(lambda: device.process_frame(next(indices), writer), args.frames)
-    captured = device.process_frame(args.frames, writer)
+    process_ms = median_ms(lambda: pipeline.process(source.frame(next(indices))), args.frames)
+    captured = pipeline.process(source.frame(args.frames))
     truth = captured.frame.truth
     assert truth is not None, "the benchmark needs a source with ground truth"
     shown = [
@@ -40,11 +40,14 @@ def main() -> None:
         for i, c in truth.classes.items() if truth.mask(i).any()
     ]  # fmt: skip
     captured = dataclasses.replace(captured, shown=shown)
-    prepare_ms = median_ms(lambda: device.prepare_offload(captured), args.frames)
-    size = len(device.prepare_offload(captured).image.data)
+    def encode() -> int:
+        return len(pipeline.encode(captured, capture_time_s=0.0, now_s=0.0).request.image.data)
+
+    prepare_ms = median_ms(encode, args.frames)
+    size = encode()
     print(f"source {args.source}, {len(shown)} objects, codec {config.codec}")
-    print(f"process_frame   {process_ms:7.2f} ms median over {args.frames}")
-    print(f"prepare_offload {prepare_ms:7.2f} ms median over {args.frames} ({size} bytes)")
+    print(f"process         {process_ms:7.2f} ms median over {args.frames}")
+    print(f"encode          {prepare_ms:7.2f} ms median over {args.frames} ({size} bytes)")
 
 
 if __name__ == "__main__":

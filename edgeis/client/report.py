@@ -308,11 +308,10 @@ class ClientRecorder:
     resources: ResourceSampler = field(default_factory=ProcessSampler)
 
     def frame(
-        self, device_ms: float, mask_age_ms: float | None, score: FrameScore | None, *,
-        capture_s: float, has_result: bool,
-    ) -> None:  # fmt: skip
-        """One processed frame: its device compute, the age of the mask shown, its accuracy,
-        its capture time (s from the run's start) and whether an edge result had come by then."""
+        self, device_ms: float, mask_age_ms: float | None, *, capture_s: float, has_result: bool
+    ) -> None:
+        """One processed frame: its device compute, the age of the mask shown, its capture time
+        (s from the run's start) and whether an edge result had come by then."""
         self.resources.on_frame()
         self.frames += 1
         self.device_ms.append(device_ms)
@@ -320,10 +319,12 @@ class ClientRecorder:
             self.mask_age_ms.append(mask_age_ms)
         if has_result and math.isnan(self.first_mask_s):
             self.first_mask_s = capture_s
-        if score is not None:
-            self.accuracy.add(score)
-            if has_result:
-                self.accuracy_after_first_mask.add(score)
+
+    def scored(self, score: FrameScore, *, has_result: bool) -> None:
+        """The accuracy of the frame recorded last, against its ground truth."""
+        self.accuracy.add(score)
+        if has_result:
+            self.accuracy_after_first_mask.add(score)
 
     def answered(self, rtt_ms: float, bytes_up: int, bytes_down: int) -> None:
         self.offloads_answered += 1

@@ -77,6 +77,20 @@ class DeliveryTrace:
             loop, i = loop + 1, 0
         return loop * len(self.times_ms) + i
 
+    def starting_at(self, offset_ms: float) -> DeliveryTrace:
+        """The same trace played from ``offset_ms`` into its period (wrapping around), so
+        devices sharing one recorded trace do not see the same moments at the same time."""
+        offset = offset_ms % self.period_ms
+        if offset == 0:
+            return self
+        later = [t - offset for t in self.times_ms if t >= offset]
+        earlier = [t - offset + self.period_ms for t in self.times_ms if t < offset]
+        return DeliveryTrace(
+            times_ms=tuple(later + earlier), period_ms=self.period_ms,
+            opportunity_bytes=self.opportunity_bytes,
+            source=f"{self.source} from {offset:.0f} ms",
+        )  # fmt: skip
+
     def capacity_bytes(self, start_s: float, end_s: float) -> int:
         """Bytes the opportunities in ``[start_s, end_s)`` can carry."""
         first = self.first_opportunity_at_or_after(start_s)

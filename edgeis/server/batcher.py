@@ -1,10 +1,11 @@
-"""Bounded request queue and cross-client batcher in front of one model worker thread.
+"""The live server's batcher: the scheduling rules on the monotonic clock, the model in a thread.
 
-``submit`` enqueues a request (``QueueFull`` at once when the queue is at capacity) and awaits
-its result. The batcher takes the first waiting request, then gathers more until ``max_batch``
-are taken or ``max_wait_ms`` has passed since it took the first, drops those whose deadline has
-passed (``DeadlineExceeded``, without running the model) and runs the rest as one batch in the
-worker thread, so the event loop never blocks on the model.
+``submit`` queues a request (``QueueFull`` at once when the queue is at capacity) and awaits
+its result. The rules of which requests run together and when are ``BatchScheduler``'s
+(``edgeis.server.scheduling``: gather until ``max_batch`` or ``max_wait_ms`` after the model
+became free, drop the expired without running the model, choose by ``order``); this module
+drives them on ``time.monotonic`` and runs each batch in the worker thread, so the event loop
+never blocks on the model.
 """
 
 from __future__ import annotations
@@ -17,17 +18,17 @@ from concurrent.futures import Executor
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
+from edgeis.server.scheduling import BatchScheduler, QueueFull, SchedulerCounters, Ticket
+
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
 R = TypeVar("R")
 
+__all__ = ["BatchInfo", "BatchRunner", "Batcher", "DeadlineExceeded", "QueueFull"]
+
 # One outcome per batch item, in order: its result, or the exception that item alone raised.
 BatchRunner = Callable[[Sequence[T]], Sequence["R | Exception"]]
-
-
-class QueueFull(Exception):
-    """The request queue is at capacity."""
 
 
 class DeadlineExceeded(Exception):
@@ -42,28 +43,6 @@ class BatchInfo:
     batch_size: int
 
 
-@dataclass(eq=False)
-class _Job(Generic[T, R]):
-    item: T
-    deadline: float  # time.monotonic() seconds
-    enqueued: float
-    future: asyncio.Future[tuple[R, BatchInfo]]
-
-
-@dataclass
-class BatcherCounters:
-    """Totals since start: batches run, requests served in them, expired, rejected."""
-
-    batches: int = 0
-    batched_requests: int = 0
-    expired: int = 0
-    rejected: int = 0
-
-    @property
-    def mean_batch_size(self) -> float:
-        return self.batched_requests / self.batches if self.batches else 0.0
-
-
 class Batcher(Generic[T, R]):
     """Runs ``run_batch`` over batches of submitted items in ``executor`` (one worker thread)."""
 
@@ -75,87 +54,95 @@ class Batcher(Generic[T, R]):
         max_batch: int,
         max_wait_ms: float,
         queue_capacity: int,
+        order: str = "arrival",
     ) -> None:
-        if max_batch < 1 or queue_capacity < 1 or max_wait_ms < 0:
-            raise ValueError("max_batch and queue_capacity must be >= 1, max_wait_ms >= 0")
         self._run_batch = run_batch
         self._executor = executor
-        self._max_batch = max_batch
-        self._max_wait_s = max_wait_ms / 1e3
-        self._queue: asyncio.Queue[_Job[T, R]] = asyncio.Queue(maxsize=queue_capacity)
-        self.counters = BatcherCounters()
+        self.scheduler: BatchScheduler[T] = BatchScheduler(
+            max_batch=max_batch, max_wait_ms=max_wait_ms, queue_capacity=queue_capacity,
+            order=order,
+        )  # fmt: skip
+        self._futures: dict[int, asyncio.Future[tuple[R, BatchInfo]]] = {}  # by id(ticket)
+        self._arrived = asyncio.Event()
         self.in_flight = 0
 
     @property
+    def counters(self) -> SchedulerCounters:
+        return self.scheduler.counters
+
+    @property
     def queue_depth(self) -> int:
-        return self._queue.qsize()
+        return len(self.scheduler)
 
     @property
     def queue_capacity(self) -> int:
-        return self._queue.maxsize
+        return self.scheduler.queue_capacity
 
-    async def submit(self, item: T, *, timeout_s: float) -> tuple[R, BatchInfo]:
-        """Queue ``item`` and await its result; its deadline is ``timeout_s`` from now.
+    async def submit(
+        self, item: T, *, timeout_s: float, client: str = ""
+    ) -> tuple[R, BatchInfo]:
+        """Queue ``item`` (of ``client``) and await its result; its deadline is ``timeout_s``
+        from now.
 
         Raises QueueFull (at once), DeadlineExceeded, or the exception ``run_batch`` gave for it.
         """
-        now = time.monotonic()
-        job = _Job(item, now + timeout_s, now, asyncio.get_running_loop().create_future())
+        ticket = self.scheduler.offer(
+            item, client=client, now=time.monotonic(), timeout_s=timeout_s
+        )
+        future: asyncio.Future[tuple[R, BatchInfo]] = asyncio.get_running_loop().create_future()
+        self._futures[id(ticket)] = future
+        self._arrived.set()
         try:
-            self._queue.put_nowait(job)
-        except asyncio.QueueFull:
-            self.counters.rejected += 1
-            raise QueueFull(f"request queue is full ({self._queue.maxsize} waiting)") from None
-        return await job.future
+            return await future
+        finally:
+            if self.scheduler.withdraw(ticket):  # the caller gave up while it waited
+                self._futures.pop(id(ticket), None)
 
     async def run(self) -> None:
         """Serve batches until cancelled; queued requests then fail with CancelledError."""
         try:
             while True:
-                batch = await self._gather()
-                live = self._drop_expired(batch)
+                live = await self._gather()
                 if live:
                     await self._run(live)
         finally:
             self._fail_waiting()
 
-    async def _gather(self) -> list[_Job[T, R]]:
-        batch = [await self._queue.get()]
-        closes_at = time.monotonic() + self._max_wait_s
-        while len(batch) < self._max_batch:
-            remaining = closes_at - time.monotonic()
-            if remaining <= 0:
-                break
+    async def _gather(self) -> list[tuple[Ticket[T], asyncio.Future[tuple[R, BatchInfo]]]]:
+        """Wait for a request, gather a batch by the scheduler's rules, fail the expired."""
+        scheduler = self.scheduler
+        while not len(scheduler):
+            self._arrived.clear()
+            await self._arrived.wait()
+        scheduler.open(time.monotonic())
+        while (closes_at := scheduler.closes_at()) is not None and (
+            remaining := closes_at - time.monotonic()
+        ) > 0:
+            self._arrived.clear()
             try:
-                batch.append(await asyncio.wait_for(self._queue.get(), remaining))
+                await asyncio.wait_for(self._arrived.wait(), remaining)
             except TimeoutError:
                 break
-        while len(batch) < self._max_batch and not self._queue.empty():
-            batch.append(self._queue.get_nowait())
-        return batch
-
-    def _drop_expired(self, batch: list[_Job[T, R]]) -> list[_Job[T, R]]:
         now = time.monotonic()
-        live = []
-        for job in batch:
-            if job.future.done():  # the requester gave up (cancelled)
-                continue
-            if now >= job.deadline:
-                self.counters.expired += 1
-                late_ms = (now - job.deadline) * 1e3
-                job.future.set_exception(
+        live, expired = scheduler.take(now)
+        for ticket in expired:
+            future = self._futures.pop(id(ticket))
+            if not future.done():
+                late_ms = (now - ticket.deadline) * 1e3
+                future.set_exception(
                     DeadlineExceeded(f"deadline passed {late_ms:.1f} ms before the model was free")
                 )
-            else:
-                live.append(job)
-        return live
+        taken = [(ticket, self._futures.pop(id(ticket))) for ticket in live]
+        return [(ticket, future) for ticket, future in taken if not future.done()]
 
-    async def _run(self, live: list[_Job[T, R]]) -> None:
+    async def _run(
+        self, live: list[tuple[Ticket[T], asyncio.Future[tuple[R, BatchInfo]]]]
+    ) -> None:
         started = time.monotonic()
         self.in_flight = len(live)
         try:
             outcomes = await asyncio.get_running_loop().run_in_executor(
-                self._executor, self._run_batch, [job.item for job in live]
+                self._executor, self._run_batch, [ticket.item for ticket, _ in live]
             )
         except Exception as error:  # the whole batch failed: every request in it learns why
             log.exception("batch of %d failed", len(live))
@@ -166,19 +153,17 @@ class Batcher(Generic[T, R]):
             log.error("run_batch returned %d outcomes for %d items", len(outcomes), len(live))
             error = RuntimeError(f"run_batch returned {len(outcomes)} outcomes for {len(live)}")
             outcomes = [error] * len(live)
-        self.counters.batches += 1
-        self.counters.batched_requests += len(live)
-        for job, outcome in zip(live, outcomes, strict=True):
-            if job.future.done():
+        for (ticket, future), outcome in zip(live, outcomes, strict=True):
+            if future.done():
                 continue
             if isinstance(outcome, Exception):
-                job.future.set_exception(outcome)
+                future.set_exception(outcome)
             else:
-                info = BatchInfo(queued_ms=(started - job.enqueued) * 1e3, batch_size=len(live))
-                job.future.set_result((outcome, info))
+                info = BatchInfo(queued_ms=(started - ticket.enqueued) * 1e3, batch_size=len(live))
+                future.set_result((outcome, info))
 
     def _fail_waiting(self) -> None:
-        while not self._queue.empty():
-            job = self._queue.get_nowait()
-            if not job.future.done():
-                job.future.cancel()
+        for future in self._futures.values():
+            if not future.done():
+                future.cancel()
+        self._futures.clear()

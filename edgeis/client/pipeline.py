@@ -1,0 +1,364 @@
+"""The device's core without I/O: frames and replies in, shown masks and requests out.
+
+``DevicePipeline`` is what a device does between its camera, its network and its screen, as a
+plain object (h11's pattern applied to the device): no asyncio, zenoh, threads or wall clock
+inside. Its drivers decide when each step runs and on which thread: the live device
+(``edgeis.client.device``: asyncio, zenoh, netem, a device thread), the simulation of one device
+(``edgeis.evaluation.sim``) and of a field of them (``edgeis.evaluation.field``), both on a
+virtual clock, and the tests. A step's device cost comes from an injected ``CostMeter``
+(wall time live, the thread's CPU time or fixed figures in a simulation), never from a clock
+read inside.
+
+The steps, in the order a driver calls them:
+
+1. ``process(frame)``: the tracker predicts the frame's masks, the keyframe signals are
+   gathered and the offload policy decides whether this frame should go (``FrameStep.send``);
+   observers see the frame (``FrameShown``): scoring against ground truth, the per-frame trace,
+   the overlay are observers, not steps.
+2. ``begin_offload(step)``: the driver is sending the frame (the policy's slot is taken).
+3. ``encode(step, capture_time_s=..., now_s=...)``: region partition, frame encoding and priors
+   (paper V), as the ``InferRequest`` to send; observers see it (``RequestBuilt``).
+4. ``accept_reply(step, reply)`` (or ``accept_masks`` for a model run on the device): stable
+   instance ids, then the tracker's update; observers see it (``ResultApplied``).
+5. ``answered(...)`` or ``failed(reason)``, then ``end_offload()`` (the slot is given back).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Protocol, TypeVar
+
+import numpy as np
+
+from edgeis.client.config import ClientConfig
+from edgeis.client.identity import InstanceIdentity
+from edgeis.client.keyframes import KeyframeSignals, frame_signals
+from edgeis.client.on_device import OnDeviceModel
+from edgeis.client.policy import OffloadPolicy, build_policy
+from edgeis.client.report import ClientRecorder
+from edgeis.client.tracker import MaskTracker, TrackedMask, build_tracker
+from edgeis.camera import CameraIntrinsics
+from edgeis.datasets import Frame
+from edgeis.encoding.config import EncodingConfig
+from edgeis.encoding.encoders import FrameEncoder, build_encoder
+from edgeis.encoding.partition import RegionObject, new_content_boxes, partition_tiles
+from edgeis.encoding.replies import prior_for
+from edgeis.masks import rings_to_mask
+from edgeis.protocol import InferReply, InferRequest, RegionLayout
+from edgeis.protocol.limits import MAX_INSTANCES
+
+T = TypeVar("T")
+
+STEP_PROCESS = "process"
+STEP_PREPARE = "prepare"
+STEP_ACCEPT = "accept"
+
+
+class CostMeter(Protocol):
+    """Runs one device step and says what it cost the device, ms."""
+
+    def run(self, step: str, work: Callable[[], T]) -> tuple[T, float]: ...
+
+
+class MeasuredCost:
+    """A step costs what ``clock`` (s) advanced while it ran: ``time.perf_counter`` live,
+    ``time.thread_time`` in a simulation (the device thread's CPU time, which other processes
+    on a shared host do not inflate)."""
+
+    def __init__(self, clock: Callable[[], float] = time.perf_counter) -> None:
+        self._clock = clock
+
+    def run(self, step: str, work: Callable[[], T]) -> tuple[T, float]:
+        started = self._clock()
+        result = work()
+        return result, (self._clock() - started) * 1e3
+
+
+@dataclass(frozen=True, kw_only=True)
+class FixedCost:
+    """Each step costs a stated figure, ms, whatever it took here (a deterministic run):
+    process (track a frame, gather its signals), prepare (partition and encode a sent frame),
+    accept (rasterise a reply, update the tracker)."""
+
+    process_ms: float = 10.0
+    prepare_ms: float = 5.0
+    accept_ms: float = 3.0
+
+    def run(self, step: str, work: Callable[[], T]) -> tuple[T, float]:
+        costs = {STEP_PROCESS: self.process_ms, STEP_PREPARE: self.prepare_ms,
+                 STEP_ACCEPT: self.accept_ms}  # fmt: skip
+        return work(), costs[step]
+
+
+@dataclass(frozen=True)
+class FrameStep:
+    """A processed camera frame: the masks shown on it, its keyframe signals, the device time
+    they took (ms; camera and scoring excluded), and whether the policy would send it."""
+
+    frame: Frame
+    shown: list[TrackedMask]
+    signals: KeyframeSignals
+    device_ms: float = 0.0
+    send: bool = False
+
+
+@dataclass(frozen=True, kw_only=True)
+class FrameShown:
+    """What an observer sees of a processed frame. capture_s: s from the run's start;
+    mask_age_ms: age of the oldest mask shown (None when none is); has_result: whether an edge
+    result had come by then."""
+
+    step: FrameStep
+    capture_s: float
+    mask_age_ms: float | None
+    has_result: bool
+
+
+@dataclass(frozen=True, kw_only=True)
+class RequestBuilt:
+    """A request the device is about to send, built at ``now_s`` (the driver's clock, s from
+    the run's start); ``prepare_ms``: the device time its encoding took."""
+
+    request: InferRequest
+    now_s: float
+    prepare_ms: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class ResultApplied:
+    """An edge (or on-device) result handed to the tracker: the frame it was computed on, the
+    newest frame processed when it landed, and how many instances it held."""
+
+    frame_index: int
+    after_frame: int
+    instances: int
+
+
+class PipelineObserver:
+    """Watches a pipeline; every hook does nothing unless overridden."""
+
+    def frame_shown(self, event: FrameShown) -> None:
+        """A frame was processed (before the policy's decision is acted on)."""
+
+    def request_built(self, event: RequestBuilt) -> None:
+        """A request was encoded and is about to be sent."""
+
+    def result_applied(self, event: ResultApplied) -> None:
+        """A result reached the tracker."""
+
+
+class DevicePipeline:
+    """One device's tracker, offload policy, region encoder and measurements (see the module
+    docstring for the steps)."""
+
+    def __init__(
+        self,
+        *,
+        client_id: str,
+        fps: float,
+        source_ref: str,
+        tracker: MaskTracker,
+        policy: OffloadPolicy,
+        encoder: FrameEncoder,
+        encoding: EncodingConfig,
+        cost: CostMeter,
+        recorder: ClientRecorder | None = None,
+        on_device: OnDeviceModel | None = None,
+        observers: Sequence[PipelineObserver] = (),
+    ) -> None:
+        self.client_id = client_id
+        self.fps = fps
+        self.source_ref = source_ref
+        self.tracker = tracker
+        self.policy = policy
+        self.encoder = encoder
+        self.encoding = encoding
+        self.cost = cost
+        self.recorder = recorder or ClientRecorder(client_id=client_id, tracker=tracker.name)
+        self.on_device = on_device
+        self.observers: list[PipelineObserver] = list(observers)
+        self._identity = InstanceIdentity()
+        self._edge_masks: dict[int, np.ndarray] = {}  # of the newest result, by instance id
+        self._edge_frame = -1  # frame of the newest result, -1 before the first
+        self.last_index = -1  # the newest frame processed
+
+    @classmethod
+    def from_config(
+        cls,
+        config: ClientConfig,
+        *,
+        fps: float,
+        source_ref: str,
+        intrinsics: CameraIntrinsics,
+        cost: CostMeter,
+        tracker: MaskTracker | None = None,
+        observers: Sequence[PipelineObserver] = (),
+    ) -> DevicePipeline:
+        """The pipeline ``config`` describes; ``tracker`` defaults to ``config.tracker`` (the
+        simulation's transfer bound is built by its caller)."""
+        tracker = tracker if tracker is not None else build_tracker(
+            config.tracker, intrinsics=intrinsics
+        )  # fmt: skip
+        return cls(
+            client_id=config.client_id,
+            fps=fps,
+            source_ref=source_ref,
+            tracker=tracker,
+            policy=build_policy(config.policy, max_in_flight=config.max_in_flight, fps=fps,
+                                keyframe=config.keyframe),  # fmt: skip
+            encoder=build_encoder(config.codec, config.encoding, quality=config.jpeg_quality),
+            encoding=config.encoding,
+            cost=cost,
+            on_device=(
+                None
+                if config.on_device is None
+                else OnDeviceModel(config.on_device, source_ref=source_ref)
+            ),
+            observers=observers,
+        )
+
+    @property
+    def has_result(self) -> bool:
+        """Whether any result has reached the tracker."""
+        return self._edge_frame >= 0
+
+    def process(self, frame: Frame) -> FrameStep:
+        """Predict ``frame``'s masks, gather its keyframe signals and ask the policy whether it
+        should be sent; observers see the frame."""
+        index = frame.index
+
+        def work() -> tuple[list[TrackedMask], KeyframeSignals]:
+            shown = self.tracker.predict(index, frame.image)
+            signals = frame_signals(
+                self.tracker, shown, self._edge_masks, edge_result_seen=self.has_result
+            )
+            return shown, signals
+
+        (shown, signals), device_ms = self.cost.run(STEP_PROCESS, work)
+        ages = [index - m.source_frame for m in shown]
+        age_ms = (max(ages) * 1e3 / self.fps) if ages else None
+        capture_s = index / self.fps
+        step = FrameStep(
+            frame=frame, shown=shown, signals=signals, device_ms=device_ms,
+            send=self.policy.should_send(index, signals),
+        )  # fmt: skip
+        self.recorder.frame(device_ms, age_ms, capture_s=capture_s, has_result=self.has_result)
+        self.last_index = index
+        event = FrameShown(
+            step=step, capture_s=capture_s, mask_age_ms=age_ms, has_result=self.has_result
+        )
+        for observer in self.observers:
+            observer.frame_shown(event)
+        return step
+
+    def dropped(self, frames: int) -> None:
+        """``frames`` camera frames passed while the device was busy (never processed)."""
+        self.recorder.dropped += frames
+
+    def begin_offload(self) -> None:
+        """A frame is being sent (or run on the device's model): take the policy's slot."""
+        self.policy.sent()
+        self.recorder.offloads_sent += 1
+
+    def end_offload(self) -> None:
+        """The offload begun last is over, answered or not: give the slot back."""
+        self.policy.finished()
+
+    def encode(self, step: FrameStep, *, capture_time_s: float, now_s: float) -> RequestBuilt:
+        """The request for ``step``'s frame: its region layout (tiles classed from the shown
+        masks and the new-content features), the encoded frame, one prior per shown object
+        and the new-content boxes. ``capture_time_s``: the frame's capture, wall-clock s."""
+        (image, priors, boxes), prepare_ms = self.cost.run(
+            STEP_PREPARE, lambda: self._prepare(step)
+        )
+        request = InferRequest(
+            client_id=self.client_id,
+            frame_id=step.frame.index,
+            capture_time_s=capture_time_s,
+            image=image,
+            priors=priors,
+            new_content_boxes=boxes,
+            source_ref=self.source_ref,
+        )
+        event = RequestBuilt(request=request, now_s=now_s, prepare_ms=prepare_ms)
+        for observer in self.observers:
+            observer.request_built(event)
+        return event
+
+    def _prepare(self, step: FrameStep) -> tuple:
+        frame, signals, config = step.frame, step.signals, self.encoding
+        shape = frame.image.shape[:2]
+        objects = [
+            RegionObject(mask=m.mask, dynamic=not signals.is_static(m.instance_id))
+            for m in step.shown
+        ]
+        tiles = partition_tiles(
+            shape, objects, tile_size=config.tile_size, margin_px=config.margin_px,
+            new_content_xy=signals.new_content_xy, min_new_points=config.min_new_points,
+        )  # fmt: skip
+        layout = RegionLayout(tile_size=config.tile_size, tiles=tiles)
+        priors = [
+            prior_for(m.instance_id, m.class_id, m.mask, config.prior_epsilon_px)
+            for m in step.shown[:MAX_INSTANCES]
+        ]
+        boxes = new_content_boxes(tiles, config.tile_size, shape)[:MAX_INSTANCES]
+        return (
+            self.encoder.encode(frame.image, layout),
+            tuple(p for p in priors if p is not None),
+            tuple(boxes),
+        )
+
+    def accept_reply(self, step: FrameStep, reply: InferReply) -> float:
+        """Rasterise the reply's contours and hand them to the tracker (``accept_masks``);
+        the device time it took, ms."""
+        height, width = step.frame.image.shape[:2]
+
+        def work() -> None:
+            found = [
+                (instance.class_id, instance.score, rings_to_mask(instance.rings, height, width))
+                for instance in reply.instances
+            ]
+            self._apply(step, found)
+
+        _, accept_ms = self.cost.run(STEP_ACCEPT, work)
+        return accept_ms
+
+    def accept_masks(self, step: FrameStep, found: list[tuple[int, float, np.ndarray]]) -> float:
+        """Stable ids for ``found`` (class id, score, (H, W) bool mask: a model's result, at the
+        edge or on the device) of ``step``'s frame, then the tracker's update; ms it took."""
+        _, accept_ms = self.cost.run(STEP_ACCEPT, lambda: self._apply(step, found))
+        return accept_ms
+
+    def _apply(self, step: FrameStep, found: list[tuple[int, float, np.ndarray]]) -> None:
+        frame = step.frame
+        ids = self._identity.assign(
+            [mask for _, _, mask in found],
+            [class_id for class_id, _, _ in found],
+            [(m.instance_id, m.class_id, m.mask) for m in step.shown],
+        )
+        masks = [
+            TrackedMask(
+                instance_id=instance_id, class_id=class_id, score=score, mask=mask,
+                source_frame=frame.index, method="edge",
+            )  # fmt: skip
+            for instance_id, (class_id, score, mask) in zip(ids, found, strict=True)
+        ]
+        self.tracker.update(frame.index, frame.image, masks)
+        event = ResultApplied(
+            frame_index=frame.index, after_frame=self.last_index, instances=len(masks)
+        )
+        for observer in self.observers:
+            observer.result_applied(event)
+        if frame.index >= self._edge_frame:  # an older reply than the one held changes nothing
+            self._edge_frame = frame.index
+            self._edge_masks = {m.instance_id: m.mask for m in masks}
+
+    def answered(self, *, rtt_ms: float, bytes_up: int, bytes_down: int) -> None:
+        """The offload's result came back and was accepted."""
+        self.recorder.answered(rtt_ms, bytes_up, bytes_down)
+
+    def failed(self, reason: str) -> None:
+        """The offload failed (a status name, a timeout, a transport or codec error)."""
+        self.recorder.failed(reason)

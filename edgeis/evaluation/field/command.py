@@ -1,0 +1,271 @@
+"""``edgeis field``: a field deployment of devices sharing edge servers, on a virtual clock.
+
+    edgeis field --devices 8 --mix wifi-5ghz:5,lte:3 --edge-profile agx-xavier --seconds 60
+                 --systems edgeis,eaar,edgeduet,bound [--servers 2] [--ramp 1,2,4,8,16]
+                 [--order arrival|need] [--device-ms 15,9,5] [--lte-traces DIR]
+                 --json out.json [--plots DIR]
+
+Device ``i`` watches its own scene (``<dataset>:seed=i``) over its own seeded link; the mix is
+laid out in order and repeated (``wifi-5ghz:5,lte:3``: devices 0-4 on WiFi, 5-7 on LTE, 8-12 on
+WiFi again, ...). With ``--lte-traces DIR`` (a folder of mahimahi ``*.up`` / ``*.down`` pairs)
+each LTE device plays one recorded pair, from its own offset into the trace, in place of the
+LTE profile's fixed rate (its delay, jitter, loss and queue stay). Each system also runs with one
+device alone (``single_device`` in the JSON). The JSON: ``{"systems": [{"name", "devices":
+[{"name", "network", "fps", "results_per_s", "mean_iou", "false_rate_075", "mask_age_ms_p50",
+...}], "mean_iou", "fairness_results", "fairness_iou", ...}], "single_device": {system:
+mean_iou}, "servers": [{"system", "server_id", "utilisation", "queue_depth_p95",
+"batch_sizes", "statuses", "refusals"}], "ramp": [...], "knee": {system: count}, "config"}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from edgeis.evaluation.field.costs import EdgeCostModel, resolve_cost_model
+from edgeis.evaluation.field.engine import (
+    DeviceSpec,
+    DeviceTiming,
+    EdgeSpec,
+    FieldConfig,
+    FieldWorld,
+)
+from edgeis.evaluation.field.report import (
+    device_rows,
+    knee,
+    server_row,
+    system_summary,
+)
+from edgeis.evaluation.progress import Progress
+from edgeis.evaluation.systems import SystemSpec, resolve_systems
+from edgeis.netem import NetworkProfile, resolve_profile
+from edgeis.netem.traces import load_mahimahi
+from edgeis.server.scheduling import ORDERS
+
+FIELD_SYSTEMS = "edgeis,eaar,edgeduet,bound"
+
+
+def parse_mix(text: str) -> list[str]:
+    """``wifi-5ghz:5,lte:3`` as the network of each position of the repeated pattern."""
+    pattern: list[str] = []
+    for part in text.split(","):
+        name, _, count = part.partition(":")
+        try:
+            n = int(count) if count else 1
+        except ValueError:
+            raise ValueError(f"--mix {text!r}: {part!r} is not NAME:COUNT") from None
+        if n < 1:
+            raise ValueError(f"--mix {text!r}: {part!r} needs a count >= 1")
+        resolve_profile(name)  # an unknown profile fails here, with the known ones listed
+        pattern += [name] * n
+    if not pattern:
+        raise ValueError("--mix names no network")
+    return pattern
+
+
+def lte_trace_profiles(folder: Path, count: int) -> list[NetworkProfile]:
+    """``count`` LTE links on the mahimahi pairs in ``folder``: link ``j`` plays pair ``j`` mod
+    the number of pairs, from an offset that spreads the links over the trace's period."""
+    pairs = sorted(p.with_suffix("") for p in folder.glob("*.up") if p.with_suffix(".down").exists())
+    if not pairs:
+        raise ValueError(f"--lte-traces {folder}: no mahimahi NAME.up / NAME.down pair there")
+    lte = resolve_profile("lte")
+    profiles = []
+    for j in range(count):
+        stem = pairs[j % len(pairs)]
+        up, down = load_mahimahi(f"{stem}.up"), load_mahimahi(f"{stem}.down")
+        share = j / count
+        profiles.append(NetworkProfile(
+            name=f"lte:{stem.name}",
+            uplink=dataclasses.replace(lte.uplink, rate_bps=None,
+                                       trace=up.starting_at(share * up.period_ms)),
+            downlink=dataclasses.replace(lte.downlink, rate_bps=None,
+                                         trace=down.starting_at(share * down.period_ms)),
+        ))  # fmt: skip
+    return profiles
+
+
+def device_specs(
+    count: int, pattern: Sequence[str], dataset: str, lte_traces: Path | None
+) -> tuple[DeviceSpec, ...]:
+    """The ``count`` devices: device i on network ``pattern[i % len]``, scene seed i."""
+    networks = [pattern[i % len(pattern)] for i in range(count)]
+    lte_count = networks.count("lte")
+    traced = iter(lte_trace_profiles(lte_traces, lte_count)) if lte_traces and lte_count else None
+    specs = []
+    for i, network in enumerate(networks):
+        profile = next(traced) if traced is not None and network == "lte" else None
+        specs.append(DeviceSpec(
+            name=f"dev-{i}", source=f"{dataset}:seed={i}", network=network,
+            profile=profile or resolve_profile(network), seed=i,
+        ))  # fmt: skip
+    return tuple(specs)
+
+
+def run_field(config: FieldConfig) -> tuple[dict[str, object], list[dict[str, object]]]:
+    """One run: its system summary and its server rows."""
+    world = FieldWorld(config)
+    world.run()
+    seconds = max(device.duration for device in world.devices)
+    summary = system_summary(config.system.name, device_rows(world))
+    servers = [dict(system=config.system.name, **server_row(e, seconds))
+               for e in world.edges.values()]  # fmt: skip
+    return summary, servers
+
+
+def add_field_arguments(parser: argparse.ArgumentParser) -> None:
+    server = EdgeSpec()
+    parser.add_argument("--devices", type=int, default=8, help="devices of the main run (8)")
+    parser.add_argument("--mix", default="wifi-5ghz:5,lte:3",
+                        help="networks as NAME:COUNT,... laid out in order and repeated "
+                        "(default wifi-5ghz:5,lte:3)")  # fmt: skip
+    parser.add_argument("--systems", default=FIELD_SYSTEMS, help=f"default {FIELD_SYSTEMS}")
+    parser.add_argument("--dataset", default="synthetic:medium",
+                        help="synthetic:PRESET; device i gets seed i (default synthetic:medium)")
+    parser.add_argument("--edge-profile", default="agx-xavier",
+                        help="agx-xavier | jetson-tx2 | desktop-gpu | ms:N | bench:PATH (a "
+                        "bench edge JSON: its times, CIIA share and batching) (default "
+                        "agx-xavier)")  # fmt: skip
+    parser.add_argument("--ciia", default="paper",
+                        help="a named profile's accelerated share: paper | bench:PATH "
+                        "(default paper)")  # fmt: skip
+    parser.add_argument("--servers", type=int, default=1, help="edge servers (default 1)")
+    parser.add_argument("--seconds", type=float, default=60.0, help="per run, s (default 60)")
+    parser.add_argument("--ramp", default="",
+                        help="device counts to run each system at, e.g. 1,2,4,8,16 (default "
+                        "none)")  # fmt: skip
+    parser.add_argument("--order", choices=ORDERS, default=server.order,
+                        help=f"which queued request the server runs next (default "
+                        f"{server.order})")  # fmt: skip
+    parser.add_argument("--max-batch", type=int, default=server.max_batch,
+                        help=f"the servers' batch limit (default {server.max_batch})")
+    parser.add_argument("--device-ms", default="",
+                        help="fixed device costs process,prepare,accept ms (deterministic); "
+                        "default: the CPU time measured here")  # fmt: skip
+    parser.add_argument("--lte-traces", type=Path,
+                        help="folder of mahimahi NAME.up/NAME.down pairs for the LTE devices")
+    parser.add_argument("--json", type=Path, required=True, help="write the results here")
+    parser.add_argument("--plots", type=Path, help="draw the figures into this folder")
+
+
+def _timing(text: str) -> DeviceTiming:
+    if not text:
+        return DeviceTiming()
+    try:
+        process, prepare, accept = (float(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"--device-ms {text!r}: expected three numbers, process,prepare,accept")
+    if min(process, prepare, accept) < 0:
+        raise ValueError(f"--device-ms {text!r}: costs must be >= 0")
+    return DeviceTiming(measured=False, process_ms=process, prepare_ms=prepare, accept_ms=accept)
+
+
+def _counts(text: str) -> list[int]:
+    if not text:
+        return []
+    try:
+        counts = sorted({int(x) for x in text.split(",")})
+    except ValueError:
+        raise ValueError(f"--ramp {text!r}: expected device counts, e.g. 1,2,4,8") from None
+    if counts[0] < 1:
+        raise ValueError(f"--ramp {text!r}: counts must be >= 1")
+    return counts
+
+
+def field_command(args: argparse.Namespace) -> int:
+    try:
+        if args.devices < 1 or args.servers < 1 or args.seconds <= 0:
+            raise ValueError("--devices and --servers must be >= 1 and --seconds > 0")
+        pattern = parse_mix(args.mix)
+        systems = resolve_systems(args.systems)
+        edge = resolve_cost_model(args.edge_profile, ciia=args.ciia)
+        timing = _timing(args.device_ms)
+        ramp = _counts(args.ramp)
+        server = EdgeSpec(max_batch=args.max_batch, order=args.order)
+        if args.lte_traces is not None and not args.lte_traces.is_dir():
+            raise ValueError(f"--lte-traces {args.lte_traces}: not a folder")
+        document = run_document(
+            systems=systems, pattern=pattern, args=args, edge=edge, timing=timing, ramp=ramp,
+            server=server,
+        )  # fmt: skip
+    except ValueError as error:
+        print(f"edgeis field: {error}", file=sys.stderr)
+        return 2
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(document, indent=1) + "\n")
+    for system in document["systems"]:
+        print(f"{system['name']:>10}  {args.devices} devices  IoU {system['mean_iou']:.3f}  "
+              f"(1 device {document['single_device'][system['name']]:.3f})  "
+              f"fairness results {system['fairness_results']:.3f} IoU {system['fairness_iou']:.3f}"
+              f"  age p50 {system['mask_age_ms_p50']:.0f} ms")  # fmt: skip
+    if args.plots is not None:
+        from edgeis.evaluation.field.plots import draw_field
+
+        for path in draw_field(document, args.plots):
+            print(f"wrote {path}")
+    return 0
+
+
+def run_document(
+    *,
+    systems: Sequence[SystemSpec],
+    pattern: Sequence[str],
+    args: argparse.Namespace,
+    edge: EdgeCostModel,
+    timing: DeviceTiming,
+    ramp: Sequence[int],
+    server: EdgeSpec,
+) -> dict[str, object]:
+    """Every run the flags ask for, as the JSON document (see the module docstring)."""
+
+    def config(system: SystemSpec, count: int, servers: int) -> FieldConfig:
+        return FieldConfig(
+            system=system,
+            devices=device_specs(count, pattern, args.dataset, args.lte_traces),
+            edge=edge, seconds=args.seconds, servers=servers, server=server, timing=timing,
+        )  # fmt: skip
+
+    counts = sorted({1, *ramp} - {args.devices})
+    progress = Progress(len(systems) * (1 + len(counts)))
+    rows, servers, single, ramp_rows = [], [], {}, []
+    for system in systems:
+        progress.start(f"{system.name} x {args.devices}")
+        summary, server_rows = run_field(config(system, args.devices, args.servers))
+        progress.done(f"IoU {summary['mean_iou']}")
+        rows.append(summary)
+        servers += server_rows
+        by_count = {args.devices: summary}
+        for count in counts:
+            progress.start(f"{system.name} x {count}")
+            by_count[count], _ = run_field(config(system, count, args.servers))
+            progress.done(f"IoU {by_count[count]['mean_iou']}")
+        single[system.name] = by_count[1]["mean_iou"]
+        for count in sorted(by_count):
+            if count == 1 or count in ramp or count == args.devices:
+                run = by_count[count]
+                ramp_rows.append({
+                    "system": system.name, "devices": count, "mean_iou": run["mean_iou"],
+                    "mask_age_ms_p50": run["mask_age_ms_p50"],
+                    "results_per_s": run["results_per_s"],
+                    "fairness_results": run["fairness_results"],
+                })  # fmt: skip
+    knees = {}
+    for system in systems:
+        points = {r["devices"]: r["mean_iou"] for r in ramp_rows
+                  if r["system"] == system.name and r["devices"] in ramp}  # fmt: skip
+        knees[system.name] = knee(points, single[system.name]) if points else None
+    return {
+        "systems": rows, "single_device": single, "servers": servers, "ramp": ramp_rows,
+        "knee": knees,
+        "config": {
+            "devices": args.devices, "mix": args.mix, "dataset": args.dataset,
+            "seconds": args.seconds, "servers": args.servers, "edge": edge.to_dict(),
+            "server": dataclasses.asdict(server),
+            "device_timing": "measured" if timing.measured else dataclasses.asdict(timing),
+            "lte_traces": None if args.lte_traces is None else str(args.lte_traces),
+        },
+    }  # fmt: skip

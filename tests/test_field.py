@@ -1,0 +1,150 @@
+"""The field simulation: devices sharing edge servers on one virtual clock."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from edgeis.evaluation.field.command import device_specs, lte_trace_profiles, parse_mix, run_field
+from edgeis.evaluation.field.costs import EdgeCostModel, from_bench, resolve_cost_model
+from edgeis.evaluation.field.engine import DeviceTiming, EdgeSpec, FieldConfig, FieldWorld
+from edgeis.evaluation.field.report import jain_index, knee
+from edgeis.evaluation.systems import SYSTEMS
+from edgeis.netem import resolve_profile
+
+FIXED = DeviceTiming(measured=False, process_ms=15.0, prepare_ms=9.0, accept_ms=5.0)
+SOURCE = "synthetic:easy:frames=30"
+MAHIMAHI = Path(__file__).resolve().parents[2] / "shared" / "data" / "traces" / "mahimahi"
+
+
+def _config(count: int, **kw) -> FieldConfig:
+    args = {
+        "system": SYSTEMS["bound"],
+        "devices": device_specs(count, ["wifi-5ghz", "lte"], SOURCE, None),
+        "edge": EdgeCostModel(name="t", frame_ms=120.0, ciia_factor=1.0),
+        "seconds": 1.0, "timing": FIXED,
+    } | kw  # fmt: skip
+    return FieldConfig(**args)
+
+
+def test_a_run_with_fixed_costs_is_deterministic():
+    first, second = run_field(_config(2)), run_field(_config(2))
+    assert json.dumps(first) == json.dumps(second)
+    summary, (server,) = first
+    assert [d["network"] for d in summary["devices"]] == ["wifi-5ghz", "lte"]
+    assert all(d["results_per_s"] > 0 for d in summary["devices"])
+    assert server["statuses"]["OK"] == sum(
+        round(d["results_per_s"] * 1.0) for d in summary["devices"]
+    )
+    assert 0.0 < server["utilisation"] <= 1.0
+
+
+def test_sharing_the_edge_ages_the_masks():
+    alone = run_field(_config(1))[0]
+    shared = run_field(_config(4))[0]
+    assert shared["devices"][0]["mask_age_ms_p50"] > alone["devices"][0]["mask_age_ms_p50"]
+    assert shared["devices"][0]["results_per_s"] < alone["devices"][0]["results_per_s"]
+
+
+def test_two_servers_split_the_devices_by_the_discovery_rule():
+    summary, servers = run_field(_config(4, servers=2))
+    assert {d["server"] for d in summary["devices"]} == {"edge-0", "edge-1"}
+    assert all(s["statuses"].get("OK", 0) > 0 for s in servers)
+
+
+def test_a_full_queue_is_refused_and_the_device_counts_it():
+    config = _config(6, server=EdgeSpec(max_batch=1, max_wait_ms=0.0, queue_capacity=1))
+    summary, (server,) = run_field(config)
+    assert server["statuses"]["RESOURCE_EXHAUSTED"] == server["refusals"] > 0
+    errors = [d["errors"].get("RESOURCE_EXHAUSTED", 0) for d in summary["devices"]]
+    # each device may have one refusal still on its way back when the run ends
+    assert server["refusals"] - len(errors) <= sum(errors) <= server["refusals"]
+
+
+def test_batches_form_when_devices_wait_together():
+    config = _config(4, server=EdgeSpec(max_batch=4, max_wait_ms=50.0))
+    world = FieldWorld(config)
+    world.run()
+    (edge,) = world.edges.values()
+    assert max(edge.counters.batch_sizes) > 1
+
+
+def test_the_cost_model_scales_batches_by_the_measured_speedup(tmp_path):
+    model = EdgeCostModel(name="t", frame_ms=100.0, ciia_factor=0.5, speedup={1: 1.0, 4: 2.0})
+    assert model.batch_ms(1, accelerated=False) == 100.0
+    assert model.batch_ms(1, accelerated=True) == 50.0
+    assert model.batch_ms(3, accelerated=False) == 300.0  # sizes below 4 take batch 1's speed
+    assert model.batch_ms(8, accelerated=False) == 400.0
+    bench = tmp_path / "edge.json"
+    bench.write_text(json.dumps({
+        "variants": [{"name": "vanilla", "total_ms": 80.0}, {"name": "+pruning", "total_ms": 60.0}],
+        "batching": [{"batch": 1, "frames_per_s": 10.0}, {"batch": 2, "frames_per_s": 9.0}],
+    }))  # fmt: skip
+    measured = from_bench(bench)
+    assert measured.ciia_factor == 0.75 and measured.speedup == {1: 1.0, 2: 0.9}
+    assert resolve_cost_model(f"bench:{bench}").frame_ms == 80.0
+    assert resolve_cost_model("agx-xavier").speedup == {1: 1.0}
+    bench.write_text("{}")
+    with pytest.raises(ValueError, match="not a bench edge JSON"):
+        from_bench(bench)
+
+
+def test_fairness_and_knee():
+    assert jain_index([2.0, 2.0, 2.0]) == pytest.approx(1.0)
+    assert jain_index([1.0, 0.0, 0.0, 0.0]) == pytest.approx(0.25)
+    assert knee({1: 0.8, 2: 0.75, 4: 0.7, 8: 0.6}, 0.8) == 4  # 0.70 < 0.72
+    assert knee({1: 0.8, 2: 0.79}, 0.8) is None
+
+
+def test_the_mix_is_laid_out_in_order_and_repeated():
+    pattern = parse_mix("wifi-5ghz:2,lte:1")
+    specs = device_specs(5, pattern, "synthetic:medium", None)
+    assert [s.network for s in specs] == ["wifi-5ghz", "wifi-5ghz", "lte"] * 1 + [
+        "wifi-5ghz", "wifi-5ghz"
+    ]
+    assert [s.source for s in specs][:2] == ["synthetic:medium:seed=0", "synthetic:medium:seed=1"]
+    with pytest.raises(ValueError, match="unknown"):
+        parse_mix("wifi-9ghz:3")
+    with pytest.raises(ValueError, match="NAME:COUNT"):
+        parse_mix("lte:many")
+
+
+@pytest.mark.skipif(not MAHIMAHI.is_dir(), reason="the shared LTE traces are not here")
+def test_lte_devices_play_recorded_traces_each_from_its_own_offset():
+    profiles = lte_trace_profiles(MAHIMAHI, 4)
+    starts = {p.uplink.trace.times_ms[:5] for p in profiles}
+    assert len(starts) == 4  # no two links see the same moments
+    lte = resolve_profile("lte")
+    assert all(p.uplink.delay_ms == lte.uplink.delay_ms and p.uplink.rate_bps is None
+               for p in profiles)  # fmt: skip
+
+
+def test_the_command_writes_the_documented_json(tmp_path):
+    out = tmp_path / "field.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "edgeis.cli", "field", "--devices", "2", "--mix", "wifi-5ghz:1,lte:1",
+         "--systems", "bound", "--dataset", "synthetic:easy:frames=15", "--seconds", "0.5",
+         "--device-ms", "15,9,5", "--ramp", "1,2", "--json", str(out)],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    document = json.loads(out.read_text())
+    (system,) = document["systems"]
+    assert {"name", "devices", "mean_iou", "fairness_results", "fairness_iou"} <= set(system)
+    assert {"name", "network", "fps", "results_per_s", "mean_iou", "false_rate_075",
+            "mask_age_ms_p50"} <= set(system["devices"][0])  # fmt: skip
+    assert set(document["single_device"]) == {"bound"} and document["servers"]
+    assert sorted(r["devices"] for r in document["ramp"]) == [1, 2] and "bound" in document["knee"]
+
+
+def test_the_command_refuses_bad_flags_in_one_line(tmp_path):
+    done = subprocess.run(
+        [sys.executable, "-m", "edgeis.cli", "field", "--mix", "wifi:x", "--json",
+         str(tmp_path / "f.json")], capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 2 and done.stderr.count("\n") == 1
+    assert done.stderr.startswith("edgeis field: --mix")

@@ -1,0 +1,126 @@
+"""The device core without I/O: frames and replies in, shown masks and requests out."""
+
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edgeis.camera import CameraIntrinsics
+from edgeis.client.config import ClientConfig
+from edgeis.client.observers import Scoring
+from edgeis.client.pipeline import (
+    DevicePipeline,
+    FixedCost,
+    FrameShown,
+    MeasuredCost,
+    PipelineObserver,
+    RequestBuilt,
+    ResultApplied,
+)
+from edgeis.datasets import Frame, GroundTruth
+from edgeis.masks import mask_to_rings
+from edgeis.protocol import InferReply, Instance, ServerTimings
+
+H, W = 96, 128
+K = CameraIntrinsics(fx=100, fy=100, cx=64, cy=48, width=W, height=H)
+
+
+def _frame(index: int) -> Frame:
+    image = np.full((H, W, 3), 90, np.uint8)
+    imap = np.zeros((H, W), np.int32)
+    imap[30:60, 20 + index : 50 + index] = 1
+    image[imap == 1] = 200
+    return Frame(index=index, time_s=index / 30, image=image,
+                 truth=GroundTruth(instance_map=imap, classes={1: 1}))  # fmt: skip
+
+
+class Log(PipelineObserver):
+    def __init__(self) -> None:
+        self.events: list[object] = []
+
+    def frame_shown(self, event: FrameShown) -> None:
+        self.events.append(event)
+
+    def request_built(self, event: RequestBuilt) -> None:
+        self.events.append(event)
+
+    def result_applied(self, event: ResultApplied) -> None:
+        self.events.append(event)
+
+
+def _pipeline(**config) -> tuple[DevicePipeline, Log]:
+    log = Log()
+    client = ClientConfig(client_id="dev-t", tracker="hold", codec="jpeg", **config)
+    pipeline = DevicePipeline.from_config(
+        client, fps=30.0, source_ref="test:square", intrinsics=K,
+        cost=FixedCost(process_ms=7.0, prepare_ms=4.0, accept_ms=2.0),
+    )  # fmt: skip
+    pipeline.observers += [Scoring(pipeline.recorder), log]
+    return pipeline, log
+
+
+def _reply_for(frame: Frame) -> InferReply:
+    rings = mask_to_rings(frame.truth.mask(1))
+    instance = Instance(class_id=1, score=0.9, box=(20.0, 30.0, 50.0, 60.0), rings=rings)
+    timings = ServerTimings(queued_ms=0.0, decode_ms=1.0, model_ms=5.0, encode_ms=1.0,
+                            batch_size=1)  # fmt: skip
+    return InferReply(frame_id=frame.index, server_id="edge-t", instances=(instance,),
+                      timings=timings)  # fmt: skip
+
+
+def test_a_frame_a_request_and_a_reply_drive_the_tracker_with_stated_costs():
+    pipeline, log = _pipeline()
+    first = pipeline.process(_frame(0))
+    assert first.send and first.shown == [] and first.device_ms == 7.0
+    pipeline.begin_offload()
+    assert not pipeline.process(_frame(1)).send  # the one slot is taken
+    built = pipeline.encode(first, capture_time_s=100.0, now_s=0.04)
+    assert built.prepare_ms == 4.0 and built.request.frame_id == 0
+    assert built.request.client_id == "dev-t" and built.request.source_ref == "test:square"
+    assert pipeline.accept_reply(first, _reply_for(_frame(0))) == 2.0
+    pipeline.answered(rtt_ms=50.0, bytes_up=built.request.image.data.__len__(), bytes_down=99)
+    pipeline.end_offload()
+    later = pipeline.process(_frame(3))
+    assert later.send and [m.source_frame for m in later.shown] == [0]  # held from frame 0
+    report = pipeline.recorder.report(0.2)
+    assert report.frames == 3 and report.offloads_sent == 1 and report.offloads_answered == 1
+    assert report.mask_age_ms_p50 == pytest.approx(100.0)  # 3 frames at 30 fps
+    assert 0.0 < report.mean_iou < 1.0  # unscored before the result, scored after
+    kinds = [type(e).__name__ for e in log.events]
+    assert kinds == ["FrameShown", "FrameShown", "RequestBuilt", "ResultApplied", "FrameShown"]
+    applied = log.events[3]
+    assert applied.frame_index == 0 and applied.after_frame == 1 and applied.instances == 1
+
+
+def test_a_failed_offload_frees_the_slot_and_counts_its_reason():
+    pipeline, _ = _pipeline()
+    step = pipeline.process(_frame(0))
+    pipeline.begin_offload()
+    pipeline.failed("RequestTimeout")
+    pipeline.end_offload()
+    assert pipeline.process(_frame(1)).send
+    assert pipeline.recorder.report(0.1).errors == {"RequestTimeout": 1}
+    assert not step.shown
+
+
+def test_measured_cost_reads_the_injected_clock_only():
+    ticks = iter([1.0, 1.25])
+    meter = MeasuredCost(lambda: next(ticks))
+    assert meter.run("process", lambda: "done") == ("done", 250.0)
+
+
+def test_the_core_imports_no_event_loop_network_or_threads():
+    tree = ast.parse(Path(sys.modules[DevicePipeline.__module__].__file__).read_text())
+    imported = {alias.name.split(".")[0] for node in ast.walk(tree)
+                if isinstance(node, ast.Import) for alias in node.names}  # fmt: skip
+    imported |= {node.module.split(".")[0] for node in ast.walk(tree)
+                 if isinstance(node, ast.ImportFrom) and node.module}  # fmt: skip
+    assert not imported & {"asyncio", "zenoh", "threading", "concurrent", "socket"}
+    clock_reads = [node for node in ast.walk(tree) if isinstance(node, ast.Call)
+                   and isinstance(node.func, ast.Attribute) and node.func.attr in
+                   {"perf_counter", "time", "monotonic", "thread_time"}]  # fmt: skip
+    assert not clock_reads  # the time module is only passed in as a default clock
