@@ -72,8 +72,11 @@ class DefaultsHelpFormatter(argparse.HelpFormatter):
     """Help that shows each option's default: "(default: X)" is added to an option's help
     unless it already speaks of its default or has none (None, False, "")."""
 
-    def __init__(self, prog: str, **kwargs: object) -> None:
-        super().__init__(prog, max_help_position=32, **kwargs)  # type: ignore[arg-type]
+    def __init__(
+        self, prog: str, indent_increment: int = 2, max_help_position: int = 32,
+        width: int | None = None,
+    ) -> None:  # fmt: skip
+        super().__init__(prog, indent_increment, max_help_position, width)
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""

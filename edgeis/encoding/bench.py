@@ -382,9 +382,14 @@ def add_encode_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument(
-        "--davis", default="", help=f"DAVIS root (default {DEFAULT_DAVIS} if present; 'none')"
+        "--davis", default="",
+        help="DAVIS 2016 root, or 'none' to bench without (default: shared/data/davis2016 "
+        "beside the checkout, when it is there)",
     )
-    parser.add_argument("--davis-sequences", default=",".join(DEFAULT_DAVIS_SEQUENCES))
+    parser.add_argument(
+        "--davis-sequences", default=",".join(DEFAULT_DAVIS_SEQUENCES),
+        help="comma-separated DAVIS sequences",
+    )
     parser.add_argument("--davis-frames", type=int, default=5, help="frames per DAVIS sequence")
     parser.add_argument("--tile-size", type=int, help="tile side, px")
     parser.add_argument("--margin", type=int, help="mask dilation before classing tiles, px")

@@ -349,23 +349,30 @@ def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
     from edgeis.encoding.bench import add_encode_arguments
 
     benches = parser.add_subparsers(dest="bench", required=True)
+    shown = {"formatter_class": parser.formatter_class}  # the defaults in --help, as edgeis's
     add_encode_arguments(
-        benches.add_parser("encode", help="region-quality frame encoding and reply sizes (V)")
+        benches.add_parser(
+            "encode", help="region-quality frame encoding and reply sizes (V)", **shown
+        )
     )
-    edge = benches.add_parser("edge", help="contour-instructed edge inference (paper IV)")
+    edge = benches.add_parser("edge", help="contour-instructed edge inference (paper IV)", **shown)
     edge.add_argument(
         "--weights", default="default", help='"default", a checkpoint path, or "random:<arch>"'
     )
-    edge.add_argument("--frames", type=int, default=20)
-    edge.add_argument("--json", default="")
+    edge.add_argument("--frames", type=int, default=20, help="frames of the scene timed")
+    edge.add_argument("--json", default="", help="write the results to this file (JSON)")
     edge.add_argument(
         "--source", default="synthetic:medium:seed=7", help="a held-out scene (seed < 1000)"
     )
-    edge.add_argument("--threads", type=int, default=1)
-    edge.add_argument("--device", default="cpu")
-    edge.add_argument("--min-size", type=int, default=None)
-    edge.add_argument("--max-size", type=int, default=None)
-    edge.add_argument("--noise-seed", type=int, default=0)
+    edge.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    edge.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
+    edge.add_argument(
+        "--min-size", type=int, help="model resize, short side px (default: the checkpoint's)"
+    )
+    edge.add_argument(
+        "--max-size", type=int, help="model resize, long side px (default: the checkpoint's)"
+    )
+    edge.add_argument("--noise-seed", type=int, default=0, help="seed of the priors' noise")
     edge.add_argument(
         "--backbone-bf16", action="store_true", help="the backbone in bfloat16, as served with it"
     )

@@ -19,7 +19,9 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", type=Path, required=True, help="folder for state.pt, model.pt, best.pt, log.jsonl"
     )
-    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument(
+        "--seed", type=int, default=defaults.seed, help="seed of the split, order and augmentation"
+    )
     parser.add_argument(
         "--resume", action="store_true", help="continue from OUT/state.pt when it exists"
     )
@@ -34,9 +36,14 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
         default=defaults.train_sizes,
         help="short sides drawn per training image, e.g. 224,256,288,320 (default: 256 only)",
     )
-    parser.add_argument("--lr", type=float, default=defaults.lr)
-    parser.add_argument("--eval-every", type=int, default=defaults.eval_every)
-    parser.add_argument("--checkpoint-every", type=int, default=defaults.checkpoint_every)
+    parser.add_argument("--lr", type=float, default=defaults.lr, help="peak AdamW learning rate")
+    parser.add_argument(
+        "--eval-every", type=int, default=defaults.eval_every, help="steps between validations"
+    )
+    parser.add_argument(
+        "--checkpoint-every", type=int, default=defaults.checkpoint_every,
+        help="steps between saved training states",
+    )  # fmt: skip
 
 
 def train_command(args: argparse.Namespace) -> int:
