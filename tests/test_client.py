@@ -183,7 +183,8 @@ async def test_overlay_video_and_pngs_are_written(tmp_path):
     )
     report = await DeviceClient(config, source=SquareScene()).run(0.3)
     assert (tmp_path / "o.mp4").stat().st_size > 0
-    assert len(list((tmp_path / "png").glob("*.png"))) == report.frames
+    # the overlay writer may drop frames when it falls behind; it never holds the device up
+    assert 0 < len(list((tmp_path / "png").glob("*.png"))) <= report.frames
     await asyncio.sleep(0)
 
 

@@ -106,3 +106,20 @@ def test_an_unwritable_video_path_is_an_os_error_at_close(tmp_path):
         writer = OverlayWriter(video_path=blocker / "out.mp4", png_dir=None, fps=10.0)
         writer.submit(0, np.zeros((40, 40, 3), np.uint8), [], capture_s=0.0, mask_age_ms=None)
         writer.close()
+
+
+async def test_a_device_run_writes_an_mp4_of_its_length(tmp_path):
+    from edgeis.client.config import ClientConfig
+    from edgeis.client.device import DeviceClient
+    from edgeis.transport import ZenohSettings
+    from tests.helpers import free_endpoint
+    from tests.test_client import SquareScene
+
+    config = ClientConfig(client_id="dev-v", zenoh=ZenohSettings.for_client(free_endpoint()),
+                          server_wait_s=0.0, video_out=tmp_path / "run.mp4")  # fmt: skip
+    report = await DeviceClient(config, source=SquareScene()).run(2.0)
+    times, duration, codec, _ = _decode(tmp_path / "run.mp4")
+    assert codec == "h264" and 0 < len(times) <= report.frames
+    assert times == sorted(times) and times[-1] <= 2.0
+    frame_s = 2.0 / len(times)
+    assert abs(duration - report.seconds) <= max(frame_s, 1 / 30) + 1e-3  # plays for the run

@@ -27,6 +27,7 @@ from edgeis.client.observers import OverlayObserver, Scoring, TraceObserver
 from edgeis.client.overlay import OverlayWriter
 from edgeis.client.pipeline import DevicePipeline, FrameStep, MeasuredCost
 from edgeis.client.report import ClientReport
+from edgeis.client.status import link_text
 from edgeis.client.trace import FrameTrace
 from edgeis.client.tracker import MaskTracker
 from edgeis.codecs import CodecError
@@ -97,10 +98,11 @@ class DeviceClient:
             else:  # mobile-only: no zenoh session, the model on the device
                 self.recorder.server_id = "on-device"
             writer = OverlayWriter(
-                video_path=self.config.video_out, png_dir=self.config.png_dir, fps=self.fps
-            )
+                video_path=self.config.video_out, png_dir=self.config.png_dir, fps=self.fps,
+                class_names=self.source.class_names, link=link_text(self.config),
+            )  # fmt: skip
             stack.callback(writer.close)
-            self.pipeline.observers.append(OverlayObserver(writer, self.source.class_names))
+            self.pipeline.observers.append(OverlayObserver(writer))
             stack.callback(self._executor.shutdown, wait=True)
             if self._model_executor is not None:
                 stack.callback(self._model_executor.shutdown, wait=True)

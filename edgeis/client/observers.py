@@ -4,9 +4,7 @@ the ones its run asks for."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
-from edgeis.client.overlay import OverlayWriter, draw_overlay
+from edgeis.client.overlay import OverlayWriter
 from edgeis.client.pipeline import FrameShown, PipelineObserver, ResultApplied
 from edgeis.client.report import ClientRecorder
 from edgeis.client.trace import FrameTrace
@@ -53,16 +51,17 @@ class TraceObserver(PipelineObserver):
 
 
 class OverlayObserver(PipelineObserver):
-    """Draws each shown frame's masks and hands the picture to ``writer``."""
+    """Hands each shown frame and its masks to ``writer``, which draws and writes them in its
+    own thread (a full queue drops the overlay frame, never delays the device)."""
 
-    def __init__(self, writer: OverlayWriter, class_names: Sequence[str]) -> None:
+    def __init__(self, writer: OverlayWriter) -> None:
         self.writer = writer
-        self.class_names = class_names
 
     def frame_shown(self, event: FrameShown) -> None:
         if not self.writer.active:
             return
         step = event.step
-        self.writer.write(
-            step.frame.index, draw_overlay(step.frame.image, step.shown, self.class_names)
-        )
+        self.writer.submit(
+            step.frame.index, step.frame.image, step.shown, capture_s=event.capture_s,
+            mask_age_ms=event.mask_age_ms,
+        )  # fmt: skip

@@ -265,7 +265,9 @@ class OverlayWriter:
         stream.pix_fmt = "yuv420p"
         stream.time_base = TIME_BASE
         stream.codec_context.time_base = TIME_BASE
-        stream.options = {"preset": "veryfast", "crf": "23"}
+        # no B-frames: decode order is display order, so the file's duration is the last
+        # frame's capture time plus one frame, and no frame waits in the encoder for later ones
+        stream.options = {"preset": "veryfast", "crf": "23", "bf": "0"}
         self._container, self._stream = container, stream
 
     def close(self) -> None:
