@@ -120,6 +120,8 @@ def start_server(
         "warning",
         "--torch-threads",
         "1",  # the devices share this host: the model takes one core, not all of them
+        "--allow-source",
+        "synthetic:",  # the scenes the demo's, evaluation's and load test's devices play
         *(["--quiet"] if quiet else []),
         *extra,
     ]

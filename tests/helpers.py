@@ -29,3 +29,14 @@ class CornerSquareSegmenter:
             mask[4:20, 4:20] = True
             out.append([Detection(class_id=1, score=0.9, mask=mask)])
         return out
+
+
+async def greet(zenoh, server_id: str, *client_ids: str) -> None:
+    """Say Hello to ``server_id`` as each of ``client_ids`` (a server serves Infer only after)."""
+    from edgeis.client.edge import EdgeStub
+    from edgeis.protocol import Hello
+
+    stub = EdgeStub(zenoh, timeout_s=5.0)
+    for client_id in client_ids:
+        hello = Hello(client_id=client_id, fx=1, fy=1, cx=0, cy=0, width=32, height=24, fps=30)
+        await stub.hello(server_id, hello)

@@ -47,8 +47,45 @@ def test_a_slow_opening_holds_up_only_its_own_source(monkeypatch) -> None:
 
 def test_a_source_that_does_not_open_is_a_segmenter_error() -> None:
     oracle = OracleSegmenter(class_names=("background", "box"))
-    with pytest.raises(SegmenterError, match="cannot open"):
+    with pytest.raises(SegmenterError, match=r"^source_ref: cannot be opened$"):
         oracle.prepare("folder:/nowhere/at/all")
-    with pytest.raises(SegmenterError, match="cannot open"):  # tried again, not stuck
+    with pytest.raises(SegmenterError, match=r"^source_ref: cannot be opened$"):  # tried again
         oracle.segment([SegmentationTask(image=np.zeros((4, 4, 3), np.uint8), frame_id=0,
                                          source_ref="folder:/nowhere/at/all")])  # fmt: skip
+
+
+def test_the_servers_oracle_never_opens_a_source_in_segment() -> None:
+    oracle = OracleSegmenter(class_names=("background", "box"), open_on_segment=False)
+    task = SegmentationTask(image=np.zeros((4, 4, 3), np.uint8), frame_id=0, source_ref=FAST)
+    with pytest.raises(SegmenterError, match=r"^source_ref: is not open on this server$"):
+        oracle.segment([task])
+    assert oracle.cached_bytes == 0  # nothing was opened on the model thread's call
+
+
+def test_open_sources_stay_within_the_memory_budget() -> None:
+    one = oracle_module.footprint_bytes(open_source(FAST))
+    assert one > 1_000_000  # a synthetic scene's textures and pyramids
+    oracle = OracleSegmenter(class_names=("background", "box"), cache_bytes=int(one * 2.5))
+    refs = [f"synthetic:easy:seed={seed}:frames=4" for seed in range(10, 15)]
+    for ref in refs:
+        oracle.prepare(ref)
+        assert oracle.cached_bytes <= int(one * 2.5) * 1.2  # scenes differ a little in size
+    task = SegmentationTask(image=np.zeros((4, 4, 3), np.uint8), frame_id=0, source_ref=refs[0])
+    oracle._open_on_segment = False
+    with pytest.raises(SegmenterError, match="not open"):  # the least recent was closed
+        oracle.segment([task])
+    tight = OracleSegmenter(class_names=("background", "box"), cache_bytes=one // 2)
+    with pytest.raises(SegmenterError, match=r"^source_ref: is over the server's source memory"):
+        tight.prepare(FAST)
+
+
+def test_errors_never_name_the_servers_files(tmp_path) -> None:
+    (tmp_path / "empty").mkdir()
+    oracle = OracleSegmenter(class_names=("background", "box"))
+    details = set()
+    for ref in ("folder:~", "folder:/proc/self/cwd", f"folder:{tmp_path}/empty",
+                f"folder:{tmp_path}/missing", "video:/etc/passwd"):  # fmt: skip
+        with pytest.raises(SegmenterError) as caught:
+            oracle.prepare(ref)
+        details.add(str(caught.value))
+    assert details == {"source_ref: cannot be opened"}  # existing and missing look the same

@@ -84,14 +84,15 @@ async def test_ten_thousand_malformed_requests_leave_the_server_serving(server):
         seen += await _flood(client, corpus[WARMUP:], key)
         stop.set()
         await served_meanwhile
-        # over max_request_bytes: refused with a status
-        for size in (MAX_REQUEST_BYTES + 1, 4 * MAX_REQUEST_BYTES):
+        # over max_request_bytes, within zenoh's limit (64 KiB more): refused with a status
+        for size in (MAX_REQUEST_BYTES + 1, MAX_REQUEST_BYTES + 32 * 1024):
             reply = decode_reply(await client.request(key, b"\x00" * size, timeout_s=5))
             assert reply.status == StatusCode.RESOURCE_EXHAUSTED and "limit" in reply.detail
-        # far over zenoh's limit (which zenoh 1.10 applies loosely: it drops at about 16 MiB
-        # whatever smaller value is set): dropped before the server copies it, no reply
-        with pytest.raises((RequestTimeout, TransportError)):
-            await client.request(key, b"\x00" * ZENOH_DROPS_BYTES, timeout_s=3)
+        # over zenoh's limit: dropped before the server copies it, no reply (the server's
+        # session takes no shared memory, whose buffers would bypass the limit)
+        for size in (4 * MAX_REQUEST_BYTES, ZENOH_DROPS_BYTES):
+            with pytest.raises((RequestTimeout, TransportError)):
+                await client.request(key, b"\x00" * size, timeout_s=3)
         elapsed = time.monotonic() - started
         await asyncio.sleep(0.5)
         rss_end = server.rss_kib()

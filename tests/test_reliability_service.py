@@ -27,9 +27,10 @@ from edgeis.server.config import ServerConfig
 from edgeis.server.segmenters import Detection
 from edgeis.server.service import SegmentationServer
 from edgeis.transport import AsyncZenoh, RequestTimeout, TransportError, ZenohSettings
-from tests.helpers import free_endpoint
+from tests.helpers import free_endpoint, greet
 
 SERVER = "edge-rel"
+GREETED = ("dev-0", "dev-1", "dev-2", "a", "b", "c", "greedy", "polite", "survivor", "doomed")
 
 
 class SlowSegmenter:
@@ -81,6 +82,7 @@ async def running(segmenter, **config):
     await server.start()
     client = await AsyncZenoh.open(ZenohSettings.for_client(endpoint))
     await asyncio.sleep(0.2)
+    await greet(client, SERVER, *GREETED)
     try:
         yield server, client, endpoint
     finally:
@@ -126,7 +128,7 @@ async def test_a_slow_model_keeps_every_queue_bounded_and_drops_expired_requests
     assert replies[StatusCode.RESOURCE_EXHAUSTED] > 0  # ... the rest was refused at once
     assert replies[StatusCode.DEADLINE_EXCEEDED] > 0  # expired requests were dropped
     assert server.batcher.counters.expired == replies[StatusCode.DEADLINE_EXCEEDED]
-    assert len(ran) == replies[StatusCode.OK]  # the model ran only what was answered OK
+    assert len(ran) == replies[StatusCode.OK] - len(GREETED)  # only what was answered OK ran
     assert all(len(batch) <= 2 for batch in segmenter.batches)
     assert set(results) <= {"OK", "RESOURCE_EXHAUSTED", "DEADLINE_EXCEEDED", "RequestTimeout"}
     assert server.batcher.queue_depth == 0 and not server._unanswered and not server._answering
@@ -163,7 +165,7 @@ async def test_pending_payload_bytes_beyond_the_bound_are_refused_at_once():
     ) as (server, client, _):
         stub = EdgeStub(client, timeout_s=10)
         results = await asyncio.gather(*(outcome(stub, r) for r in big))
-        assert server._pending_bytes == 0
+        assert server.pending == (0, 0)
     assert results.count("OK") <= 4 and results.count("RESOURCE_EXHAUSTED") >= 8
 
 
@@ -174,6 +176,7 @@ async def test_per_client_rate_limit():
         _,
     ):
         stub = EdgeStub(client, timeout_s=5)
+        await asyncio.sleep(0.6)  # the token each Hello spent comes back
         greedy = [await outcome(stub, request(i, "greedy")) for i in range(6)]
         polite = await outcome(stub, request(0, "polite"))
         with pytest.raises(EdgeError, match="over its rate limit of 2 requests/s"):
@@ -253,7 +256,8 @@ async def test_a_client_killed_mid_request_disturbs_neither_the_server_nor_other
         await asyncio.sleep(0.5)
         assert not server._unanswered and not server._answering
     assert results == ["OK"] * 5
-    assert server.replies_by_status[StatusCode.OK] == 6  # the dead one's reply went nowhere
+    # the dead one's reply went nowhere
+    assert server.replies_by_status[StatusCode.OK] == 6 + len(GREETED)
     assert not [r for r in caplog.records if r.levelname in ("ERROR", "CRITICAL")]
 
 
@@ -274,9 +278,21 @@ async def test_a_batcher_that_dies_leaves_the_server_answering_unavailable():
         assert await outcome(stub, request(2)) == "UNAVAILABLE"
 
 
+class PreparingSegmenter(SlowSegmenter):
+    """A SlowSegmenter with the prepare hook of segmenters that open the source a request names."""
+
+    def __init__(self) -> None:
+        super().__init__(0.0)
+        self.prepared: list[str] = []
+
+    def prepare(self, source_ref: str) -> None:
+        self.prepared.append(source_ref)
+
+
 async def test_the_source_allow_list_refuses_other_prefixes_and_climbing_out_of_one():
     allowed = ("folder:/data/clips/",)
-    async with running(SlowSegmenter(0.0), rate_limit_per_s=None, allowed_source_refs=allowed) as (
+    segmenter = PreparingSegmenter()
+    async with running(segmenter, rate_limit_per_s=None, allowed_source_refs=allowed) as (
         _,
         client,
         _endpoint,
@@ -285,3 +301,14 @@ async def test_the_source_allow_list_refuses_other_prefixes_and_climbing_out_of_
         assert await outcome(stub, request(1, source_ref="folder:/data/clips/a")) == "OK"
         for ref in ("folder:/etc", "folder:/data/clips/../../etc"):
             assert await outcome(stub, request(2, source_ref=ref)) == "INVALID_ARGUMENT", ref
+    assert segmenter.prepared == ["folder:/data/clips/a"]
+
+
+async def test_by_default_no_source_is_served():
+    segmenter = PreparingSegmenter()
+    async with running(segmenter, rate_limit_per_s=None) as (_, client, _endpoint):
+        stub = EdgeStub(client, timeout_s=5.0)
+        with pytest.raises(EdgeError, match=r"^INVALID_ARGUMENT: source_ref: is not served here$"):
+            await stub.infer(SERVER, request(1, source_ref="synthetic:easy:seed=5"))
+        assert await outcome(stub, request(2)) == "OK"  # a request naming no source is served
+    assert segmenter.prepared == []

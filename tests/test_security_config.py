@@ -9,7 +9,13 @@ from pathlib import Path
 import pytest
 
 from edgeis.client.config import load_client_config
-from edgeis.security import Subject, TlsSettings, UserPassword, server_access_control
+from edgeis.security import (
+    Subject,
+    TlsSettings,
+    UserPassword,
+    device_subjects,
+    server_access_control,
+)
 from edgeis.security.acl import DEVICE_RULES
 from edgeis.security.acl import main as acl_main
 from edgeis.server.config import load_server_config, server_config_from_mapping
@@ -64,13 +70,34 @@ def test_acl_denies_by_default_and_names_only_edgeis_keys():
     assert acl["enabled"] and acl["default_permission"] == "deny"
     assert all(rule["permission"] == "allow" for rule in acl["rules"])
     keys = {key for rule in acl["rules"] for key in rule["key_exprs"]}
-    assert all(key.startswith("edgeis/v1/") for key in keys)
-    ingress = {m for rule in DEVICE_RULES if rule["flows"] == ["ingress"] for m in rule["messages"]}
+    prefixes = ("edgeis/v1/alive/", "edgeis/v1/stats/", "edgeis/v2/")
+    assert all(key.startswith(prefixes) for key in keys)
+    ingress = {
+        m for rule in acl["rules"] if rule["flows"] == ["ingress"] for m in rule["messages"]
+    }
     assert ingress == {
         "query", "declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"
     }  # fmt: skip  # never put, declare_queryable or liveliness_token from a device
+    assert not any(rule["messages"] == ["query"] for rule in DEVICE_RULES)  # no shared query rule
     with pytest.raises(ValueError, match="at least one"):
         server_access_control([])
+
+
+def test_each_device_may_query_only_the_keys_of_its_own_client_id():
+    acl = server_access_control(device_subjects(["cam-1", "cam-2"], usernames=["cam-3"]))
+    queries = {
+        policy["subjects"][0]: rule["key_exprs"]
+        for policy in acl["policies"]
+        for rule in acl["rules"]
+        if rule["id"] in policy["rules"] and rule["messages"] == ["query"]
+    }
+    assert queries == {
+        "cn-cam-1": ["edgeis/v2/srv/*/cam-1/edgeis.Segmentation/*"],
+        "cn-cam-2": ["edgeis/v2/srv/*/cam-2/edgeis.Segmentation/*"],
+        "user-cam-3": ["edgeis/v2/srv/*/cam-3/edgeis.Segmentation/*"],
+    }  # and no v1 request key: it carries no client id to bind
+    with pytest.raises(ValueError, match="client_id"):
+        device_subjects(["cam/1"])
 
 
 def test_shipped_acl_is_what_the_builder_writes(capsys):

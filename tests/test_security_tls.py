@@ -22,6 +22,7 @@ from edgeis.security import (
     Subject,
     TlsSettings,
     UserPassword,
+    device_subjects,
     router_access_control,
     server_access_control,
 )
@@ -235,8 +236,7 @@ async def test_access_control_lets_devices_only_ask_and_hear(pki, tmp_path, acl)
     acl_file = None
     if acl:
         acl_file = tmp_path / "acl.json5"
-        devices = Subject(id="devices", cert_common_names=("cam-1",))
-        acl_file.write_text(json.dumps(server_access_control([devices])))
+        acl_file.write_text(json.dumps(server_access_control(device_subjects(["cam-1"]))))
     server = await serve(
         ZenohSettings(listen=(endpoint,), tls=pki.tls(pki.server), access_control_file=acl_file)
     )
@@ -280,7 +280,7 @@ async def test_a_site_router_keeps_devices_from_posing_as_servers(pki, tmp_path,
     acl_file = None
     if acl:
         acl_file = tmp_path / "router-acl.json5"
-        devices = [Subject(id="devices", cert_common_names=("cam-1", "cam-2"))]
+        devices = device_subjects(["cam-1", "cam-2"])
         servers = [Subject(id="servers", cert_common_names=(SERVER,))]
         acl_file.write_text(json.dumps(router_access_control(devices, servers)))
     router = await AsyncZenoh.open(

@@ -30,7 +30,7 @@ from edgeis.server.config import ServerConfig
 from edgeis.server.segmenters import Detection, SegmenterError
 from edgeis.server.service import SegmentationServer
 from edgeis.transport import AsyncZenoh, RequestTimeout, ZenohSettings
-from tests.helpers import free_endpoint
+from tests.helpers import free_endpoint, greet
 
 SERVER = "edge-test"
 
@@ -82,6 +82,7 @@ async def start(segmenter, **config):
     await server.start()
     client = await AsyncZenoh.open(ZenohSettings.for_client(endpoint))
     await asyncio.sleep(0.2)
+    await greet(client, SERVER, "dev-1")
     return server, client
 
 

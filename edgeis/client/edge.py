@@ -18,7 +18,7 @@ from edgeis.protocol import (
     decode_reply,
     decode_reply_body,
     encode_request,
-    server_query_key,
+    client_query_key,
 )
 from edgeis.transport import AsyncZenoh
 
@@ -81,7 +81,7 @@ class EdgeStub:
             timeout_ms=timeout_s * 1e3,
             message=message,
         )
-        key = server_query_key(server_id, SERVICE_SEGMENTATION, method)
+        key = client_query_key(server_id, message.client_id, SERVICE_SEGMENTATION, method)
         raw = await self._zenoh.request(key, payload, timeout_s=timeout_s)
         try:
             envelope = decode_reply(raw)

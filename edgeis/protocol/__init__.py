@@ -1,7 +1,8 @@
 """edgeIS wire protocol, with no I/O: bytes in, typed messages out; typed messages in, bytes out.
 
 gRPC-style request/reply over zenoh queries. A client encodes a request envelope
-(``encode_request``) and sends it on ``keys.client_query_key(server, client, service, method)``; the server
+(``encode_request``) and sends it on ``keys.client_query_key(server, client, service, method)``;
+the server
 decodes the envelope (``decode_request``), then the body (``decode_request_body``), and answers
 with ``encode_reply``, which the client reads with ``decode_reply`` and ``decode_reply_body``.
 Servers publish ``Stats`` (``encode_stats``) on ``keys.server_stats_key``.
@@ -28,6 +29,7 @@ from .envelope import (
     encode_reply,
     encode_request,
     encode_stats,
+    peek_request_id,
 )
 from .errors import (
     InvalidField,
@@ -98,6 +100,7 @@ __all__ = [
     "RemoteError",
     "ReplyEnvelope",
     "RequestEnvelope",
+    "RequestKey",
     "Ring",
     "ServerTimings",
     "Stats",
@@ -105,6 +108,8 @@ __all__ = [
     "TileClass",
     "UnknownMethod",
     "VersionMismatch",
+    "client_query_key",
+    "client_queryable_key",
     "decode_message",
     "decode_reply",
     "decode_reply_body",
@@ -117,9 +122,7 @@ __all__ = [
     "encode_stats",
     "parse_query_key",
     "parse_request_key",
-    "RequestKey",
-    "client_query_key",
-    "client_queryable_key",
+    "peek_request_id",
     "server_id_from_liveliness_key",
     "server_id_from_stats_key",
     "server_liveliness_key",

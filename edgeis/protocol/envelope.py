@@ -23,6 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import msgpack
+
 from .errors import (
     InvalidField,
     MalformedMessage,
@@ -33,7 +35,14 @@ from .errors import (
     VersionMismatch,
 )
 from .fields import FieldError, FloatRange, IntRange, Kind, Text, a_or_an, type_name
-from .limits import MAX_DETAIL_CHARS, MAX_MESSAGE_BYTES, MAX_TIMEOUT_MS, MAX_U64, PROTOCOL_VERSION
+from .limits import (
+    MAX_DETAIL_CHARS,
+    MAX_MESSAGE_BYTES,
+    MAX_TIMEOUT_MS,
+    MAX_U64,
+    PROTOCOL_VERSION,
+    WIRE_MAX_MAP_LEN,
+)
 from .messages import Hello, HelloReply, InferReply, InferRequest, Stats
 from .wire import TrailingBytes, pack, unpack
 
@@ -131,6 +140,29 @@ def decode_request(data: bytes, *, max_bytes: int = MAX_MESSAGE_BYTES) -> Reques
         err.request_id = request_id
         raise
     return RequestEnvelope(version, service, method, request_id, timeout_ms, body)
+
+
+def peek_request_id(data: bytes | bytearray | memoryview, *, max_entries: int = 8) -> int | None:
+    """The request id of a request envelope read from its first entries only, None when it
+    cannot be read; for answering requests refused unread (too large, a flood). Reads at most
+    ``max_entries`` of the envelope's map entries and never its body."""
+    unpacker = msgpack.Unpacker(
+        raw=False, strict_map_key=True, max_buffer_size=max(len(data), 1), max_ext_len=0,
+        max_str_len=256, max_bin_len=len(data), max_array_len=0, max_map_len=WIRE_MAX_MAP_LEN,
+    )  # fmt: skip
+    try:
+        unpacker.feed(data)
+        entries = unpacker.read_map_header()
+        for _ in range(min(entries, max_entries)):
+            key = unpacker.unpack()
+            if key == "id":
+                return _peek_request_id({"id": unpacker.unpack()})
+            if key == "b":
+                return None  # the body comes last: no id before it
+            unpacker.skip()
+    except (ValueError, TypeError, msgpack.UnpackException, msgpack.OutOfData):
+        return None
+    return None
 
 
 def decode_request_body(envelope: RequestEnvelope) -> Hello | InferRequest:

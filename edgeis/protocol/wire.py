@@ -4,9 +4,10 @@ Encoding: ``use_bin_type=True`` (bytes travel as bin, str as str), floats as flo
 insertion order, so equal messages give equal bytes. Decoding takes exactly one object
 (trailing bytes are an error), strings as UTF-8 ``str``, map keys only str or bytes and each at
 most once in a map (a duplicate is an error: two readers could otherwise see different values),
-no ext types, and bounds every length: the message (``max_bytes``), a str (``WIRE_MAX_STR_BYTES``), an array
-(``WIRE_MAX_ARRAY_LEN``), a map (``WIRE_MAX_MAP_LEN``), and the values in the whole message
-(``WIRE_MAX_VALUES``: arrays and maps, each counted with its elements or entries). The value count
+no ext types, and bounds every length: the message (``max_bytes``), a str
+(``WIRE_MAX_STR_BYTES``), an array (``WIRE_MAX_ARRAY_LEN``), a map (``WIRE_MAX_MAP_LEN``), and
+the values in the whole message (``WIRE_MAX_VALUES``: arrays and maps, each counted with its
+elements or entries). The value count
 is checked as each array or map completes, so a hostile message of tiny values stops after about
 ``WIRE_MAX_VALUES + WIRE_MAX_ARRAY_LEN`` Python objects (a few MB), not one per byte; the rest of
 what a message can make is its own str and bin contents. (msgpack also refuses nesting deeper than

@@ -5,13 +5,19 @@ access control), ``certs`` (a small CA for tests and site bootstrap; needs ``cry
 imported only when used). The README's "Security" section explains the deployment.
 """
 
-from edgeis.security.acl import Subject, router_access_control, server_access_control
+from edgeis.security.acl import (
+    Subject,
+    device_subjects,
+    router_access_control,
+    server_access_control,
+)
 from edgeis.security.links import TlsSettings, UserPassword
 
 __all__ = [
     "Subject",
     "TlsSettings",
     "UserPassword",
+    "device_subjects",
     "router_access_control",
     "server_access_control",
 ]

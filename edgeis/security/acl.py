@@ -7,21 +7,21 @@ which enforces the device rules below and lets only the named servers serve.
 Default deny; a device, matched by its certificate common name (mutual TLS) or its zenoh user
 name (usrpwd), may:
 
-* query ``edgeis/v1/srv/*/edgeis.Segmentation/*`` (Hello, Infer) and get the replies;
+* query ``edgeis/v2/srv/*/<its name>/edgeis.Segmentation/*`` (Hello, Infer) and get the replies:
+  the request keys carry the client id (``edgeis.protocol.keys``), so each device subject gets a
+  rule of its own for its own name, and the server holds the request's ``client_id`` to the key's
+  (``edgeis.server.admission``): a device can neither speak for another nor spend its budgets;
 * watch liveliness ``edgeis/v1/alive/*`` and subscribe to ``edgeis/v1/stats/*``
   (server discovery), and receive the server's token, stats and queryable declarations.
 
 Everything else is refused, notably a device declaring a queryable (impersonating a server or
 intercepting other devices' frames), holding a liveliness token or publishing Stats (luring
-other devices to a fake or busy server), or querying a glob such as ``edgeis/v1/srv/**``.
+other devices to a fake or busy server), querying a glob such as ``edgeis/v2/srv/**``, or
+using the deprecated v1 request keys, which carry no client id to bind.
 
-What zenoh ACL cannot express here: rules match message kinds and key expressions, never
-payloads, and the request keys carry no client id, so the ACL cannot stop an authenticated
-device from naming another ``client_id`` inside its request (nor can the server check it:
-zenoh-python shows a queryable nothing of the querier's identity). Replies are not a key space
-anyone can subscribe to: zenoh routes a reply only to the session that asked. Binding requests to
-identities needs a per-client key chunk (``edgeis/v1/srv/<server>/<client>/...``) with one rule
-per device; see the README.
+Rules match message kinds and key expressions, never payloads; binding works because the client
+id is a key chunk. A device's name (CN or user name) is its client id. Replies are not a key
+space anyone can subscribe to: zenoh routes a reply only to the session that asked.
 """
 
 from __future__ import annotations
@@ -33,12 +33,20 @@ from dataclasses import dataclass
 from typing import Any
 
 from edgeis.protocol.envelope import SERVICE_SEGMENTATION
-from edgeis.protocol.keys import KEY_PREFIX
+from edgeis.protocol.errors import InvalidKey
+from edgeis.protocol.keys import KEY_PREFIX, REQUEST_PREFIX, validate_name
 
-QUERY_KEYS = (f"{KEY_PREFIX}/srv/*/{SERVICE_SEGMENTATION}/*",)
+QUERY_KEYS = (f"{REQUEST_PREFIX}/srv/*/*/{SERVICE_SEGMENTATION}/*",)
+"""Every device's request keys (what a router forwards to servers)."""
 ALIVE_KEYS = (f"{KEY_PREFIX}/alive/*",)
 STATS_KEYS = (f"{KEY_PREFIX}/stats/*",)
-SERVER_KEYS = (f"{KEY_PREFIX}/srv/**",)
+SERVER_KEYS = (f"{REQUEST_PREFIX}/srv/**",)
+
+
+def device_query_keys(client_id: str) -> tuple[str, ...]:
+    """The request keys of one device: its own client id's, on any server."""
+    validate_name("client_id", client_id)
+    return (f"{REQUEST_PREFIX}/srv/*/{client_id}/{SERVICE_SEGMENTATION}/*",)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -49,6 +57,11 @@ class Subject:
     cert_common_names: tuple[str, ...] = ()
     usernames: tuple[str, ...] = ()
     interfaces: tuple[str, ...] = ()
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The names this subject matches, each the client id it may use."""
+        return (*self.cert_common_names, *self.usernames)
 
     def to_json(self) -> dict[str, Any]:
         entry: dict[str, Any] = {"id": self.id}
@@ -70,7 +83,6 @@ def _rule(rule_id: str, flow: str, messages: Sequence[str], keys: Sequence[str])
 
 
 DEVICE_RULES: tuple[dict[str, Any], ...] = (
-    _rule("device-queries", "ingress", ["query"], QUERY_KEYS),
     _rule("device-watches-stats", "ingress", ["declare_subscriber"], STATS_KEYS),
     _rule(
         "device-watches-liveliness",
@@ -82,7 +94,16 @@ DEVICE_RULES: tuple[dict[str, Any], ...] = (
     _rule("server-publishes-stats", "egress", ["put"], STATS_KEYS),
     _rule("server-is-alive", "egress", ["liveliness_token"], ALIVE_KEYS),
 )
-"""What a device may send to the server (ingress) and receive from it (egress)."""
+"""What every device may send to the server (ingress) and receive from it (egress); each device
+subject also gets ``device_query_rule`` for its own request keys."""
+
+
+def device_query_rule(subject: Subject) -> dict[str, Any]:
+    """The rule letting ``subject`` query the request keys of its own names only."""
+    if not subject.names:
+        raise ValueError(f"device subject {subject.id!r} names no certificate CN or user")
+    keys = [key for name in subject.names for key in device_query_keys(name)]
+    return _rule(f"{subject.id}-queries", "ingress", ["query"], keys)
 
 
 SERVER_RULES: tuple[dict[str, Any], ...] = (
@@ -103,6 +124,7 @@ SERVER_RULES: tuple[dict[str, Any], ...] = (
 
 def _access_control(
     groups: Sequence[tuple[str, Sequence[dict[str, Any]], Sequence[Subject]]],
+    devices: Sequence[Subject],
 ) -> dict[str, Any]:
     subjects = [subject for _, _, members in groups for subject in members]
     ids = [s.id for s in subjects]
@@ -120,6 +142,10 @@ def _access_control(
                 "subjects": [m.id for m in members],
             }
         )
+    for device in devices:  # each device's own request keys
+        rule = device_query_rule(device)
+        rules.append(rule)
+        policies.append({"id": rule["id"], "rules": [rule["id"]], "subjects": [device.id]})
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -129,9 +155,23 @@ def _access_control(
     }
 
 
+def device_subjects(
+    cert_common_names: Sequence[str] = (), usernames: Sequence[str] = ()
+) -> list[Subject]:
+    """One subject per device name (its client id), so each may use only its own keys."""
+    subjects = [Subject(id=f"cn-{name}", cert_common_names=(name,)) for name in cert_common_names]
+    subjects += [Subject(id=f"user-{name}", usernames=(name,)) for name in usernames]
+    for subject in subjects:
+        try:
+            validate_name("client_id", subject.names[0])
+        except InvalidKey as error:
+            raise ValueError(f"a device name is its client id: {error}") from None
+    return subjects
+
+
 def server_access_control(devices: Sequence[Subject]) -> dict[str, Any]:
     """zenoh's ``access_control`` object for an edge server serving ``devices`` (default deny)."""
-    return _access_control([("devices", DEVICE_RULES, devices)])
+    return _access_control([("devices", DEVICE_RULES, devices)], devices)
 
 
 def router_access_control(devices: Sequence[Subject], servers: Sequence[Subject]) -> dict[str, Any]:
@@ -141,7 +181,8 @@ def router_access_control(devices: Sequence[Subject], servers: Sequence[Subject]
     Stats and hold liveliness tokens, and hear the devices' queries and interest. A device that
     tries to serve or publish is refused by the router, so other devices never see it.
     """
-    return _access_control([("devices", DEVICE_RULES, devices), ("servers", SERVER_RULES, servers)])
+    groups = [("devices", DEVICE_RULES, devices), ("servers", SERVER_RULES, servers)]
+    return _access_control(groups, devices)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -156,13 +197,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="for a site router: edge server certificate CN (the ACL then goes on the router)",
     )
     args = parser.parse_args(argv)
-    subjects = []
-    if args.cn:
-        subjects.append(Subject(id="devices-by-certificate", cert_common_names=tuple(args.cn)))
-    if args.user:
-        subjects.append(Subject(id="devices-by-user", usernames=tuple(args.user)))
-    if not subjects:
+    if not args.cn and not args.user:
         parser.error("name at least one device: --cn NAME or --user NAME")
+    try:
+        subjects = device_subjects(args.cn, args.user)
+    except ValueError as error:
+        parser.error(str(error))
     if args.server_cn:
         servers = [Subject(id="servers-by-certificate", cert_common_names=tuple(args.server_cn))]
         print(json.dumps(router_access_control(subjects, servers), indent=2))

@@ -107,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"requests/s per client id, 0 = off {default_text(S, 'rate_limit_per_s')}",
     )  # fmt: skip
     parser.add_argument(
+        "--allow-source", action="append", metavar="PREFIX",
+        help="a source_ref prefix the oracle may open, e.g. synthetic: (repeatable; default: none)",
+    )  # fmt: skip
+    parser.add_argument(
         "--metrics-port", type=int, metavar="PORT",
         help="serve Prometheus metrics on this port (default: off; 0 = a free port)",
     )  # fmt: skip
@@ -154,6 +158,8 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
     }
     if args.rate_limit is not None:
         top_changes["rate_limit_per_s"] = args.rate_limit or None
+    if args.allow_source:
+        top_changes["allowed_source_refs"] = tuple(args.allow_source)
     return dataclasses.replace(
         config,
         segmenter=dataclasses.replace(config.segmenter, **seg_changes),

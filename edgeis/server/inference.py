@@ -1,7 +1,9 @@
 """One batch of inference requests, run in the model worker thread: decode, segment, contour.
 
 Each request fails alone: a frame that does not decode, or that the segmenter rejects, gets its
-own error while the rest of the batch is answered.
+own error while the rest of the batch is answered. The server decodes frames before they reach the
+model worker (``decodepool``) and hands them in as ``DecodedRequest``; a plain ``InferRequest`` is
+decoded here (the simulator's path).
 """
 
 from __future__ import annotations
@@ -9,6 +11,8 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 from edgeis.codecs import CodecError, decode_image
 from edgeis.masks import fit_rings, mask_box, mask_to_rings
@@ -24,6 +28,20 @@ class RequestFailed(Exception):
         super().__init__(detail)
         self.status = status
         self.detail = detail
+
+
+@dataclass(frozen=True)
+class DecodedRequest:
+    """A request whose frame is decoded: (H, W, 3) uint8 BGR ``image``, its decode time, ms."""
+
+    request: InferRequest
+    image: np.ndarray
+    decode_ms: float
+
+
+def request_of(item: InferRequest | DecodedRequest) -> InferRequest:
+    """The request of a batch item."""
+    return item.request if isinstance(item, DecodedRequest) else item
 
 
 @dataclass(frozen=True)
@@ -43,18 +61,26 @@ class BatchInference:
         self._segmenter = segmenter
         self._epsilon = contour_epsilon_px
 
-    def __call__(self, requests: Sequence[InferRequest]) -> list[InferenceResult | RequestFailed]:
+    def __call__(
+        self, requests: Sequence[InferRequest | DecodedRequest]
+    ) -> list[InferenceResult | RequestFailed]:
         outcomes: list[InferenceResult | RequestFailed | None] = [None] * len(requests)
         tasks: dict[int, SegmentationTask] = {}
         decode_ms: dict[int, float] = {}
-        for index, request in enumerate(requests):
-            started = time.perf_counter()
-            try:
-                image = decode_image(request.image)
-            except CodecError as error:
-                outcomes[index] = RequestFailed(StatusCode.INVALID_ARGUMENT, f"image: {error}")
-                continue
-            decode_ms[index] = (time.perf_counter() - started) * 1e3
+        for index, item in enumerate(requests):
+            request = request_of(item)
+            if isinstance(item, DecodedRequest):
+                image, decode_ms[index] = item.image, item.decode_ms
+            else:
+                started = time.perf_counter()
+                try:
+                    image = decode_image(request.image)
+                except CodecError:
+                    outcomes[index] = RequestFailed(
+                        StatusCode.INVALID_ARGUMENT, "image: cannot be decoded"
+                    )
+                    continue
+                decode_ms[index] = (time.perf_counter() - started) * 1e3
             tasks[index] = SegmentationTask(
                 image=image,
                 frame_id=request.frame_id,

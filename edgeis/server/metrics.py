@@ -138,6 +138,12 @@ class ServerMetrics:
             "edgeis_overload_dropped",
             "Queries answered at once because too many were pending on the event loop.",
         )
+        self.decode_refused = counter(
+            "edgeis_decode_refused",
+            "Images refused before or while decoding (too many scans, over the decode budget, "
+            "the decode pool full, a decode past its deadline), by reason.",
+            ("reason",),
+        )
         gauge("edgeis_queue_depth", "Requests waiting for the model.", queue_depth)
         gauge("edgeis_queue_capacity", "Most requests that may wait.", queue_capacity)
         gauge("edgeis_in_flight", "Requests in the running batch.", in_flight)

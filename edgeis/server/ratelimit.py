@@ -2,9 +2,10 @@
 
 Each client may make ``rate_per_s`` requests a second on average and ``burst`` at once. Buckets
 live in an LRU map of at most ``max_clients`` entries; a client pushed out starts again with a full
-bucket. The key is whatever identifies a client to the caller: the server uses the ``client_id``
-a request declares, which zenoh does not tie to the link's authenticated identity (see the
-README's threat model), so the limit stops a misbehaving device, not one that lies about its id.
+bucket. The key is whatever identifies a client to the caller: the server uses the request's identity
+(``edgeis.server.admission``: the client id of a v2 request key, which the zenoh ACL can bind to
+the device's authenticated name). A request may cost more than one token (``allow(client, cost)``:
+the decode budget counts pixels).
 """
 
 from __future__ import annotations
@@ -47,8 +48,8 @@ class RateLimiter:
     def __len__(self) -> int:
         return len(self._buckets)
 
-    def allow(self, client: str) -> bool:
-        """Whether ``client`` may make a request now (spending a token if so)."""
+    def allow(self, client: str, cost: float = 1.0) -> bool:
+        """Whether ``client`` may spend ``cost`` tokens now (spending them if so)."""
         now = self._clock()
         bucket = self._buckets.get(client)
         if bucket is None:
@@ -61,8 +62,8 @@ class RateLimiter:
             elapsed = max(0.0, now - bucket.updated_s)
             bucket.tokens = min(self.burst, bucket.tokens + elapsed * self.rate_per_s)
             bucket.updated_s = now
-        if bucket.tokens >= 1.0:
-            bucket.tokens -= 1.0
+        if bucket.tokens >= cost:
+            bucket.tokens -= cost
             return True
         return False
 

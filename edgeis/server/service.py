@@ -1,16 +1,28 @@
 """The edge segmentation service on zenoh: Hello and Infer requests, liveliness, Stats.
 
 Key expressions (see edgeis.protocol.keys): the server serves
-``edgeis/v1/srv/<server_id>/edgeis.Segmentation/*`` (methods ``Hello`` and ``Infer``), holds the
-liveliness token ``edgeis/v1/alive/<server_id>`` while it accepts requests, and publishes
-``Stats`` on ``edgeis/v1/stats/<server_id>`` every ``stats_period_s``.
+``edgeis/v2/srv/<server_id>/<client_id>/edgeis.Segmentation/*`` (methods ``Hello`` and ``Infer``)
+and, deprecated, the v1 layout without the client id; holds the liveliness token
+``edgeis/v1/alive/<server_id>`` while it accepts requests, and publishes ``Stats`` on
+``edgeis/v1/stats/<server_id>`` every ``stats_period_s``.
 
 Admission, before a request reaches the queue: zenoh drops messages over
-``max_request_bytes`` (plus envelope room) before they are copied out; queries beyond
-``max_pending_queries`` unanswered ones (or ``max_pending_bytes`` of payload) are refused at
-once; each client id is rate limited (``ratelimit``); an image must fit the size limits and its
-own header must announce the size it declares (``imageguard``). With ``metrics_port`` set,
+``max_request_bytes`` (plus envelope room) before they are copied out; in zenoh's own callback
+(``QueryBounds``), a payload over ``max_request_bytes`` (whatever path it came by, shared memory
+included) and queries beyond ``max_pending_queries`` unanswered ones, ``max_pending_bytes`` of
+payload or ``max_pending_per_client`` of one identity are answered at once; then each identity
+is rate limited, must have said Hello before Infer, and has a decode budget (``admission``); an
+image must fit the size limits, its own header must announce the size it declares and its
+decode cost must be bounded (``imageguard``); it is decoded in a bounded pool with a deadline
+(``decodepool``), so the model worker only runs the model. With ``metrics_port`` set,
 Prometheus metrics are served (``metrics``).
+
+Reply details name the offending field and a fixed reason (``admission.Reason``), or repeat the
+request's own values; none holds a path of the server's filesystem or a library's message.
+
+Shared memory is off for the server's zenoh session unless ``[zenoh] shared_memory = true``
+(``edgeis.transport.settings``), and the server warns at start when it listens beyond loopback
+without TLS or without an access control list.
 """
 
 from __future__ import annotations
@@ -24,7 +36,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
-from edgeis.codecs import decodable_codecs
+from edgeis.codecs import CodecError, decodable_codecs
 from edgeis.protocol import (
     SERVICE_SEGMENTATION,
     Hello,
@@ -35,24 +47,28 @@ from edgeis.protocol import (
     ServerTimings,
     Stats,
     StatusCode,
+    client_queryable_key,
     decode_request,
     decode_request_body,
     encode_reply,
     encode_stats,
-    parse_query_key,
+    parse_request_key,
+    peek_request_id,
     server_liveliness_key,
     server_queryable_key,
     server_stats_key,
 )
+from edgeis.server.admission import Admission, Reason, refusal
 from edgeis.server.batcher import Batcher, DeadlineExceeded, QueueFull
 from edgeis.server.config import ServerConfig
-from edgeis.server.imageguard import ImageHeaderError, check_image_header
-from edgeis.server.inference import BatchInference, InferenceResult, RequestFailed
+from edgeis.server.decodepool import DecodePool, DecodeRefused
+from edgeis.server.imageguard import ImageHeaderError, ImageTooCostly, check_image_header
+from edgeis.server.inference import BatchInference, DecodedRequest, InferenceResult, RequestFailed
 from edgeis.server.metrics import MetricsEndpoint, ServerMetrics
-from edgeis.server.ratelimit import RateLimiter
 from edgeis.server.segmenters import Segmenter, SegmenterError
 from edgeis.server.worker import WorkerBatch
-from edgeis.transport import AsyncZenoh, IncomingQuery
+from edgeis.transport import AsyncZenoh, IncomingQuery, QueryBounds, Refusal
+from edgeis.transport.settings import exposure_warning
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +92,7 @@ class SegmentationServer:
             in_flight=lambda: self.batcher.in_flight,
             clients=self._active_clients,
         )
-        self.batcher: Batcher[InferRequest, InferenceResult] = Batcher(
+        self.batcher: Batcher[DecodedRequest, InferenceResult] = Batcher(
             WorkerBatch(
                 BatchInference(segmenter, contour_epsilon_px=config.contour_epsilon_px),
                 self.metrics,
@@ -93,12 +109,12 @@ class SegmentationServer:
         self._tasks: list[asyncio.Task[None]] = []
         self._answering: set[asyncio.Task[None]] = set()
         self._unanswered: dict[IncomingQuery, float] = {}  # query -> arrival, time.monotonic()
-        self._pending_bytes = 0  # payload bytes of the unanswered queries
         self._closing = False
-        self.rate_limiter = (
-            None
-            if config.rate_limit_per_s is None
-            else RateLimiter(rate_per_s=config.rate_limit_per_s, burst=config.rate_limit_burst)
+        self.admission = Admission(config)
+        self.decoder = DecodePool(
+            workers=config.decode_workers,
+            max_waiting=config.decode_queue,
+            deadline_ms=config.decode_deadline_ms,
         )
         self.metrics_endpoint: MetricsEndpoint | None = None
         self._withdraw_liveliness: Callable[[], None] | None = None
@@ -116,6 +132,11 @@ class SegmentationServer:
         if settings.max_message_bytes is None:
             limit = self.config.max_request_bytes + ENVELOPE_ROOM_BYTES
             settings = replace(settings, max_message_bytes=limit)
+        if settings.shared_memory is None:  # see edgeis.transport.settings: off unless asked
+            settings = replace(settings, shared_memory=False)
+        warning = exposure_warning(settings)
+        if warning is not None:
+            log.warning("server %s is %s", self.config.server_id, warning)
         self._zenoh = await AsyncZenoh.open(settings)
         if self.config.metrics_port is not None:
             self.metrics_endpoint = MetricsEndpoint(
@@ -136,7 +157,19 @@ class SegmentationServer:
         for task in self._tasks:
             task.add_done_callback(self._on_background_done)
         server_id = self.config.server_id
-        self._zenoh.serve(server_queryable_key(server_id, SERVICE_SEGMENTATION), self._on_query)
+        bounds = QueryBounds(
+            max_queries=self.config.max_pending_queries,
+            max_bytes=self.config.max_pending_bytes,
+            max_payload_bytes=self.config.max_request_bytes,
+            max_per_source=self.config.max_pending_per_client,
+            source_of=_identity_of_key,
+            refuse=self._refuse_in_transport,
+        )
+        for key in (
+            client_queryable_key(server_id, SERVICE_SEGMENTATION),
+            server_queryable_key(server_id, SERVICE_SEGMENTATION),
+        ):
+            self._zenoh.serve(key, self._on_query, bounds=bounds)
         self._withdraw_liveliness = self._zenoh.declare_liveliness(server_liveliness_key(server_id))
         log.info(
             "server %s serving %s (max_batch=%d, queue=%d) on %s",
@@ -179,6 +212,7 @@ class SegmentationServer:
         if self._zenoh is not None:
             await self._zenoh.close()
             self._zenoh = None
+        self.decoder.close()
         self._executor.shutdown(wait=True, cancel_futures=True)
         log.info("server %s closed", self.config.server_id)
 
@@ -207,59 +241,61 @@ class SegmentationServer:
     # --- requests --------------------------------------------------------------------------
 
     def _on_query(self, query: IncomingQuery) -> None:
+        """A query within the transport's bounds (see ``QueryBounds``), on the event loop."""
         self._unanswered[query] = time.monotonic()
-        self._pending_bytes += len(query.payload)
         if self._closing:
             detail = "server is shutting down"
             self._reply(query, self._request_id(query), StatusCode.UNAVAILABLE, detail)
-            return
-        if (
-            len(self._unanswered) > self.config.max_pending_queries
-            or self._pending_bytes > self.config.max_pending_bytes
-        ):
-            self._refuse_overloaded(query)
             return
         task = asyncio.create_task(self._answer(query))
         self._answering.add(task)
         task.add_done_callback(self._answering.discard)
 
-    def _refuse_overloaded(self, query: IncomingQuery) -> None:
-        """Answer RESOURCE_EXHAUSTED now, without queueing (the envelope read for its id)."""
-        self.metrics.overloaded.inc()
-        rid = self._request_id(query)
-        detail = (
-            f"server overloaded: {len(self._unanswered) - 1} queries "
-            f"({self._pending_bytes - len(query.payload)} bytes) pending"
+    def _refuse_in_transport(self, why: Refusal, payload: bytes) -> bytes:
+        """The reply to a query refused in zenoh's callback (runs on zenoh's thread)."""
+        request_id = peek_request_id(payload) or 0
+        if why is Refusal.TOO_LARGE:
+            detail = refusal("request", Reason.TOO_LARGE)
+        else:
+            self.metrics.overloaded.inc()
+            detail = f"server overloaded: {why.value}"
+        self.metrics.requests.inc(method="other", status=StatusCode.RESOURCE_EXHAUSTED.name)
+        return encode_reply(
+            request_id=request_id, status=StatusCode.RESOURCE_EXHAUSTED, detail=detail
         )
-        self._reply(query, rid, StatusCode.RESOURCE_EXHAUSTED, detail)
+
+    @property
+    def pending(self) -> tuple[int, int]:
+        """(queries, payload bytes) accepted and not yet answered."""
+        return self._zenoh.waiting_queries if self._zenoh is not None else (0, 0)
 
     def _request_id(self, query: IncomingQuery) -> int:
         """The id a refusal answers to (the envelope read for it; 0 when it cannot be read)."""
-        try:
-            return decode_request(query.payload, max_bytes=self.config.max_request_bytes).request_id
-        except ProtocolError as error:
-            return error.request_id or 0
+        return peek_request_id(query.payload) or 0
 
     async def _answer(self, query: IncomingQuery) -> None:
         request_id = 0
         try:
-            _, _, key_method = parse_query_key(query.key)
             envelope = decode_request(query.payload, max_bytes=self.config.max_request_bytes)
             request_id = envelope.request_id
-            if envelope.method != key_method:
+            key = parse_request_key(query.key)
+            if envelope.method != key.method:
                 raise RequestFailed(
                     StatusCode.INVALID_ARGUMENT,
-                    f"envelope method {envelope.method!r} differs from key method {key_method!r}",
+                    f"envelope method {envelope.method!r} differs from key method {key.method!r}",
                 )
             message = decode_request_body(envelope)
-            self._admit(message.client_id)
+            identity = self.admission.identify(key, message.client_id)
+            self._admit(identity)
             if isinstance(message, Hello):
+                self.admission.hello(identity)
                 reply = self._hello(message)
             else:
+                self.admission.require_hello(identity)
                 # The client's deadline runs from the request's arrival (protocol.envelope).
                 arrived = self._unanswered.get(query, time.monotonic())
                 deadline = arrived + envelope.timeout_ms / 1e3
-                reply = await self._infer(message, deadline)
+                reply = await self._infer(message, identity, deadline)
             self._reply(query, request_id, StatusCode.OK, "", reply)
         except ProtocolError as error:
             rid = error.request_id if error.request_id is not None else request_id
@@ -277,17 +313,13 @@ class SegmentationServer:
             log.exception("request %d on %s failed", request_id, query.key)
             self._reply(query, request_id, StatusCode.INTERNAL, "internal server error")
 
-    def _admit(self, client_id: str) -> None:
-        """RequestFailed(RESOURCE_EXHAUSTED) if ``client_id`` is over its rate limit."""
-        limiter = self.rate_limiter
-        if limiter is None or limiter.allow(client_id):
-            return
-        self.metrics.rate_limited.inc()
-        raise RequestFailed(
-            StatusCode.RESOURCE_EXHAUSTED,
-            f"client {client_id!r} is over its rate limit of {limiter.rate_per_s:g} requests/s "
-            f"(burst {limiter.burst:g}); retry in {limiter.retry_after_s(client_id):.2f} s",
-        )
+    def _admit(self, identity: str) -> None:
+        """RequestFailed(RESOURCE_EXHAUSTED) if ``identity`` is over its rate limit."""
+        try:
+            self.admission.admit(identity)
+        except RequestFailed:
+            self.metrics.rate_limited.inc()
+            raise
 
     def _hello(self, hello: Hello) -> HelloReply:
         self._clients[hello.client_id] = time.monotonic()
@@ -311,8 +343,8 @@ class SegmentationServer:
             codecs=decodable_codecs(),
         )
 
-    async def _infer(self, request: InferRequest, deadline: float) -> InferReply:
-        """Answer ``request`` by ``deadline`` (``time.monotonic()`` seconds)."""
+    async def _infer(self, request: InferRequest, identity: str, deadline: float) -> InferReply:
+        """Answer ``request`` of ``identity`` by ``deadline`` (``time.monotonic()`` seconds)."""
         self._clients[request.client_id] = time.monotonic()
         self._prune_clients()
         image = request.image
@@ -323,30 +355,22 @@ class SegmentationServer:
                 f"{self.config.max_image_width}x{self.config.max_image_height}",
             )
         try:
-            check_image_header(image)
+            cost_px = check_image_header(image)
+        except ImageTooCostly:
+            self.metrics.decode_refused.inc(reason="too_costly")
+            detail = refusal("image", Reason.TOO_COSTLY)
+            raise RequestFailed(StatusCode.INVALID_ARGUMENT, detail) from None
         except ImageHeaderError as error:
             raise RequestFailed(StatusCode.INVALID_ARGUMENT, f"image: {error}") from None
-        allowed, ref = self.config.allowed_source_refs, request.source_ref
-        # A prefix is a path for folder and file sources: ".." would climb out of it.
-        if allowed is not None and ref and (not ref.startswith(allowed) or ".." in ref):
-            raise RequestFailed(
-                StatusCode.INVALID_ARGUMENT,
-                f"source_ref {ref[:80]!r} is not served here",
-            )
-        prepare = getattr(self.segmenter, "prepare", None)  # optional hook, see Segmenter
-        if prepare is not None and ref:
-            try:
-                await asyncio.wait_for(
-                    asyncio.to_thread(prepare, ref), max(0.0, deadline - time.monotonic())
-                )
-            except SegmenterError as error:
-                raise RequestFailed(StatusCode.INVALID_ARGUMENT, str(error)) from None
-            except TimeoutError:
-                raise RequestFailed(
-                    StatusCode.DEADLINE_EXCEEDED, f"preparing {ref[:80]!r} outlasted the deadline"
-                ) from None
+        try:
+            self.admission.charge_decode(identity, cost_px)
+        except RequestFailed:
+            self.metrics.decode_refused.inc(reason="budget")
+            raise
+        await self._prepare_source(request.source_ref, deadline)
+        decoded = await self._decode(request, deadline)
         remaining_s = deadline - time.monotonic()
-        result, info = await self.batcher.submit(request, timeout_s=remaining_s)
+        result, info = await self.batcher.submit(decoded, timeout_s=remaining_s)
         self.metrics.queued.observe(info.queued_ms / 1e3)
         self._model_ms.append(result.model_ms)
         return InferReply(
@@ -361,6 +385,44 @@ class SegmentationServer:
                 batch_size=info.batch_size,
             ),
         )
+
+    async def _decode(self, request: InferRequest, deadline: float) -> DecodedRequest:
+        """The request with its frame decoded in the decode pool (see ``decodepool``)."""
+        try:
+            decoded = await self.decoder.decode(request.image, deadline)
+        except DecodeRefused as error:
+            self.metrics.decode_refused.inc(reason=error.reason)
+            reason = Reason.BUSY if error.reason == "busy" else Reason.TOO_COSTLY
+            raise RequestFailed(StatusCode.RESOURCE_EXHAUSTED, refusal("image", reason)) from None
+        except CodecError:
+            raise RequestFailed(
+                StatusCode.INVALID_ARGUMENT, refusal("image", Reason.UNDECODABLE)
+            ) from None
+        return DecodedRequest(request, decoded.image, decoded.decode_ms)
+
+    async def _prepare_source(self, ref: str, deadline: float) -> None:
+        """Refuse a ``source_ref`` not allowed here; have the segmenter open an allowed one.
+        A segmenter without the ``prepare`` hook opens no source: its requests' refs are not
+        looked at (a device names its source whatever the server runs)."""
+        prepare = getattr(self.segmenter, "prepare", None)  # optional hook, see Segmenter
+        if not ref or prepare is None:
+            return
+        allowed = self.config.allowed_source_refs
+        # A prefix is a path for folder and file sources: ".." would climb out of it.
+        if not any(ref.startswith(prefix) for prefix in allowed) or ".." in ref:
+            raise RequestFailed(
+                StatusCode.INVALID_ARGUMENT, refusal("source_ref", Reason.NOT_SERVED)
+            )
+        try:
+            await asyncio.wait_for(
+                asyncio.to_thread(prepare, ref), max(0.0, deadline - time.monotonic())
+            )
+        except SegmenterError as error:
+            raise RequestFailed(StatusCode.INVALID_ARGUMENT, str(error)) from None
+        except TimeoutError:
+            raise RequestFailed(
+                StatusCode.DEADLINE_EXCEEDED, refusal("source_ref", Reason.DEADLINE)
+            ) from None
 
     def _prune_clients(self) -> None:
         """Past MAX_TRACKED_CLIENTS, forget idle clients, then the least recent, down to 3/4."""
@@ -390,8 +452,6 @@ class SegmentationServer:
             )
         self.replies_by_status[status] += 1
         arrived = self._unanswered.pop(query, None)
-        if arrived is not None:
-            self._pending_bytes -= len(query.payload)
         method = query.key.rsplit("/", 1)[-1]
         method = method if method in _METHODS else "other"
         self.metrics.requests.inc(method=method, status=status.name)
@@ -418,3 +478,10 @@ class SegmentationServer:
                 self._zenoh.publish(key, encode_stats(self.stats()))
             except Exception:  # one lost sample must not end the stats (discovery reads them)
                 log.exception("server %s: stats not published", self.config.server_id)
+
+
+def _identity_of_key(key: str) -> str:
+    """The per-client bucket of a query in zenoh's callback: the client chunk of a v2 key, one
+    shared bucket for every v1 key (which names no client)."""
+    parts = key.split("/")
+    return parts[4] if len(parts) == 7 else "v1"

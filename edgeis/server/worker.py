@@ -7,7 +7,13 @@ import time
 from collections.abc import Sequence
 
 from edgeis.protocol import InferRequest, StatusCode
-from edgeis.server.inference import BatchInference, InferenceResult, RequestFailed
+from edgeis.server.inference import (
+    BatchInference,
+    DecodedRequest,
+    InferenceResult,
+    RequestFailed,
+    request_of,
+)
 from edgeis.server.metrics import ServerMetrics
 
 log = logging.getLogger(__name__)
@@ -25,7 +31,9 @@ class WorkerBatch:
         self._run = run
         self._metrics = metrics
 
-    def __call__(self, requests: Sequence[InferRequest]) -> list[InferenceResult | RequestFailed]:
+    def __call__(
+        self, requests: Sequence[InferRequest | DecodedRequest]
+    ) -> list[InferenceResult | RequestFailed]:
         started = time.perf_counter()
         try:
             return self._run(requests)
@@ -39,13 +47,13 @@ class WorkerBatch:
             self._metrics.batch_size.observe(len(requests))
             self._metrics.model.observe(time.perf_counter() - started)
 
-    def _alone(self, request: InferRequest) -> InferenceResult | RequestFailed:
+    def _alone(self, item: InferRequest | DecodedRequest) -> InferenceResult | RequestFailed:
         try:
-            (outcome,) = self._run([request])
-        except Exception as error:  # this request's own failure, answered to it alone
+            (outcome,) = self._run([item])
+        except Exception:  # this request's own failure, answered to it alone (the log says what)
+            request = request_of(item)
             log.exception(
                 "frame %d of %s failed in the worker", request.frame_id, request.client_id
             )
-            detail = f"request failed in the worker: {type(error).__name__}"
-            return RequestFailed(StatusCode.INTERNAL, detail)
+            return RequestFailed(StatusCode.INTERNAL, "request: failed inside the server")
         return outcome

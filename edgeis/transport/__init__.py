@@ -4,6 +4,8 @@ from edgeis.transport.bridge import (
     AsyncZenoh,
     IncomingQuery,
     NoResponder,
+    QueryBounds,
+    Refusal,
     RequestTimeout,
     TransportError,
 )
@@ -13,6 +15,8 @@ __all__ = [
     "AsyncZenoh",
     "IncomingQuery",
     "NoResponder",
+    "QueryBounds",
+    "Refusal",
     "RequestTimeout",
     "TransportError",
     "ZenohSettings",

@@ -11,6 +11,11 @@ endpoints), ``usrpwd`` (user-password authentication), ``access_control_file`` (
 holding zenoh's ``access_control`` object) and ``max_message_bytes`` (zenoh drops any message
 larger than this before the application sees it) come from the TOML tables ``[zenoh.tls]`` and
 ``[zenoh.usrpwd]`` and keys of ``[zenoh]``.
+
+Shared memory (``shared_memory``, ``shared_memory_pool_bytes``): zenoh turns it on by default, and
+a session that accepts it maps every shared-memory segment a peer on the same host sends from (a
+16 MiB pool by default), which stays mapped after that peer leaves. Servers therefore turn it off
+unless their configuration turns it on (``edgeis.server``); devices keep zenoh's default.
 """
 
 from __future__ import annotations
@@ -62,6 +67,9 @@ class ZenohSettings:
     tls / usrpwd: link security (None: plain TCP, no authentication).
     access_control_file: JSON5 file with zenoh's ``access_control`` object (None: no ACL).
     max_message_bytes: largest zenoh message accepted, bytes (None: zenoh's default, 1 GiB).
+    shared_memory: accept and send zenoh shared-memory buffers (None: zenoh's default, on).
+    shared_memory_pool_bytes: size of this session's own shared-memory pool, bytes (None:
+    zenoh's default, 16 MiB); only with shared memory on.
     """
 
     mode: Mode | None = None
@@ -75,6 +83,8 @@ class ZenohSettings:
     usrpwd: UserPassword | None = None
     access_control_file: Path | None = None
     max_message_bytes: int | None = None
+    shared_memory: bool | None = None
+    shared_memory_pool_bytes: int | None = None
 
     def __post_init__(self) -> None:
         if self.mode is not None and self.mode not in _MODES:
@@ -90,6 +100,11 @@ class ZenohSettings:
                 )
         if self.max_message_bytes is not None and self.max_message_bytes < 1024:
             raise ValueError(f"max_message_bytes must be >= 1024, got {self.max_message_bytes}")
+        pool = self.shared_memory_pool_bytes
+        if pool is not None and not 4096 <= pool <= 1 << 30:
+            raise ValueError(f"shared_memory_pool_bytes must be 4096..{1 << 30}, got {pool}")
+        if pool is not None and self.shared_memory is not True:
+            raise ValueError("shared_memory_pool_bytes needs shared_memory = true")
 
     @classmethod
     def for_server(cls, listen: str = DEFAULT_ENDPOINT) -> ZenohSettings:
@@ -122,6 +137,8 @@ class ZenohSettings:
             "usrpwd",
             "access_control_file",
             "max_message_bytes",
+            "shared_memory",
+            "shared_memory_pool_bytes",
         }
         unknown = set(data) - known
         if unknown:
@@ -144,6 +161,8 @@ class ZenohSettings:
             usrpwd=UserPassword.from_mapping(data["usrpwd"]) if "usrpwd" in data else None,
             access_control_file=Path(acl_file) if acl_file else None,
             max_message_bytes=data.get("max_message_bytes"),
+            shared_memory=given("shared_memory", bool),
+            shared_memory_pool_bytes=data.get("shared_memory_pool_bytes"),
         )
 
     def to_zenoh_config(self) -> zenoh.Config:
@@ -183,6 +202,11 @@ class ZenohSettings:
             entries |= self.usrpwd.config_entries()
         if self.max_message_bytes is not None:
             entries["transport/link/rx/max_message_size"] = self.max_message_bytes
+        if self.shared_memory is not None:
+            entries["transport/shared_memory/enabled"] = self.shared_memory
+        if self.shared_memory_pool_bytes is not None:
+            pool_path = "transport/shared_memory/transport_optimization/pool_size"
+            entries[pool_path] = self.shared_memory_pool_bytes
         return entries
 
 
@@ -225,6 +249,8 @@ def zenoh_settings_from_args(args: argparse.Namespace, base: ZenohSettings) -> Z
             usrpwd=base.usrpwd,
             access_control_file=base.access_control_file,
             max_message_bytes=base.max_message_bytes,
+            shared_memory=base.shared_memory,
+            shared_memory_pool_bytes=base.shared_memory_pool_bytes,
         )
     changes: dict[str, Any] = {}
     if args.mode is not None:
@@ -236,3 +262,41 @@ def zenoh_settings_from_args(args: argparse.Namespace, base: ZenohSettings) -> Z
     if args.multicast_scouting is not None:
         changes["multicast_scouting"] = args.multicast_scouting
     return replace(base, **changes)
+
+
+_LOOPBACK_HOSTS = ("localhost", "::1")
+
+
+def _is_loopback(endpoint: str) -> bool:
+    proto, _, address = endpoint.partition("/")
+    if proto.startswith("unix"):
+        return True  # a socket file: reachable from this host only
+    host = address.split("#", 1)[0].rpartition(":")[0].strip("[]")
+    return host in _LOOPBACK_HOSTS or host.startswith("127.")
+
+
+def exposure_warning(settings: ZenohSettings) -> str | None:
+    """A warning when a session with ``settings`` listens beyond loopback without TLS or without
+    an access control list (None when it does not, or has both).
+
+    The endpoints are the effective ones (a config file's, or zenoh's own default for a peer that
+    names none: every address, a random port).
+    """
+    config = settings.to_zenoh_config()
+    listen = json.loads(config.get_json("listen/endpoints"))
+    if isinstance(listen, dict):  # zenoh's per-mode default
+        mode = json.loads(config.get_json("mode")) or "peer"
+        listen = listen.get(mode, [])
+    exposed = [endpoint for endpoint in listen or () if not _is_loopback(endpoint)]
+    if not exposed:
+        return None
+    tls = all(endpoint.startswith(("tls/", "quic/")) for endpoint in exposed)
+    acl = bool(json.loads(config.get_json("access_control/enabled")))
+    missing = [name for name, present in (("TLS", tls), ("an access control list", acl))
+               if not present]  # fmt: skip
+    if not missing:
+        return None
+    return (
+        f"listening on {', '.join(exposed)} without {' or '.join(missing)}: any host that reaches "
+        "it may pose as a device (see deploy/secure for the recommended configuration)"
+    )

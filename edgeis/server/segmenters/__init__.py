@@ -13,6 +13,8 @@ def build_segmenter(config: SegmenterConfig) -> Segmenter:
             class_names=config.oracle_class_names,
             latency_ms=config.oracle_latency_ms,
             per_image_ms=config.oracle_per_image_ms,
+            cache_bytes=config.oracle_cache_bytes,
+            open_on_segment=False,  # the server opens sources in prepare(), off the model thread
         )
     import torch
 
