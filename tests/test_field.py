@@ -9,12 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from edgeis.evaluation.field.command import device_specs, lte_trace_profiles, parse_mix, run_field
+from edgeis.evaluation.field.command import device_specs, lte_trace_profiles, run_field
 from edgeis.evaluation.field.costs import EdgeCostModel, from_bench, resolve_cost_model
 from edgeis.evaluation.field.engine import DeviceTiming, EdgeSpec, FieldConfig, FieldWorld
 from edgeis.evaluation.field.report import jain_index, knee
 from edgeis.evaluation.systems import SYSTEMS
 from edgeis.netem import resolve_profile
+from edgeis.netem.mix import parse_mix
 
 FIXED = DeviceTiming(measured=False, process_ms=15.0, prepare_ms=9.0, accept_ms=5.0)
 SOURCE = "synthetic:easy:frames=30"
@@ -24,7 +25,7 @@ MAHIMAHI = Path(__file__).resolve().parents[2] / "shared" / "data" / "traces" / 
 def _config(count: int, **kw) -> FieldConfig:
     args = {
         "system": SYSTEMS["bound"],
-        "devices": device_specs(count, ["wifi-5ghz", "lte"], SOURCE, None),
+        "devices": device_specs(count, parse_mix("wifi-5ghz:1,lte:1"), SOURCE, None),
         "edge": EdgeCostModel(name="t", frame_ms=120.0, ciia_factor=1.0),
         "seconds": 1.0, "timing": FIXED,
     } | kw  # fmt: skip
@@ -100,17 +101,13 @@ def test_fairness_and_knee():
     assert knee({1: 0.8, 2: 0.79}, 0.8) is None
 
 
-def test_the_mix_is_laid_out_in_order_and_repeated():
-    pattern = parse_mix("wifi-5ghz:2,lte:1")
-    specs = device_specs(5, pattern, "synthetic:medium", None)
-    assert [s.network for s in specs] == ["wifi-5ghz", "wifi-5ghz", "lte"] * 1 + [
-        "wifi-5ghz", "wifi-5ghz"
-    ]
+def test_devices_get_the_mix_scaled_and_their_own_scenes():
+    mix = parse_mix("wifi-5ghz:5,lte:3")
+    specs = device_specs(8, mix, "synthetic:medium", None)
+    assert [s.network for s in specs].count("lte") == 3
+    assert [s.network for s in device_specs(16, mix, "synthetic:medium", None)].count("lte") == 6
     assert [s.source for s in specs][:2] == ["synthetic:medium:seed=0", "synthetic:medium:seed=1"]
-    with pytest.raises(ValueError, match="unknown"):
-        parse_mix("wifi-9ghz:3")
-    with pytest.raises(ValueError, match="NAME:COUNT"):
-        parse_mix("lte:many")
+    assert len({s.seed for s in specs}) == 8
 
 
 @pytest.mark.skipif(not MAHIMAHI.is_dir(), reason="the shared LTE traces are not here")
@@ -147,4 +144,4 @@ def test_the_command_refuses_bad_flags_in_one_line(tmp_path):
          str(tmp_path / "f.json")], capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert done.returncode == 2 and done.stderr.count("\n") == 1
-    assert done.stderr.startswith("edgeis field: --mix")
+    assert done.stderr.startswith("edgeis field: ") and "wifi" in done.stderr

@@ -33,7 +33,7 @@ from edgeis.client.policy import POLICIES
 from edgeis.client.report import ClientReport
 from edgeis.client.status import STATUS_PERIOD_S, endpoint_text, log_status, summary_table
 from edgeis.client.tracker import TRACKERS
-from edgeis.configfile import default_text
+from edgeis.configfile import default_text, require_file
 from edgeis.netem.profiles import PROFILE_NAMES, TRACE_PREFIX
 from edgeis.runtime import (
     add_watch_arguments,
@@ -128,6 +128,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--trace", type=Path, help="write one JSON line per frame and per edge result here"
     )
     parser.add_argument(
+        "--record", type=Path,
+        help="write every request sent, with its send time, here (for edgeis loadtest --replay)",
+    )  # fmt: skip
+    parser.add_argument(
         "--on-device",
         choices=("oracle", "maskrcnn"),
         help="run this segmenter on the device instead of offloading (mobile-only; default: "
@@ -153,6 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> ClientConfig:
     """The TOML config (or defaults) overridden by the flags that were given."""
+    require_file(args.zenoh_config, "--zenoh-config")
     config = load_client_config(args.config) if args.config else ClientConfig()
     names = (
         "client_id",
@@ -172,6 +177,7 @@ def config_from_args(args: argparse.Namespace) -> ClientConfig:
         "png_dir",
         "preload",
         "trace",
+        "record",
     )
     changes = {n: getattr(args, n) for n in names if getattr(args, n) is not None}
     if args.on_device is not None:

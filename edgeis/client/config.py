@@ -43,6 +43,8 @@ class ClientConfig:
     frames into memory before its clock starts (``edgeis.datasets.preload``: a camera delivers
     frames for free, and rendering or decoding them would be charged to the device's loop).
     trace: write one JSON line per frame and per edge result here (``edgeis.client.trace``).
+    record: write every request sent, with its send time, here (``edgeis.client.recording``:
+    a stream ``edgeis loadtest --replay`` plays back).
     """
 
     client_id: str = "device-0"
@@ -67,6 +69,7 @@ class ClientConfig:
     on_device: SegmenterConfig | None = None
     preload: bool = False
     trace: Path | None = None
+    record: Path | None = None
 
     def __post_init__(self) -> None:
         validate_name("client_id", self.client_id)
@@ -102,7 +105,7 @@ def client_config_from_mapping(data: Mapping[str, Any]) -> ClientConfig:
         values["encoding"] = EncodingConfig.from_mapping(values["encoding"])
     if "on_device" in values:
         values["on_device"] = segmenter_config_from_mapping(values["on_device"], "[on_device]")
-    for key in ("video_out", "png_dir", "trace"):
+    for key in ("video_out", "png_dir", "trace", "record"):
         if key in values:
             values[key] = Path(values[key])
     return ClientConfig(**values)

@@ -25,7 +25,8 @@ from edgeis.client.discovery import ServerDirectory
 from edgeis.client.edge import EdgeError, EdgeStub
 from edgeis.client.observers import OverlayObserver, Scoring, TraceObserver
 from edgeis.client.overlay import OverlayWriter
-from edgeis.client.pipeline import DevicePipeline, FrameStep, MeasuredCost
+from edgeis.client.pipeline import DevicePipeline, FrameStep, MeasuredCost, device_hello
+from edgeis.client.recording import RequestRecorder
 from edgeis.client.report import ClientReport
 from edgeis.client.status import link_text
 from edgeis.client.trace import FrameTrace
@@ -97,6 +98,10 @@ class DeviceClient:
                 directory, stub = await self._connect(stack)
             else:  # mobile-only: no zenoh session, the model on the device
                 self.recorder.server_id = "on-device"
+            if self.config.record is not None:
+                recorder = RequestRecorder(self.config.record, hello=self._hello())
+                stack.callback(recorder.close)
+                self.pipeline.observers.append(recorder)
             writer = OverlayWriter(
                 video_path=self.config.video_out, png_dir=self.config.png_dir, fps=self.fps,
                 class_names=self.source.class_names, link=link_text(self.config),
@@ -268,15 +273,7 @@ class DeviceClient:
             self.pipeline.end_offload()
 
     def _hello(self) -> Hello:
-        k = self.source.intrinsics
-        return Hello(
-            client_id=self.config.client_id,
-            fx=k.fx,
-            fy=k.fy,
-            cx=k.cx,
-            cy=k.cy,
-            width=k.width,
-            height=k.height,
-            fps=self.fps,
-            capabilities=(self.pipeline.tracker.name,),
-        )
+        return device_hello(
+            self.config.client_id, self.source.intrinsics, fps=self.fps,
+            tracker=self.pipeline.tracker.name,
+        )  # fmt: skip

@@ -46,7 +46,7 @@ from edgeis.encoding.encoders import FrameEncoder, build_encoder
 from edgeis.encoding.partition import RegionObject, new_content_boxes, partition_tiles
 from edgeis.encoding.replies import prior_for
 from edgeis.masks import rings_to_mask
-from edgeis.protocol import InferReply, InferRequest, RegionLayout
+from edgeis.protocol import Hello, InferReply, InferRequest, RegionLayout
 from edgeis.protocol.limits import MAX_INSTANCES
 
 T = TypeVar("T")
@@ -147,6 +147,17 @@ class PipelineObserver:
 
     def result_applied(self, event: ResultApplied) -> None:
         """A result reached the tracker."""
+
+
+def device_hello(
+    client_id: str, intrinsics: CameraIntrinsics, *, fps: float, tracker: str
+) -> Hello:
+    """The Hello a device greets a server with: its camera and capture rate."""
+    k = intrinsics
+    return Hello(
+        client_id=client_id, fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy, width=k.width, height=k.height,
+        fps=fps, capabilities=(tracker,),
+    )  # fmt: skip
 
 
 class DevicePipeline:

@@ -35,7 +35,7 @@ from edgeis.demo import (
     start_server,
     stop_process,
 )
-from edgeis.loadtest.mix import MixEntry, assign_networks, parse_mix
+from edgeis.netem.mix import MixEntry, assign_networks, parse_mix
 from edgeis.loadtest.report import (
     DEVICE_COLUMNS,
     SERVER_COLUMNS,
@@ -106,6 +106,19 @@ def add_loadtest_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--warmup", type=float, default=5.0, help="unreported warm-up stage (s, 0 = none)"
     )
+    parser.add_argument(
+        "--replay", type=Path,
+        help="replay recorded request streams (a folder of *.edgeis-requests, or one file) "
+        "instead of running devices: thin replayers, many per process (edgeis.loadtest.replay)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rate-scale", type=float, default=1.0,
+        help="--replay: send at the recorded times divided by this (2 = twice the rate)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--timeout", type=float, default=2.0, dest="request_timeout_s",
+        help="--replay: each request's timeout, s",
+    )  # fmt: skip
     parser.add_argument("--json", type=Path, help="write every stage's results here")
 
 
@@ -252,6 +265,10 @@ def saturation_point(results: Sequence[StageResult]) -> int | None:
 
 def loadtest(args: argparse.Namespace) -> int:
     """``edgeis loadtest``: run the stages, print them, save them as JSON."""
+    if args.replay is not None:
+        from edgeis.loadtest.replay_command import replay_command
+
+        return replay_command(args, config_from_args(args))
     config = config_from_args(args)
     if args.json is not None:  # its folder too: the stages are not lost to a missing one
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from edgeis.netem import resolve_profile
+from edgeis.netem.profiles import resolve_profile
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -6,8 +6,8 @@
                  --json out.json [--plots DIR]
 
 Device ``i`` watches its own scene (``<dataset>:seed=i``) over its own seeded link; the mix is
-laid out in order and repeated (``wifi-5ghz:5,lte:3``: devices 0-4 on WiFi, 5-7 on LTE, 8-12 on
-WiFi again, ...). With ``--lte-traces DIR`` (a folder of mahimahi ``*.up`` / ``*.down`` pairs)
+scaled to the device count and interleaved, as the live load test lays it out
+(``edgeis.netem.mix``). With ``--lte-traces DIR`` (a folder of mahimahi ``*.up`` / ``*.down`` pairs)
 each LTE device plays one recorded pair, from its own offset into the trace, in place of the
 LTE profile's fixed rate (its delay, jitter, loss and queue stay). Each system also runs with one
 device alone (``single_device`` in the JSON). The JSON: ``{"systems": [{"name", "devices":
@@ -43,28 +43,11 @@ from edgeis.evaluation.field.report import (
 from edgeis.evaluation.progress import Progress
 from edgeis.evaluation.systems import SystemSpec, resolve_systems
 from edgeis.netem import NetworkProfile, resolve_profile
+from edgeis.netem.mix import MixEntry, assign_networks, parse_mix
 from edgeis.netem.traces import load_mahimahi
 from edgeis.server.scheduling import ORDERS
 
 FIELD_SYSTEMS = "edgeis,eaar,edgeduet,bound"
-
-
-def parse_mix(text: str) -> list[str]:
-    """``wifi-5ghz:5,lte:3`` as the network of each position of the repeated pattern."""
-    pattern: list[str] = []
-    for part in text.split(","):
-        name, _, count = part.partition(":")
-        try:
-            n = int(count) if count else 1
-        except ValueError:
-            raise ValueError(f"--mix {text!r}: {part!r} is not NAME:COUNT") from None
-        if n < 1:
-            raise ValueError(f"--mix {text!r}: {part!r} needs a count >= 1")
-        resolve_profile(name)  # an unknown profile fails here, with the known ones listed
-        pattern += [name] * n
-    if not pattern:
-        raise ValueError("--mix names no network")
-    return pattern
 
 
 def lte_trace_profiles(folder: Path, count: int) -> list[NetworkProfile]:
@@ -90,10 +73,11 @@ def lte_trace_profiles(folder: Path, count: int) -> list[NetworkProfile]:
 
 
 def device_specs(
-    count: int, pattern: Sequence[str], dataset: str, lte_traces: Path | None
+    count: int, mix: tuple[MixEntry, ...], dataset: str, lte_traces: Path | None
 ) -> tuple[DeviceSpec, ...]:
-    """The ``count`` devices: device i on network ``pattern[i % len]``, scene seed i."""
-    networks = [pattern[i % len(pattern)] for i in range(count)]
+    """The ``count`` devices: the mix's networks scaled to ``count`` and interleaved
+    (``assign_networks``, as the live load test lays them out), device i on scene seed i."""
+    networks = assign_networks(mix, count)
     lte_count = networks.count("lte")
     traced = iter(lte_trace_profiles(lte_traces, lte_count)) if lte_traces and lte_count else None
     specs = []
@@ -121,7 +105,7 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
     server = EdgeSpec()
     parser.add_argument("--devices", type=int, default=8, help="devices of the main run (8)")
     parser.add_argument("--mix", default="wifi-5ghz:5,lte:3",
-                        help="networks as NAME:COUNT,... laid out in order and repeated "
+                        help="networks as NAME:COUNT,..., scaled to the device count "
                         "(default wifi-5ghz:5,lte:3)")  # fmt: skip
     parser.add_argument("--systems", default=FIELD_SYSTEMS, help=f"default {FIELD_SYSTEMS}")
     parser.add_argument("--dataset", default="synthetic:medium",
@@ -148,6 +132,9 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
                         "default: the CPU time measured here")  # fmt: skip
     parser.add_argument("--lte-traces", type=Path,
                         help="folder of mahimahi NAME.up/NAME.down pairs for the LTE devices")
+    parser.add_argument("--record", type=Path,
+                        help="write each device's request stream of the main run into this "
+                        "folder (for edgeis loadtest --replay)")  # fmt: skip
     parser.add_argument("--json", type=Path, required=True, help="write the results here")
     parser.add_argument("--plots", type=Path, help="draw the figures into this folder")
 
@@ -180,7 +167,7 @@ def field_command(args: argparse.Namespace) -> int:
     try:
         if args.devices < 1 or args.servers < 1 or args.seconds <= 0:
             raise ValueError("--devices and --servers must be >= 1 and --seconds > 0")
-        pattern = parse_mix(args.mix)
+        mix = parse_mix(args.mix)
         systems = resolve_systems(args.systems)
         edge = resolve_cost_model(args.edge_profile, ciia=args.ciia)
         timing = _timing(args.device_ms)
@@ -189,7 +176,7 @@ def field_command(args: argparse.Namespace) -> int:
         if args.lte_traces is not None and not args.lte_traces.is_dir():
             raise ValueError(f"--lte-traces {args.lte_traces}: not a folder")
         document = run_document(
-            systems=systems, pattern=pattern, args=args, edge=edge, timing=timing, ramp=ramp,
+            systems=systems, mix=mix, args=args, edge=edge, timing=timing, ramp=ramp,
             server=server,
         )  # fmt: skip
     except ValueError as error:
@@ -213,7 +200,7 @@ def field_command(args: argparse.Namespace) -> int:
 def run_document(
     *,
     systems: Sequence[SystemSpec],
-    pattern: Sequence[str],
+    mix: tuple[MixEntry, ...],
     args: argparse.Namespace,
     edge: EdgeCostModel,
     timing: DeviceTiming,
@@ -222,11 +209,14 @@ def run_document(
 ) -> dict[str, object]:
     """Every run the flags ask for, as the JSON document (see the module docstring)."""
 
-    def config(system: SystemSpec, count: int, servers: int) -> FieldConfig:
+    def config(
+        system: SystemSpec, count: int, servers: int, record: Path | None = None
+    ) -> FieldConfig:
         return FieldConfig(
             system=system,
-            devices=device_specs(count, pattern, args.dataset, args.lte_traces),
+            devices=device_specs(count, mix, args.dataset, args.lte_traces),
             edge=edge, seconds=args.seconds, servers=servers, server=server, timing=timing,
+            record_dir=record,
         )  # fmt: skip
 
     counts = sorted({1, *ramp} - {args.devices})
@@ -234,7 +224,8 @@ def run_document(
     rows, servers, single, ramp_rows = [], [], {}, []
     for system in systems:
         progress.start(f"{system.name} x {args.devices}")
-        summary, server_rows = run_field(config(system, args.devices, args.servers))
+        record = None if args.record is None else args.record / system.name
+        summary, server_rows = run_field(config(system, args.devices, args.servers, record))
         progress.done(f"IoU {summary['mean_iou']}")
         rows.append(summary)
         servers += server_rows

@@ -29,6 +29,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -36,7 +37,15 @@ import numpy as np
 from edgeis.client.config import ClientConfig
 from edgeis.client.discovery import choose_server
 from edgeis.client.observers import Scoring
-from edgeis.client.pipeline import CostMeter, DevicePipeline, FixedCost, FrameStep, MeasuredCost
+from edgeis.client.pipeline import (
+    CostMeter,
+    DevicePipeline,
+    FixedCost,
+    FrameStep,
+    MeasuredCost,
+    device_hello,
+)
+from edgeis.client.recording import STREAM_SUFFIX, RequestRecorder
 from edgeis.client.report import ClientReport, VirtualSampler
 from edgeis.datasets import open_source
 from edgeis.evaluation.field.costs import EdgeCostModel
@@ -160,8 +169,9 @@ class EdgeSpec:
 @dataclass(frozen=True, kw_only=True)
 class FieldConfig:
     """One run: ``system`` on every device, ``servers`` edge servers (ids ``server_ids`` when
-    given), ``seconds`` of virtual time. mobile: the device's own model time, ms, for on-device
-    systems."""
+    given), ``seconds`` of virtual time. mobile_ms: the device's own model time, ms, for
+    on-device systems. record_dir: write each device's request stream here
+    (``<name>.edgeis-requests``, ``edgeis.client.recording``)."""
 
     system: SystemSpec
     devices: tuple[DeviceSpec, ...]
@@ -173,6 +183,7 @@ class FieldConfig:
     request_timeout_s: float = 2.0
     mobile_ms: float | None = None
     server_ids: tuple[str, ...] | None = None
+    record_dir: Path | None = None
 
     def ids(self) -> tuple[str, ...]:
         if self.server_ids is not None:
@@ -249,6 +260,13 @@ class FieldDevice:
         self.recorder = self.pipeline.recorder
         self.recorder.resources = VirtualSampler()  # busy share of each virtual second
         self.pipeline.observers.append(Scoring(self.recorder))
+        self.stream: RequestRecorder | None = None
+        if config.record_dir is not None:
+            hello = device_hello(spec.name, self.source.intrinsics, fps=self.fps,
+                                 tracker=self.pipeline.tracker.name)  # fmt: skip
+            self.stream = RequestRecorder(config.record_dir / f"{spec.name}{STREAM_SUFFIX}",
+                                          hello=hello)  # fmt: skip
+            self.pipeline.observers.append(self.stream)
         self.link = SimLink(spec.profile, spec.seed)
         self.duration = min(config.seconds, len(self.source) / self.fps)
         self.total = int(self.duration * self.fps)
@@ -535,6 +553,9 @@ class FieldWorld:
         for n in range(1, int(end / period) + 1):  # the servers' Stats, as devices read them
             self.clock.at(n * period, _SERVER, self._publish)
         self.clock.run(end)
+        for device in self.devices:
+            if device.stream is not None:
+                device.stream.close()
 
     def _publish(self) -> None:
         for sid, edge in self.edges.items():
