@@ -89,6 +89,8 @@ def test_the_cost_model_scales_batches_by_the_measured_speedup(tmp_path):
     assert measured.ciia_factor == 0.75 and measured.speedup == {1: 1.0, 2: 0.9}
     assert resolve_cost_model(f"bench:{bench}").frame_ms == 80.0
     assert resolve_cost_model("agx-xavier").speedup == {1: 1.0}
+    assert resolve_cost_model("agx-xavier").best_batch(4) == 1  # no gain: batches only wait
+    assert model.best_batch(8) == 4 and measured.best_batch(4) == 1
     bench.write_text("{}")
     with pytest.raises(ValueError, match="not a bench edge JSON"):
         from_bench(bench)

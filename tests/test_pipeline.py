@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -124,3 +125,24 @@ def test_the_core_imports_no_event_loop_network_or_threads():
                    and isinstance(node.func, ast.Attribute) and node.func.attr in
                    {"perf_counter", "time", "monotonic", "thread_time"}]  # fmt: skip
     assert not clock_reads  # the time module is only passed in as a default clock
+
+
+def test_pacing_waits_out_the_servers_queue_before_the_next_send():
+    pipeline, _ = _pipeline(pacing=1.0)
+    step = pipeline.process(_frame(0))
+    pipeline.begin_offload()
+    reply = _reply_for(_frame(0))
+    queued = dataclasses.replace(reply, timings=dataclasses.replace(reply.timings,
+                                                                    queued_ms=100.0))  # fmt: skip
+    pipeline.accept_reply(step, queued)  # 100 ms queued: 3 frames at 30 fps
+    pipeline.end_offload()
+    sends = [pipeline.process(_frame(i)).send for i in range(1, 6)]
+    assert sends == [False, False, False, True, True]  # frames 1-3 held, 4 goes
+    unpaced, _ = _pipeline()
+    step = unpaced.process(_frame(0))
+    unpaced.begin_offload()
+    unpaced.accept_reply(step, queued)
+    unpaced.end_offload()
+    assert unpaced.process(_frame(1)).send
+    with pytest.raises(ValueError, match="pacing must be >= 0"):
+        ClientConfig(pacing=-1.0)

@@ -43,6 +43,8 @@ class ClientConfig:
     frames into memory before its clock starts (``edgeis.datasets.preload``: a camera delivers
     frames for free, and rendering or decoding them would be charged to the device's loop).
     trace: write one JSON line per frame and per edge result here (``edgeis.client.trace``).
+    pacing: after each reply, send nothing for this share of the time its request waited in
+    the server's queue (0 = off; ``edgeis.client.pipeline``).
     record: write every request sent, with its send time, here (``edgeis.client.recording``:
     a stream ``edgeis loadtest --replay`` plays back).
     """
@@ -70,6 +72,7 @@ class ClientConfig:
     preload: bool = False
     trace: Path | None = None
     record: Path | None = None
+    pacing: float = 0.0
 
     def __post_init__(self) -> None:
         validate_name("client_id", self.client_id)
@@ -81,6 +84,8 @@ class ClientConfig:
             raise ValueError("request_timeout_s must be > 0 and server_wait_s >= 0")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be 1..100, got {self.jpeg_quality}")
+        if self.pacing < 0:
+            raise ValueError(f"pacing must be >= 0, got {self.pacing}")
         if self.max_in_flight < 1:
             raise ValueError(f"max_in_flight must be >= 1, got {self.max_in_flight}")
         if self.policy not in POLICIES:

@@ -21,10 +21,16 @@ The steps, in the order a driver calls them:
 4. ``accept_reply(step, reply)`` (or ``accept_masks`` for a model run on the device): stable
    instance ids, then the tracker's update; observers see it (``ResultApplied``).
 5. ``answered(...)`` or ``failed(reason)``, then ``end_offload()`` (the slot is given back).
+
+Pacing (``pacing`` > 0): a reply says how long its request waited in the server's queue
+(``ServerTimings.queued_ms``); the device then sends nothing for ``pacing`` x that long. Devices
+sharing a busy edge thus stop keeping frames in its queue that will be stale when they are
+served: the frame they send after the pause is newer, and its result fresher.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -178,8 +184,13 @@ class DevicePipeline:
         recorder: ClientRecorder | None = None,
         on_device: OnDeviceModel | None = None,
         observers: Sequence[PipelineObserver] = (),
+        pacing: float = 0.0,
     ) -> None:
+        if pacing < 0:
+            raise ValueError(f"pacing must be >= 0, got {pacing}")
         self.client_id = client_id
+        self.pacing = pacing
+        self._hold_until = 0  # no frame before this one is sent (pacing)
         self.fps = fps
         self.source_ref = source_ref
         self.tracker = tracker
@@ -228,6 +239,7 @@ class DevicePipeline:
                 else OnDeviceModel(config.on_device, source_ref=source_ref)
             ),
             observers=observers,
+            pacing=config.pacing,
         )
 
     @property
@@ -253,7 +265,7 @@ class DevicePipeline:
         capture_s = index / self.fps
         step = FrameStep(
             frame=frame, shown=shown, signals=signals, device_ms=device_ms,
-            send=self.policy.should_send(index, signals),
+            send=index >= self._hold_until and self.policy.should_send(index, signals),
         )  # fmt: skip
         self.recorder.frame(device_ms, age_ms, capture_s=capture_s, has_result=self.has_result)
         self.last_index = index
@@ -334,6 +346,9 @@ class DevicePipeline:
             self._apply(step, found)
 
         _, accept_ms = self.cost.run(STEP_ACCEPT, work)
+        if self.pacing > 0:  # the server's queue: wait it out
+            hold = math.ceil(self.pacing * reply.timings.queued_ms / 1e3 * self.fps)
+            self._hold_until = max(self._hold_until, self.last_index + 1 + hold)
         return accept_ms
 
     def accept_masks(self, step: FrameStep, found: list[tuple[int, float, np.ndarray]]) -> float:

@@ -125,8 +125,13 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--order", choices=ORDERS, default=server.order,
                         help=f"which queued request the server runs next (default "
                         f"{server.order})")  # fmt: skip
-    parser.add_argument("--max-batch", type=int, default=server.max_batch,
-                        help=f"the servers' batch limit (default {server.max_batch})")
+    parser.add_argument("--max-batch", default="auto",
+                        help="the servers' batch limit, or 'auto': the size up to "
+                        f"{server.max_batch} with the best throughput in the edge's cost "
+                        "model (default auto)")  # fmt: skip
+    parser.add_argument("--pacing", type=float, default=0.0,
+                        help="devices pause this share of their last request's queue wait "
+                        "before sending again (edgeis-client's pacing; default 0: off)")
     parser.add_argument("--device-ms", default="",
                         help="fixed device costs process,prepare,accept ms (deterministic); "
                         "default: the CPU time measured here")  # fmt: skip
@@ -151,6 +156,18 @@ def _timing(text: str) -> DeviceTiming:
     return DeviceTiming(measured=False, process_ms=process, prepare_ms=prepare, accept_ms=accept)
 
 
+def _max_batch(text: str, edge: EdgeCostModel) -> int:
+    if text == "auto":
+        return edge.best_batch(EdgeSpec.max_batch)
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f"--max-batch {text!r}: a count or 'auto'") from None
+    if value < 1:
+        raise ValueError(f"--max-batch {text!r}: must be >= 1")
+    return value
+
+
 def _counts(text: str) -> list[int]:
     if not text:
         return []
@@ -172,7 +189,9 @@ def field_command(args: argparse.Namespace) -> int:
         edge = resolve_cost_model(args.edge_profile, ciia=args.ciia)
         timing = _timing(args.device_ms)
         ramp = _counts(args.ramp)
-        server = EdgeSpec(max_batch=args.max_batch, order=args.order)
+        server = EdgeSpec(max_batch=_max_batch(args.max_batch, edge), order=args.order)
+        if args.pacing < 0:
+            raise ValueError(f"--pacing {args.pacing}: must be >= 0")
         if args.lte_traces is not None and not args.lte_traces.is_dir():
             raise ValueError(f"--lte-traces {args.lte_traces}: not a folder")
         document = run_document(
@@ -216,7 +235,7 @@ def run_document(
             system=system,
             devices=device_specs(count, mix, args.dataset, args.lte_traces),
             edge=edge, seconds=args.seconds, servers=servers, server=server, timing=timing,
-            record_dir=record,
+            record_dir=record, pacing=args.pacing,
         )  # fmt: skip
 
     counts = sorted({1, *ramp} - {args.devices})
@@ -257,6 +276,7 @@ def run_document(
             "seconds": args.seconds, "servers": args.servers, "edge": edge.to_dict(),
             "server": dataclasses.asdict(server),
             "device_timing": "measured" if timing.measured else dataclasses.asdict(timing),
+            "pacing": args.pacing, "order": args.order,
             "lte_traces": None if args.lte_traces is None else str(args.lte_traces),
         },
     }  # fmt: skip

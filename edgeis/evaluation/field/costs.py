@@ -52,6 +52,12 @@ class EdgeCostModel:
         per_frame = self.frame_ms * (self.ciia_factor if accelerated else 1.0)
         return size * per_frame / speedup
 
+    def best_batch(self, limit: int) -> int:
+        """The batch size up to ``limit`` with the most frames per second (the smallest of
+        equals): batching pays only where the hardware runs batches faster per frame."""
+        return max(range(1, limit + 1),
+                   key=lambda n: (n / self.batch_ms(n, accelerated=False), -n))  # fmt: skip
+
     def to_dict(self) -> dict[str, object]:
         return {
             "name": self.name, "frame_ms": self.frame_ms, "ciia_factor": self.ciia_factor,

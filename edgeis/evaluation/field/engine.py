@@ -171,7 +171,8 @@ class FieldConfig:
     """One run: ``system`` on every device, ``servers`` edge servers (ids ``server_ids`` when
     given), ``seconds`` of virtual time. mobile_ms: the device's own model time, ms, for
     on-device systems. record_dir: write each device's request stream here
-    (``<name>.edgeis-requests``, ``edgeis.client.recording``)."""
+    (``<name>.edgeis-requests``, ``edgeis.client.recording``). pacing: the devices' pacing by
+    the server's queue wait (``ClientConfig.pacing``)."""
 
     system: SystemSpec
     devices: tuple[DeviceSpec, ...]
@@ -184,6 +185,7 @@ class FieldConfig:
     mobile_ms: float | None = None
     server_ids: tuple[str, ...] | None = None
     record_dir: Path | None = None
+    pacing: float = 0.0
 
     def ids(self) -> tuple[str, ...]:
         if self.server_ids is not None:
@@ -250,7 +252,7 @@ class FieldDevice:
         client = ClientConfig(
             client_id=spec.name, source=spec.source, tracker=system.tracker,
             policy=system.policy, codec=system.codec, request_timeout_s=config.request_timeout_s,
-            on_device=on_device,
+            on_device=on_device, pacing=config.pacing,
         )  # fmt: skip
         self.fps = self.source.fps
         self.pipeline = DevicePipeline.from_config(
