@@ -21,10 +21,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import itertools
 import statistics
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,10 +74,11 @@ class ReplayDevice:
         self._router = router
 
     async def run(
-        self, *, ready: asyncio.Barrier, rate_scale: float, seconds: float
+        self, *, ready: asyncio.Barrier, rate_scale: float, seconds: float, repeat: bool = False
     ) -> DeviceOutcome:
         """Connect and greet a server, wait at ``ready`` for the other devices, then replay
-        the stream for ``seconds`` of scaled time."""
+        the stream for ``seconds`` of scaled time (``repeat``: over and over, a frame interval
+        between the end of one pass and the start of the next)."""
         loop = asyncio.get_running_loop()
         async with contextlib.AsyncExitStack() as stack:
             connect = self._router
@@ -99,8 +101,8 @@ class ReplayDevice:
             await ready.wait()
             start_at = loop.time()
             tasks: set[asyncio.Task[None]] = set()
-            for record in self.stream.requests:
-                due = record.send_s / rate_scale
+            period = self.stream.duration_s + 1.0 / self.stream.fps
+            for due, record in self._schedule(rate_scale, period, repeat):
                 if due >= seconds:
                     break
                 await asyncio.sleep(max(0.0, start_at + due - loop.time()))
@@ -119,6 +121,14 @@ class ReplayDevice:
             for task in tasks:
                 task.cancel()
         return self.outcome
+
+    def _schedule(
+        self, rate_scale: float, period_s: float, repeat: bool
+    ) -> Iterator[tuple[float, RecordedRequest]]:
+        """(due s from the start, request) in order; over and over with ``repeat``."""
+        for n in itertools.count() if repeat else range(1):
+            for record in self.stream.requests:
+                yield (n * period_s + record.send_s) / rate_scale, record
 
     async def _send(self, stub: EdgeStub, server_id: str, record: RecordedRequest) -> None:
         loop = asyncio.get_running_loop()
@@ -205,6 +215,7 @@ async def run_replay_stage(
     seconds: float,
     request_timeout_s: float,
     first_seed: int = 0,
+    repeat: bool = False,
 ) -> tuple[DeviceOutcome, ...]:
     """Replay ``clients`` devices at once (device n: stream n mod len, ``networks[n]``)."""
     devices = [
@@ -216,6 +227,6 @@ async def run_replay_stage(
     ]
     ready = asyncio.Barrier(clients)  # the clock starts once every device has greeted
     async with asyncio.TaskGroup() as group:  # one device failing stops the stage
-        runs = [group.create_task(d.run(ready=ready, rate_scale=rate_scale, seconds=seconds))
-                for d in devices]  # fmt: skip
+        runs = [group.create_task(d.run(ready=ready, rate_scale=rate_scale, seconds=seconds,
+                                        repeat=repeat)) for d in devices]  # fmt: skip
     return tuple(run.result() for run in runs)
