@@ -210,3 +210,23 @@ def test_dis_flow_keeps_its_finest_scale_after_a_small_box() -> None:
     flow = _dis(dis, COARSE_SCALE, large, large)
     assert flow.shape == (240, 320, 2)
     assert dis.getFinestScale() == COARSE_SCALE
+
+
+def test_roi_flow_forward_backward_check_is_small_where_the_flow_is_right() -> None:
+    """On a textured square sliding over a static background the two flows agree on the square
+    and on the background; they disagree on the strip the square uncovered (it was hidden in
+    the previous frame); the checked warp carries the mask as the plain one does."""
+    from edgeis.client.trackers.flow import RoiFlowWarp
+    from edgeis.client.trackers.replay import to_gray
+
+    base, patch = textured(6), textured(7)[:60, :60]
+    (a, mask_a), (b, _) = scene(0, base, patch), scene(6, base, patch)
+    plain = RoiFlowWarp().warp(to_gray(a), to_gray(b), mask_a)
+    soft, error = RoiFlowWarp().warp_checked(to_gray(a), to_gray(b), mask_a)
+    assert np.array_equal(soft, plain) and error.shape == mask_a.shape
+    inner = np.zeros_like(mask_a)
+    inner[90:130, 116:146] = True  # well inside the square at shift 6
+    uncovered = np.zeros_like(mask_a)
+    uncovered[85:135, 100:105] = True  # the square's old left edge, background now
+    assert np.median(error[inner]) < 0.5
+    assert np.median(error[uncovered]) > 2 * max(np.median(error[inner]), 0.25)

@@ -15,7 +15,8 @@ frame k as its source. On every frame each object's mask is carried:
 * otherwise (a deforming object, too few features, the camera not localised) the
   mask shown on the previous frame is carried by dense DIS flow computed around that object
   only (``flow``: per-pixel motion follows deformation; its cost grows with the object, not the
-  image); without dense flow, a homography of the object's own tracked features, else their
+  image), its pixels near the contour then decided by the object's colours in the edge result
+  against those of the background around it (``appearance``); without dense flow, a homography of the object's own tracked features, else their
   median ``shift``, else ``hold`` (``fallback``).
 
 Objects are drawn far to near so a nearer one hides a farther one.
@@ -34,6 +35,7 @@ from edgeis.client.keyframes import TrackerSignals
 from edgeis.client.tracker import TrackedMask
 from edgeis.client.trackers.flow import RoiFlowWarp
 from edgeis.client.trackers.replay import to_gray
+from edgeis.client.vo.appearance import ColourModel
 from edgeis.client.vo.camera import PinholeCamera, invert, transform
 from edgeis.client.vo.fallback import MIN_HOMOGRAPHY_MATCHES, fit_homography, transfer_2d, warp_mask
 from edgeis.client.vo.features import FeatureParams, OrbExtractor
@@ -105,11 +107,16 @@ class VoMaskTracker:
         *,
         flow_fallback: bool = True,
         transfer_3d: bool = True,
+        appearance: bool = True,
+        forward_backward: bool = True,
     ) -> None:
         """``flow_fallback``: objects the VO cannot carry take dense flow around them (else the
         sparse 2D fallback of ``fallback``). ``transfer_3d``: carry objects through 3D where the
         VO can (else every object goes the 2D way: homography, then flow; the VO still runs for
-        the tracks and the keyframe signals)."""
+        the tracks and the keyframe signals). ``appearance``: a flow-carried mask is refined
+        near its contour by the object's colour model (``appearance``; colour images only).
+        ``forward_backward``: that refinement trusts the flow less where its forward-backward
+        check fails (a second flow call per object)."""
         self.camera = PinholeCamera(intrinsics)
         self.vo = VisualOdometry(self.camera, params)
         self._sources: list[TrackedMask] = []
@@ -123,6 +130,9 @@ class VoMaskTracker:
         self.confidence: dict[int, ObjectConfidence] = {}
         self._flow = RoiFlowWarp() if flow_fallback else None
         self._transfer_3d = transfer_3d
+        self._appearance = appearance
+        self._forward_backward = forward_backward
+        self._colours: dict[int, ColourModel | None] = {}
         if not transfer_3d:
             self.name = "edgeis-2d"
         self._object_detector = OrbExtractor(
@@ -141,6 +151,11 @@ class VoMaskTracker:
         self._order = sorted(range(len(areas)), key=areas.__getitem__)
         self._shown = {m.instance_id: ShownMask(frame_index, m.mask) for m in self._sources}
         self._cores = {m.instance_id: core_mask(m.mask) for m in self._sources}
+        colour = self._appearance and image.ndim == 3
+        self._colours = {
+            m.instance_id: ColourModel.learn(image, m.mask) if colour else None
+            for m in self._sources
+        }
         self._contour_cache = {}
         self._not_rigid = set()
         self._not_planar = set()
@@ -168,7 +183,7 @@ class VoMaskTracker:
                 conf = ObjectConfidence(0, 0.0, "edge")
             else:
                 assert matched is not None
-                mask, method, depth, conf = self._transfer(obj, source, frame, matched)
+                mask, method, depth, conf = self._transfer(obj, source, frame, matched, image)
             self.confidence[obj.instance_id] = conf
             results[position] = (depth, replace(obj, mask=mask, method=method))
         out = [results[i] for i in range(len(self._sources))]
@@ -364,9 +379,10 @@ class VoMaskTracker:
 
     def _transfer(
         self, obj: TrackedMask, source: VoFrame, frame: VoFrame,
-        matched: tuple[np.ndarray, np.ndarray],
+        matched: tuple[np.ndarray, np.ndarray], image: np.ndarray,
     ) -> tuple[np.ndarray, str, float, ObjectConfidence]:  # fmt: skip
-        """The object's mask on ``frame``, its method, depth (inf: unknown) and support."""
+        """The object's mask on ``frame`` (whose (H, W, 3) uint8 BGR or (H, W) grey image is
+        ``image``), its method, depth (inf: unknown) and support."""
         clock = self.vo.clock
         with clock.stage("objects"):
             src_all, dst_all = matched
@@ -413,7 +429,15 @@ class VoMaskTracker:
                 reach = FLOW_REACH_FRAMES * float(np.median(speed)) if len(speed) else np.inf
                 margin = None if not np.isfinite(reach) else int(FLOW_MIN_MARGIN_PX + reach)
                 prev_gray, prev_soft = self._align_across_gap(previous, frame, shown.soft, margin)
-                soft = self._flow.warp(prev_gray, frame.gray, prev_soft, margin)
+                colour = self._colours.get(obj.instance_id)
+                if colour is None or image.ndim != 3:
+                    soft = self._flow.warp(prev_gray, frame.gray, prev_soft, margin)
+                elif self._forward_backward:
+                    soft, error = self._flow.warp_checked(prev_gray, frame.gray, prev_soft, margin)
+                    soft = colour.refine(image, soft, error)
+                else:
+                    soft = self._flow.warp(prev_gray, frame.gray, prev_soft, margin)
+                    soft = colour.refine(image, soft)
                 self._shown[obj.instance_id] = ShownMask(frame.index, soft)
                 conf = ObjectConfidence(len(src_i), error, "flow")
                 return soft >= 0.5, "flow", np.inf, conf
