@@ -11,7 +11,9 @@ import importlib
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
+from edgeis.provenance import provenance, stamp
 from edgeis.runtime import LOG_LEVELS, setup_logging
 
 
@@ -113,11 +115,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     setup_logging(args.log_level)
     command = COMMANDS[args.command]
     run = getattr(importlib.import_module(command.module), command.run)
+    record = provenance(argv)
     try:
-        return int(run(args))
+        code = int(run(args))
     except (ValueError, OSError) as error:
         print(f"edgeis {args.command}: {error}", file=sys.stderr)
         return 2
+    json_path = getattr(args, "json", None)
+    if code == 0 and json_path and str(json_path) != "-":
+        stamp(Path(json_path), record)  # the command, CPU, cores and date beside the results
+    return code
 
 
 if __name__ == "__main__":

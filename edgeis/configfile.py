@@ -68,8 +68,10 @@ def describe_type(hint: Any, *, note_optional: bool = False) -> str:
         text = "one of " + ", ".join(repr(a) for a in args)
     elif origin is tuple and len(args) == 2 and args[1] is Ellipsis:
         text = f"an array of {describe_type(args[0]).removeprefix('a ').removeprefix('an ')}s"
+    elif origin is tuple and len(set(args)) == 1:
+        text = f"an array of {len(args)} {describe_type(args[0]).split(' ', 1)[1]}s"
     elif origin is tuple:
-        text = f"an array of {len(args)} " + ", ".join(
+        text = f"an array of {len(args)}: " + ", ".join(
             describe_type(a).removeprefix("a ").removeprefix("an ") for a in args
         )
     elif dataclasses.is_dataclass(hint):
@@ -152,6 +154,12 @@ def load_config(path: Path, cls: type[T], build: Callable[[Mapping[str, Any]], T
         return build(data)
     except (ValueError, TypeError) as error:
         raise ConfigError(f"{path}: {error}") from error
+
+
+def require_file(path: Path | None, what: str) -> None:
+    """ConfigError naming ``what`` (a flag, "--zenoh-config") unless ``path`` is None or a file."""
+    if path is not None and not path.is_file():
+        raise ConfigError(f"{what} {path}: no such file")
 
 
 def field_default(cls: type, name: str) -> Any:

@@ -187,11 +187,17 @@ DEVICE_GRACE_S = 120.0
 
 
 def run_device_processes(
-    commands: Sequence[Sequence[str]], paths: Sequence[Path], *, run_s: float
+    commands: Sequence[Sequence[str]],
+    paths: Sequence[Path],
+    *,
+    run_s: float,
+    servers: Sequence[subprocess.Popen[bytes]] = (),
 ) -> list[ClientReport]:
     """Start one device process per command and wait for all of them, at most ``run_s`` +
     DEVICE_GRACE_S; their reports, read from ``paths``. ChildProcessError if any failed or
-    overran. Any still running on the way out (a failure, a time-out, Ctrl-C) is stopped."""
+    overran, or if one of ``servers`` exited while they ran (the devices would wait for it, then
+    run without it). Any device still running on the way out (a failure, a time-out, Ctrl-C) is
+    stopped."""
     devices: list[subprocess.Popen[bytes]] = []
     limit_s = run_s + DEVICE_GRACE_S
     deadline = time.monotonic() + limit_s
@@ -200,15 +206,25 @@ def run_device_processes(
             # each writes its report to its JSON file: its own table on stdout is not wanted
             devices.append(subprocess.Popen(command, stdout=subprocess.DEVNULL))
         failed = []
-        for n, device in enumerate(devices):
-            try:
-                code = device.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
+        running = dict(enumerate(devices))
+        while running:
+            for n, device in list(running.items()):
+                code = device.poll()
+                if code is not None:
+                    del running[n]
+                    if code != 0:
+                        failed.append(f"device {n} (exit {code})")
+            for server in servers:
+                if server.poll() is not None:
+                    raise ChildProcessError(
+                        f"the server exited (status {server.returncode}) while the devices ran"
+                    )
+            if running and time.monotonic() > deadline:
+                first = min(running)
                 raise ChildProcessError(
-                    f"device {n} still running {limit_s:.0f} s after its start"
-                ) from None
-            if code != 0:
-                failed.append(f"device {n} (exit {code})")
+                    f"device {first} still running {limit_s:.0f} s after its start"
+                )
+            time.sleep(0.05)
         if failed:
             raise ChildProcessError(f"devices failed: {', '.join(failed)}")
     finally:
@@ -218,8 +234,14 @@ def run_device_processes(
     return [read_report(path) for path in paths]
 
 
-def run_devices(endpoint: str, args: argparse.Namespace, workdir: Path) -> list[ClientReport]:
-    """Run ``args.clients`` ``edgeis-client`` processes against ``endpoint``; their reports."""
+def run_devices(
+    endpoint: str,
+    args: argparse.Namespace,
+    workdir: Path,
+    server: subprocess.Popen[bytes] | None = None,
+) -> list[ClientReport]:
+    """Run ``args.clients`` ``edgeis-client`` processes against ``endpoint`` (served by
+    ``server``, watched while they run); their reports."""
     paths = [workdir / f"device-{n}.json" for n in range(args.clients)]
     if args.trace_dir is not None:
         args.trace_dir.mkdir(parents=True, exist_ok=True)
@@ -236,7 +258,8 @@ def run_devices(endpoint: str, args: argparse.Namespace, workdir: Path) -> list[
         )
         for n, path in enumerate(paths)
     ]
-    return run_device_processes(commands, paths, run_s=args.seconds)
+    servers = [] if server is None else [server]
+    return run_device_processes(commands, paths, run_s=args.seconds, servers=servers)
 
 
 def trace_flags(trace_dir: Path | None, number: int) -> list[str]:
@@ -283,7 +306,7 @@ def demo(args: argparse.Namespace) -> int:
     )
     try:
         with tempfile.TemporaryDirectory(prefix="edgeis-demo-") as workdir:
-            reports = run_devices(endpoint, args, Path(workdir))
+            reports = run_devices(endpoint, args, Path(workdir), server)
     finally:
         server_rc = stop_process(server)
     print(format_table(reports))

@@ -123,3 +123,22 @@ def test_demo_refuses_a_port_another_server_holds():
         port = taken.getsockname()[1]
         result = run("edgeis.cli", "demo", "--port", str(port), "--seconds", "1", timeout=60)
     assert_one_line_error(result, f"port {port} is in use")
+
+
+@pytest.mark.parametrize("module", ["edgeis.server.daemon", "edgeis.client.app"])
+def test_a_missing_zenoh_config_file_is_named(tmp_path, module):
+    missing = tmp_path / "nope.json5"
+    result = run(module, "--zenoh-config", str(missing), "--seconds" if "client" in module
+                 else "--quiet", *(["1"] if "client" in module else []), timeout=60)  # fmt: skip
+    assert_one_line_error(result, f"--zenoh-config {missing}: no such file")
+
+
+def test_demo_whose_server_cannot_start_says_so_at_once(tmp_path):
+    weights = tmp_path / "broken.pt"
+    weights.write_bytes(b"\x00" * 100)
+    started = time.monotonic()
+    result = run("edgeis.cli", "demo", "--weights", str(weights), "--seconds", "5", timeout=120)
+    assert time.monotonic() - started < 60  # not the devices' 60 s wait for a server
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "broken.pt is not a readable torch checkpoint" in result.stderr  # the server's line
+    assert "edgeis demo: the server exited (status 2) while the devices ran" in result.stderr

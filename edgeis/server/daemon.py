@@ -20,7 +20,7 @@ from pathlib import Path
 
 import zenoh
 
-from edgeis.configfile import default_text
+from edgeis.configfile import default_text, require_file
 from edgeis.runtime import (
     add_watch_arguments,
     run,
@@ -125,6 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> ServerConfig:
     """The TOML config (or defaults) overridden by the flags that were given."""
+    require_file(args.zenoh_config, "--zenoh-config")
     config = load_server_config(args.config) if args.config else ServerConfig()
     seg_changes = {
         name: value
