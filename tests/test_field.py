@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from edgeis.evaluation.field.command import device_specs, lte_trace_profiles, run_field
@@ -147,3 +148,24 @@ def test_the_command_refuses_bad_flags_in_one_line(tmp_path):
     )  # fmt: skip
     assert done.returncode == 2 and done.stderr.count("\n") == 1
     assert done.stderr.startswith("edgeis field: ") and "wifi" in done.stderr
+
+
+def test_the_field_oracle_answers_what_the_servers_oracle_answers():
+    from edgeis.datasets import open_source
+    from edgeis.evaluation.field.engine import TruthOracle
+    from edgeis.server.segmenters import SegmentationTask, SegmenterError
+    from edgeis.server.segmenters.oracle import OracleSegmenter
+
+    source = open_source("synthetic:medium:seed=3:frames=20")
+    frame = source.frame(12)
+    task = SegmentationTask(image=frame.image, frame_id=12, source_ref=source.ref)
+    names = ("background", "box", "cylinder", "pipe", "tank")
+    (served,) = OracleSegmenter(class_names=names).segment([task])
+    oracle = TruthOracle(names)
+    oracle.expect(source.ref, 12, frame.truth)
+    (field,) = oracle.segment([task])
+    assert len(field) == len(served) > 0
+    for a, b in zip(field, served, strict=True):
+        assert a.class_id == b.class_id and np.array_equal(a.mask, b.mask)
+    with pytest.raises(SegmenterError, match="not open"):
+        oracle.segment([task])  # each expected request is answered once

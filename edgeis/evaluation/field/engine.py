@@ -47,7 +47,7 @@ from edgeis.client.pipeline import (
 )
 from edgeis.client.recording import STREAM_SUFFIX, RequestRecorder
 from edgeis.client.report import ClientReport, VirtualSampler
-from edgeis.datasets import open_source
+from edgeis.datasets import GroundTruth, open_source
 from edgeis.evaluation.field.costs import EdgeCostModel
 from edgeis.evaluation.systems import SystemSpec
 from edgeis.evaluation.transfer_bound import BOUNDS, TruthLabelled
@@ -67,7 +67,7 @@ from edgeis.server.imageguard import ImageHeaderError, check_image_header
 from edgeis.server.inference import BatchInference, InferenceResult, RequestFailed
 from edgeis.server.ratelimit import RateLimiter
 from edgeis.server.scheduling import BatchScheduler, QueueFull, Ticket
-from edgeis.server.segmenters.oracle import OracleSegmenter
+from edgeis.server.segmenters import Detection, SegmentationTask, SegmenterError
 
 HELLO_BYTES = 200  # a Hello and its reply: one small packet each way
 WALL_CLOCK_BASE_S = 1.7e9  # virtual t = 0 as a wall-clock time, for capture_time_s
@@ -405,6 +405,52 @@ class EdgeCounters:
     statuses: Counter[str] = field(default_factory=Counter)
 
 
+class TruthOracle:
+    """The ground-truth oracle of a simulated field: it answers a frame with the instances of
+    the ground truth the device rendered with that frame (``expect`` hands them over when the
+    request arrives), so the edge does not render the device's scene a second time. What
+    ``OracleSegmenter`` answers, without opening any source."""
+
+    name = "oracle"
+
+    def __init__(self, class_names: tuple[str, ...]) -> None:
+        self.class_names = class_names
+        # (source, frame) -> its truth and the requests expecting it (devices may share a scene)
+        self._truths: dict[tuple[str, int], tuple[GroundTruth, int]] = {}
+
+    def expect(self, source_ref: str, frame_id: int, truth: GroundTruth) -> None:
+        """A request for that frame is queued: keep its truth until it is segmented."""
+        key = (source_ref, frame_id)
+        self._truths[key] = (truth, self._truths.get(key, (truth, 0))[1] + 1)
+
+    def forget(self, source_ref: str, frame_id: int) -> None:
+        """A request for that frame will not be segmented (it expired in the queue)."""
+        self._take((source_ref, frame_id))
+
+    def _take(self, key: tuple[str, int]) -> GroundTruth | None:
+        entry = self._truths.get(key)
+        if entry is None:
+            return None
+        truth, count = entry
+        if count > 1:
+            self._truths[key] = (truth, count - 1)
+        else:
+            del self._truths[key]
+        return truth
+
+    def segment(self, tasks: Sequence[SegmentationTask]) -> list[list[Detection]]:
+        results = []
+        for task in tasks:
+            truth = self._take((task.source_ref, task.frame_id))
+            if truth is None:
+                raise SegmenterError("source_ref: is not open on this server")
+            results.append([
+                Detection(class_id=int(truth.classes[i]), score=1.0, mask=truth.mask(i))
+                for i in sorted(truth.classes) if truth.mask(i).any()
+            ])  # fmt: skip
+        return results
+
+
 class FieldEdge:
     """One simulated edge server (see the module docstring)."""
 
@@ -425,8 +471,8 @@ class FieldEdge:
             else RateLimiter(rate_per_s=spec.rate_limit_per_s, burst=spec.rate_limit_burst,
                              clock=lambda: world.clock.now)  # fmt: skip
         )
-        names = SegmenterConfig().oracle_class_names
-        self.inference = BatchInference(OracleSegmenter(class_names=names), contour_epsilon_px=1.0)
+        self.oracle = TruthOracle(SegmenterConfig().oracle_class_names)
+        self.inference = BatchInference(self.oracle, contour_epsilon_px=1.0)
         self.counters = EdgeCounters()
         self.in_flight = 0
         self._close_token = 0
@@ -456,6 +502,8 @@ class FieldEdge:
         except QueueFull as error:
             self._refuse(device, pending, StatusCode.RESOURCE_EXHAUSTED, str(error))
             return
+        if pending.step.frame.truth is not None:
+            self.oracle.expect(request.source_ref, request.frame_id, pending.step.frame.truth)
         self.counters.queue_depths.append(len(self.scheduler))
         self._kick()
 
@@ -479,7 +527,8 @@ class FieldEdge:
         now = self.world.clock.now
         live, expired = self.scheduler.take(now)
         for ticket in expired:
-            device, pending, _ = ticket.item
+            device, pending, request = ticket.item
+            self.oracle.forget(request.source_ref, request.frame_id)
             self._refuse(device, pending, StatusCode.DEADLINE_EXCEEDED, "deadline passed")
         if not live:
             self._kick()
