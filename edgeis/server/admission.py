@@ -9,16 +9,20 @@ Every budget is charged to the identity: its request rate (``rate_limit_per_s``)
 pixel rate (``decode_pixels_per_s``, pixel-scans, see ``imageguard``). An Infer is served only
 after its identity has said Hello, and Hellos from identities the server does not know yet share
 one server-wide bucket (``new_clients_per_s``), so a client that invents a fresh id per request
-to escape its rate limit is held to that rate instead.
+to escape its rate limit is held to that rate instead. And an identity has at most
+``max_inflight_per_client`` Infers being decoded, queued or run at once, so one client's
+admitted requests cannot fill the model's queue for the others.
 
 Details of refusals are the fixed phrases of ``Reason`` after the offending field's name.
 """
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import logging
-from collections import OrderedDict
+from collections import Counter, OrderedDict
+from collections.abc import Iterator
 
 from edgeis.protocol import RequestKey, StatusCode
 from edgeis.server.config import ServerConfig
@@ -78,6 +82,7 @@ class Admission:
             rate_per_s=config.new_clients_per_s, burst=config.new_clients_burst
         )
         self._greeted: OrderedDict[str, None] = OrderedDict()
+        self._working: Counter[str] = Counter()
         self._warned_v1: dict[str, None] = {}
 
     def identify(self, key: RequestKey, client_id: str) -> str:
@@ -132,6 +137,20 @@ class Admission:
             raise RequestFailed(StatusCode.INVALID_ARGUMENT, refusal("image", Reason.TOO_COSTLY))
         if not budget.allow(identity, cost=cost_px):
             raise RequestFailed(StatusCode.RESOURCE_EXHAUSTED, refusal("image", Reason.OVER_BUDGET))
+
+    @contextlib.contextmanager
+    def working_for(self, identity: str) -> Iterator[None]:
+        """Hold one of ``identity``'s in-flight Infer places for the ``with`` block
+        (RESOURCE_EXHAUSTED when it holds ``max_inflight_per_client`` already)."""
+        if self._working[identity] >= self.config.max_inflight_per_client:
+            raise RequestFailed(StatusCode.RESOURCE_EXHAUSTED, refusal("request", Reason.BUSY))
+        self._working[identity] += 1
+        try:
+            yield
+        finally:
+            self._working[identity] -= 1
+            if self._working[identity] <= 0:
+                del self._working[identity]
 
     def _warn_v1(self, client_id: str) -> None:
         """Warn once per v1 client, for the first MAX_V1_WARNINGS of them."""

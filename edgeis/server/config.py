@@ -85,7 +85,8 @@ class ServerConfig:
     max_pending_bytes: queries accepted but not yet answered, and their payload bytes, beyond
     which new ones are refused at once, in zenoh's callback (bounds the server's memory under a
     flood). max_pending_per_client: unanswered queries of one request-key identity (so one
-    flooding client cannot take every pending slot from the others).
+    flooding client cannot take every pending slot from the others). max_inflight_per_client:
+    Infers of one identity being decoded, queued for the model or run at once.
     new_clients_per_s / new_clients_burst: Hellos a second, server-wide, from identities the
     server does not know yet (see ``admission``).
     decode_workers / decode_queue: images decoded at once / waiting to be (``decodepool``).
@@ -114,6 +115,7 @@ class ServerConfig:
     max_pending_queries: int = 1024
     max_pending_bytes: int = 256 * 1024 * 1024
     max_pending_per_client: int = 64
+    max_inflight_per_client: int = 8
     new_clients_per_s: float = 20.0
     new_clients_burst: float = 64.0
     decode_workers: int = 2
@@ -144,10 +146,12 @@ class ServerConfig:
             raise ValueError("rate_limit_burst and max_pending_queries must be >= 1")
         if self.max_pending_bytes < self.max_request_bytes:
             raise ValueError("max_pending_bytes must be >= max_request_bytes")
-        if self.max_pending_per_client < 1 or self.decode_workers < 1 or self.decode_queue < 0:
+        if min(self.max_pending_per_client, self.max_inflight_per_client, self.decode_workers) < 1:
             raise ValueError(
-                "max_pending_per_client and decode_workers must be >= 1, decode_queue >= 0"
+                "max_pending_per_client, max_inflight_per_client and decode_workers must be >= 1"
             )
+        if self.decode_queue < 0:
+            raise ValueError(f"decode_queue must be >= 0, got {self.decode_queue}")
         if self.new_clients_per_s <= 0 or self.new_clients_burst < 1:
             raise ValueError("new_clients_per_s must be > 0 and new_clients_burst >= 1")
         if self.decode_deadline_ms <= 0:

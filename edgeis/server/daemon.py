@@ -29,6 +29,7 @@ from edgeis.runtime import (
     stop_on_signals,
     zenoh_message,
 )
+from edgeis.server.arenas import limit_malloc_arenas
 from edgeis.server.config import SEGMENTERS, SegmenterConfig, ServerConfig, load_server_config
 from edgeis.server.segmenters import build_segmenter
 from edgeis.server.service import SegmentationServer
@@ -190,6 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     setup_logging(args.log_level, json_lines=args.log_json)
     show_status(args.quiet)
+    limit_malloc_arenas()  # see edgeis.server.arenas: a flood must not grow the heap per thread
     try:
         config = config_from_args(args)
     except (ValueError, OSError) as error:

@@ -367,10 +367,11 @@ class SegmentationServer:
         except RequestFailed:
             self.metrics.decode_refused.inc(reason="budget")
             raise
-        await self._prepare_source(request.source_ref, deadline)
-        decoded = await self._decode(request, deadline)
-        remaining_s = deadline - time.monotonic()
-        result, info = await self.batcher.submit(decoded, timeout_s=remaining_s)
+        with self.admission.working_for(identity):
+            await self._prepare_source(request.source_ref, deadline)
+            decoded = await self._decode(request, deadline)
+            remaining_s = deadline - time.monotonic()
+            result, info = await self.batcher.submit(decoded, timeout_s=remaining_s)
         self.metrics.queued.observe(info.queued_ms / 1e3)
         self._model_ms.append(result.model_ms)
         return InferReply(
