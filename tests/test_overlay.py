@@ -123,3 +123,13 @@ async def test_a_device_run_writes_an_mp4_of_its_length(tmp_path):
     assert times == sorted(times) and times[-1] <= 2.0
     frame_s = 2.0 / len(times)
     assert abs(duration - report.seconds) <= max(frame_s, 1 / 30) + 1e-3  # plays for the run
+
+
+def test_labels_of_objects_at_one_place_do_not_cover_each_other():
+    image = np.full((120, 160, 3), 128, np.uint8)
+    shown = [_tracked(0, (40, 60, 100, 110), "vo"), _tracked(1, (42, 61, 100, 110), "flow")]
+    out = draw_overlay(image, shown, ["background", "box"])
+    first, second = overlay._PALETTE[0], overlay._PALETTE[1]
+    rows_first = {y for y in range(120) if ((out[y] == first).all(axis=1)).sum() > 30}
+    rows_second = {y for y in range(120) if ((out[y] == second).all(axis=1)).sum() > 30}
+    assert rows_first and rows_second and not rows_first & rows_second  # stacked, not on top

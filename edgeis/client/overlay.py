@@ -75,17 +75,28 @@ def _text_color(background: np.ndarray) -> tuple[int, int, int]:
     return (0, 0, 0) if 0.114 * b + 0.587 * g + 0.299 * r > 150 else (255, 255, 255)
 
 
-def _label(out: np.ndarray, text: str, x: int, y: int, color: np.ndarray, scale: float) -> None:
-    """``text`` in a filled box of ``color`` whose top-left corner is near (x, y), kept inside
-    the image."""
+def _label(
+    out: np.ndarray, text: str, x: int, y: int, color: np.ndarray, scale: float,
+    taken: list[tuple[int, int, int, int]],
+) -> None:  # fmt: skip
+    """``text`` in a filled box of ``color`` near (x, y), kept inside the image and moved down
+    past the boxes in ``taken`` (x0, y0, x1, y1) it would cover; its own box is added there."""
     thickness = max(1, round(scale * 2))
     (tw, th), base = cv2.getTextSize(text, _FONT, scale, thickness)
     pad = max(2, round(4 * scale))
     height, width = out.shape[:2]
-    x = int(np.clip(x, 0, max(0, width - tw - 2 * pad)))
-    y = int(np.clip(y, 0, max(0, height - th - base - 2 * pad)))
+    w, h = tw + 2 * pad, th + base + 2 * pad
+    x = int(np.clip(x, 0, max(0, width - w)))
+    y = int(np.clip(y, 0, max(0, height - h)))
+    for _ in range(len(taken)):
+        hit = next((t for t in taken if x < t[2] and t[0] < x + w and y < t[3] and t[1] < y + h),
+                   None)  # fmt: skip
+        if hit is None:
+            break
+        y = min(hit[3] + 1, max(0, height - h))
+    taken.append((x, y, x + w, y + h))
     box_color = tuple(int(c) for c in color)
-    cv2.rectangle(out, (x, y), (x + tw + 2 * pad, y + th + base + 2 * pad), box_color, cv2.FILLED)
+    cv2.rectangle(out, (x, y), (x + w, y + h), box_color, cv2.FILLED)
     cv2.putText(out, text, (x + pad, y + pad + th), _FONT, scale, _text_color(color), thickness,
                 cv2.LINE_AA)  # fmt: skip
 
@@ -108,6 +119,7 @@ def draw_overlay(
             region.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
         )
         cv2.drawContours(out, contours, -1, tuple(int(c) for c in color), 2)
+    taken: list[tuple[int, int, int, int]] = []
     for tracked in masks:  # labels after every tint, so no mask covers another's label
         ys, xs = np.nonzero(tracked.mask)
         if not len(xs):
@@ -115,7 +127,9 @@ def draw_overlay(
         color = _PALETTE[tracked.instance_id % len(_PALETTE)]
         known = 0 <= tracked.class_id < len(class_names)
         name = class_names[tracked.class_id] if known else f"class {tracked.class_id}"
-        _label(out, f"{name} | {tracked.method}", int(xs.min()), int(ys.min()) - 24, color, scale)
+        top = int(ys.min())
+        left = int(xs[ys == top].min())  # the label sits on the object's topmost point
+        _label(out, f"{name} | {tracked.method}", left, top - 24, color, scale, taken)
     if hud is not None:
         bar = max(22, round(34 * scale))
         out[:bar] = (0.35 * out[:bar]).astype(np.uint8)
