@@ -26,6 +26,7 @@ from edgeis.datasets import open_source
 from edgeis.masks import rings_to_mask
 from edgeis.protocol import Hello, InferRequest
 from edgeis.transport import AsyncZenoh
+from tests.helpers import free_endpoint
 
 READY_TIMEOUT_S = 60.0
 # Bounds any OpenCV image decode in the daemon (read when cv2 loads): about 4x a 1080p frame.
@@ -125,6 +126,16 @@ class ServerProcess:
         except subprocess.TimeoutExpired:
             self.process.kill()
             return self.process.wait()
+
+
+def configured_server(folder: Path, toml: str) -> ServerProcess:
+    """A started, ready ``edgeis-server`` with ``toml`` as its config file (kept in ``folder``,
+    beside its log)."""
+    config = folder / "server.toml"
+    config.write_text(toml)
+    process = ServerProcess(free_endpoint(), folder / "server.log", "--config", str(config))
+    process.start().wait_ready()
+    return process
 
 
 class HonestDevice:

@@ -22,8 +22,7 @@ import pytest
 
 from edgeis.client.edge import EdgeError
 from edgeis.transport import AsyncZenoh, TransportError, ZenohSettings
-from tests.daemon_harness import HonestDevice, ServerProcess
-from tests.helpers import free_endpoint
+from tests.daemon_harness import HonestDevice, configured_server
 
 FLOOD = 10_000
 MAX_PENDING_BYTES = 16 * 1024 * 1024
@@ -38,10 +37,7 @@ allowed_source_refs = ["synthetic:"]
 
 @pytest.fixture
 def server(tmp_path):
-    config = tmp_path / "server.toml"
-    config.write_text(SERVER_TOML)
-    process = ServerProcess(free_endpoint(), tmp_path / "server.log", "--config", str(config))
-    process.start().wait_ready()
+    process = configured_server(tmp_path, SERVER_TOML)
     yield process
     assert process.stop() == 0, process.text()[-3000:]
 

@@ -25,8 +25,7 @@ from edgeis.protocol import (
     server_query_key,
 )
 from edgeis.transport import AsyncZenoh, RequestTimeout, TransportError, ZenohSettings
-from tests.daemon_harness import HonestDevice, ServerProcess
-from tests.helpers import free_endpoint
+from tests.daemon_harness import HonestDevice, configured_server
 from tests.hostile_inputs import KINDS, hostile_requests
 
 MESSAGES = 10_000
@@ -44,10 +43,7 @@ allowed_source_refs = ["synthetic:"]
 
 @pytest.fixture
 def server(tmp_path):
-    config = tmp_path / "server.toml"
-    config.write_text(SERVER_TOML)
-    process = ServerProcess(free_endpoint(), tmp_path / "server.log", "--config", str(config))
-    process.start().wait_ready()
+    process = configured_server(tmp_path, SERVER_TOML)
     yield process
     assert process.stop() == 0, process.text()[-3000:]
 

@@ -17,8 +17,7 @@ from pathlib import Path
 import pytest
 
 from edgeis.protocol import StatusCode, decode_reply
-from tests.daemon_harness import ServerProcess, rss_kib
-from tests.helpers import free_endpoint
+from tests.daemon_harness import configured_server, rss_kib
 
 KEY = "edgeis/v2/srv/edge-0/cam-1/edgeis.Segmentation/Infer"
 SESSIONS = 60
@@ -76,19 +75,11 @@ def device(endpoint: str, size: int) -> bytes | None:
     return None if answer == "error" else bytes.fromhex(answer)
 
 
-def server(tmp_path: Path, toml: str) -> ServerProcess:
-    config = tmp_path / "server.toml"
-    config.write_text(toml)
-    process = ServerProcess(free_endpoint(), tmp_path / "server.log", "--config", str(config))
-    process.start().wait_ready()
-    return process
-
-
 @pytest.mark.slow
 def test_sixty_shared_memory_sessions_leave_the_servers_memory_and_dev_shm_as_they_were(
     tmp_path,
 ):
-    process = server(tmp_path, "")
+    process = configured_server(tmp_path, "")
     try:
         rss_before, shm_before = rss_kib(process.pid) * 1024, dev_shm_used()
         started = time.monotonic()
@@ -116,7 +107,9 @@ def test_sixty_shared_memory_sessions_leave_the_servers_memory_and_dev_shm_as_th
 
 def test_with_shared_memory_configured_the_size_limit_still_holds(tmp_path):
     limit = 1024 * 1024
-    process = server(tmp_path, f"max_request_bytes = {limit}\n[zenoh]\nshared_memory = true\n")
+    process = configured_server(
+        tmp_path, f"max_request_bytes = {limit}\n[zenoh]\nshared_memory = true\n"
+    )
     try:
         small = device(process.endpoint, 200_000)
         big = device(process.endpoint, 3 * limit)  # over zenoh's limit too, but in shared memory
