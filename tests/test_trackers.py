@@ -220,13 +220,15 @@ def test_roi_flow_forward_backward_check_is_small_where_the_flow_is_right() -> N
     from edgeis.client.trackers.replay import to_gray
 
     base, patch = textured(6), textured(7)[:60, :60]
-    (a, mask_a), (b, _) = scene(0, base, patch), scene(6, base, patch)
+    (a, mask_a), (b, _) = scene(0, base, patch), scene(8, base, patch)
     plain = RoiFlowWarp().warp(to_gray(a), to_gray(b), mask_a)
     soft, error = RoiFlowWarp().warp_checked(to_gray(a), to_gray(b), mask_a)
     assert np.array_equal(soft, plain) and error.shape == mask_a.shape
     inner = np.zeros_like(mask_a)
-    inner[90:130, 116:146] = True  # well inside the square at shift 6
+    inner[90:130, 118:148] = True  # well inside the square at shift 8
     uncovered = np.zeros_like(mask_a)
-    uncovered[85:135, 100:105] = True  # the square's old left edge, background now
-    assert np.median(error[inner]) < 0.5
-    assert np.median(error[uncovered]) > 2 * max(np.median(error[inner]), 0.25)
+    uncovered[85:135, 100:107] = True  # the square's old left edge, background now
+    # The forward flow runs at a quarter resolution: a pixel's disagreement where both flows
+    # are right is under a pixel.
+    assert np.median(error[inner]) < 1.0
+    assert np.median(error[uncovered]) > 2 * max(np.median(error[inner]), 0.5)

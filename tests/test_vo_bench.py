@@ -17,3 +17,8 @@ def test_benchmark_times_the_dis_yardstick_beside_the_tracker() -> None:
         summary["median_ratio"], summary["predict_median_ms"] / summary["dis_medium_median_ms"]
     )
     assert summary["p95_ratio"] >= summary["median_ratio"]
+    assert len(result["dis_medium_cpu"]) == 5 and summary["cpu_dis_medium_median_ms"] > 0
+    assert math.isclose(
+        summary["cpu_median_ratio"],
+        summary["cpu_predict_median_ms"] / summary["cpu_dis_medium_median_ms"],
+    )

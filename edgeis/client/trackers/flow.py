@@ -144,9 +144,6 @@ class RoiFlowWarp:
         self.margin = ROI_MARGIN_PX if margin is None else margin
         self.fine_area_px = FINE_AREA_PX if fine_area_px is None else fine_area_px
         self._fine_left = self.fine_area_px
-        # The resolution of the last box's flow: DIS finest scale, and the (w, h) px the box
-        # was shrunk to (None: not shrunk).
-        self._last: tuple[int, tuple[int, int] | None] = (FINE_SCALE, None)
 
     def new_frame(self) -> None:
         """Start a new frame's budget of half-resolution flow."""
@@ -166,7 +163,10 @@ class RoiFlowWarp:
         """``warp``, and the forward-backward disagreement of its flow: (H, W) float32 px, the
         distance between a pixel of ``cur`` and where the forward flow takes back the point of
         ``prev`` the backward flow gave it (large where the pixel was occluded in ``prev`` or
-        the flow is wrong; 0 outside the flow box). Costs a second DIS call on the box."""
+        the flow is wrong; 0 outside the flow box). The forward flow runs at a quarter
+        resolution (finest scale COARSE_SCALE), a third of the cost of the backward one at half
+        resolution: the check marks where the flow fails, a few pixels wide, not the boundary
+        to the pixel."""
         soft, error = self._warp(prev, cur, mask, margin, with_error=True)
         assert error is not None
         return soft, error
@@ -195,11 +195,12 @@ class RoiFlowWarp:
         )  # fmt: skip
         if backward is None:
             return out, None
-        forward = self._run(*self._last, b, a)  # same resolution as the backward flow
-        back_again = cv2.remap(forward, flow, None, cv2.INTER_LINEAR,
-                               borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+        forward = _dis(self._dis, COARSE_SCALE, b, a)
+        round_trip = backward + cv2.remap(
+            forward, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
         error = np.zeros(mask.shape, np.float32)
-        error[y0:y1, x0:x1] = np.linalg.norm(backward + back_again, axis=2)
+        error[y0:y1, x0:x1] = cv2.magnitude(*cv2.split(round_trip))
         return out, error
 
     def _flow(self, cur: np.ndarray, prev: np.ndarray) -> np.ndarray:
@@ -210,26 +211,14 @@ class RoiFlowWarp:
         area = h * w
         if area <= self._fine_left:
             self._fine_left -= area
-            self._last = (FINE_SCALE, None)
-        else:
-            scale = float(np.sqrt(max(self._fine_left, 0) / area))
-            self._fine_left = 0
-            if scale < 0.5 or min(h, w) * scale < ROI_MIN_PX:
-                self._last = (COARSE_SCALE, None)
-            else:
-                self._last = (FINE_SCALE, (max(1, round(w * scale)), max(1, round(h * scale))))
-        return self._run(*self._last, cur, prev)
-
-    def _run(
-        self, finest_scale: int, size: tuple[int, int] | None, cur: np.ndarray, prev: np.ndarray
-    ) -> np.ndarray:
-        """(h, w, 2) float32 DIS flow from box ``cur`` to box ``prev`` at ``finest_scale``, on
-        the boxes shrunk to ``size`` ((w, h) px; None: as they are) and scaled back."""
-        if size is None:
-            return _dis(self._dis, finest_scale, cur, prev)
-        h, w = cur.shape
+            return _dis(self._dis, FINE_SCALE, cur, prev)
+        scale = float(np.sqrt(max(self._fine_left, 0) / area))
+        self._fine_left = 0
+        if scale < 0.5 or min(h, w) * scale < ROI_MIN_PX:
+            return _dis(self._dis, COARSE_SCALE, cur, prev)
+        size = (max(1, round(w * scale)), max(1, round(h * scale)))
         small = _dis(
-            self._dis, finest_scale, cv2.resize(cur, size, interpolation=cv2.INTER_AREA),
+            self._dis, FINE_SCALE, cv2.resize(cur, size, interpolation=cv2.INTER_AREA),
             cv2.resize(prev, size, interpolation=cv2.INTER_AREA),
         )  # fmt: skip
         flow = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)

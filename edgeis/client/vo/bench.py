@@ -41,7 +41,7 @@ BUDGET_MEDIAN_RATIO, BUDGET_P95_RATIO = 0.5, 1.0
 def run_benchmark(source_spec: str, frames: int, interval: int) -> dict[str, object]:
     """Per-frame ``predict`` wall ms and CPU ms of this thread (lists), per-stage wall ms (dict
     of lists), ``update`` wall ms (list), and the wall ms of one full-frame DIS-medium call on
-    each frame after the first (list, ``dis_medium``)."""
+    each frame after the first (list, ``dis_medium``) and its CPU ms (``dis_medium_cpu``)."""
     source = open_source(source_spec)
     rendered = [source.frame(i) for i in range(min(frames, len(source)))]
     tracker = build_tracker("edgeis", intrinsics=source.intrinsics)
@@ -51,6 +51,7 @@ def run_benchmark(source_spec: str, frames: int, interval: int) -> dict[str, obj
     cpu_ms: list[float] = []
     update_ms: list[float] = []
     dis_ms: list[float] = []
+    dis_cpu_ms: list[float] = []
     stages: dict[str, list[float]] = {name: [] for name in STAGES}
     previous: np.ndarray | None = None
     for frame in rendered:
@@ -62,9 +63,10 @@ def run_benchmark(source_spec: str, frames: int, interval: int) -> dict[str, obj
         split = tracker.vo.clock.take()
         gray = cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY)
         if previous is not None:
-            started = time.perf_counter()
+            started, cpu = time.perf_counter(), time.thread_time()
             dis.calc(previous, gray, None)
             dis_ms.append((time.perf_counter() - started) * 1e3)
+            dis_cpu_ms.append((time.thread_time() - cpu) * 1e3)
         previous = gray
         for name in STAGES:
             stages[name].append(split.get(name, 0.0))
@@ -74,24 +76,29 @@ def run_benchmark(source_spec: str, frames: int, interval: int) -> dict[str, obj
             update_ms.append((time.perf_counter() - started) * 1e3)
     return {
         "predict": predict_ms, "cpu": cpu_ms, "stages": stages, "update": update_ms,
-        "dis_medium": dis_ms,
+        "dis_medium": dis_ms, "dis_medium_cpu": dis_cpu_ms,
     }  # fmt: skip
 
 
 def summarise(result: dict[str, object]) -> dict[str, float]:
     """Medians and p95s (ms) of ``run_benchmark``'s ``result``, and the tracker's cost as a ratio
-    to the median full-frame DIS-medium call of the same run (nan without one)."""
-    predict = np.asarray(result["predict"], float)
-    dis = np.asarray(result["dis_medium"], float)
-    dis_median = float(np.median(dis)) if len(dis) else float("nan")
-    median, p95 = float(np.median(predict)), float(np.percentile(predict, 95))
-    return {
-        "predict_median_ms": median,
-        "predict_p95_ms": p95,
-        "dis_medium_median_ms": dis_median,
-        "median_ratio": median / dis_median,
-        "p95_ratio": p95 / dis_median,
-    }
+    to the median full-frame DIS-medium call of the same run (nan without one), in wall time and
+    in this thread's CPU time (``cpu_`` keys: less moved by other processes on the core)."""
+    out: dict[str, float] = {}
+    for prefix, tracker_key, dis_key in (("", "predict", "dis_medium"),
+                                         ("cpu_", "cpu", "dis_medium_cpu")):  # fmt: skip
+        predict = np.asarray(result[tracker_key], float)
+        dis = np.asarray(result[dis_key], float)
+        dis_median = float(np.median(dis)) if len(dis) else float("nan")
+        median, p95 = float(np.median(predict)), float(np.percentile(predict, 95))
+        out |= {
+            f"{prefix}predict_median_ms": median,
+            f"{prefix}predict_p95_ms": p95,
+            f"{prefix}dis_medium_median_ms": dis_median,
+            f"{prefix}median_ratio": median / dis_median,
+            f"{prefix}p95_ratio": p95 / dis_median,
+        }
+    return out
 
 
 def main() -> None:
@@ -124,10 +131,12 @@ def main() -> None:
         f"{BUDGET_MEDIAN_RATIO:.1f}), p95 {summary['p95_ratio']:4.2f} x (budget "
         f"{BUDGET_P95_RATIO:.1f})"
     )
-    cpu = np.array(result["cpu"])
     print(
-        f"predict  CPU median {np.median(cpu):6.1f} ms  p95 {np.percentile(cpu, 95):6.1f} ms "
-        "(this thread's CPU time: what the wall time would be on an idle core)"
+        f"predict  CPU median {summary['cpu_predict_median_ms']:6.1f} ms  "
+        f"p95 {summary['cpu_predict_p95_ms']:6.1f} ms (this thread's CPU time: what the wall "
+        f"time would be on an idle core); DIS medium CPU median "
+        f"{summary['cpu_dis_medium_median_ms']:6.1f} ms; predict / DIS in CPU time: median "
+        f"{summary['cpu_median_ratio']:4.2f} x, p95 {summary['cpu_p95_ratio']:4.2f} x"
     )
     stages = result["stages"]
     assert isinstance(stages, dict)
