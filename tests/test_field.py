@@ -126,8 +126,9 @@ def test_lte_devices_play_recorded_traces_each_from_its_own_offset():
 def test_the_command_writes_the_documented_json(tmp_path):
     out = tmp_path / "field.json"
     done = subprocess.run(
-        [sys.executable, "-m", "edgeis.cli", "field", "--devices", "2", "--mix", "wifi-5ghz:1,lte:1",
-         "--systems", "bound", "--dataset", "synthetic:easy:frames=15", "--seconds", "0.5",
+        [sys.executable, "-m", "edgeis.cli", "field", "--devices", "2",
+         "--mix", "wifi-5ghz:1,lte:1", "--systems", "bound",
+         "--dataset", "synthetic:easy:frames=15", "--seconds", "0.5",
          "--device-ms", "15,9,5", "--ramp", "1,2", "--json", str(out)],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
@@ -152,7 +153,7 @@ def test_the_command_refuses_bad_flags_in_one_line(tmp_path):
 
 def test_the_field_oracle_answers_what_the_servers_oracle_answers():
     from edgeis.datasets import open_source
-    from edgeis.evaluation.field.engine import TruthOracle
+    from edgeis.evaluation.field.edge import TruthOracle
     from edgeis.server.segmenters import SegmentationTask, SegmenterError
     from edgeis.server.segmenters.oracle import OracleSegmenter
 

@@ -64,7 +64,7 @@ def test_a_recorded_stream_reads_back_request_for_request(tmp_path):
 def test_a_file_that_is_not_a_stream_is_refused_by_name(tmp_path):
     junk = tmp_path / "junk.edgeis-requests"
     junk.write_bytes(msgpack.packb({"format": "something-else"}))
-    with pytest.raises(StreamError, match="junk.edgeis-requests: not a request stream"):
+    with pytest.raises(StreamError, match=r"junk\.edgeis-requests: not a request stream"):
         read_stream(junk)
     newer = tmp_path / "newer.edgeis-requests"
     newer.write_bytes(msgpack.packb({"format": "edgeis-requests", "version": 99}))

@@ -38,6 +38,7 @@ from typing import Protocol, TypeVar
 
 import numpy as np
 
+from edgeis.camera import CameraIntrinsics
 from edgeis.client.config import ClientConfig
 from edgeis.client.identity import InstanceIdentity
 from edgeis.client.keyframes import KeyframeSignals, frame_signals
@@ -45,7 +46,6 @@ from edgeis.client.on_device import OnDeviceModel
 from edgeis.client.policy import OffloadPolicy, build_policy
 from edgeis.client.report import ClientRecorder
 from edgeis.client.tracker import MaskTracker, TrackedMask, build_tracker
-from edgeis.camera import CameraIntrinsics
 from edgeis.datasets import Frame
 from edgeis.encoding.config import EncodingConfig
 from edgeis.encoding.encoders import FrameEncoder, build_encoder

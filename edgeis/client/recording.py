@@ -14,6 +14,7 @@ new-content boxes and region layout exactly as sent.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -115,7 +116,7 @@ def read_stream(path: Path) -> RequestStream:
             requests.append(RecordedRequest(send_s=float(record["t"]), request=request))
     except (KeyError, TypeError, ProtocolError) as error:
         raise StreamError(f"{path}: a record does not hold a valid request ({error})") from error
-    if any(b.send_s < a.send_s for a, b in zip(requests, requests[1:], strict=False)):
+    if any(b.send_s < a.send_s for a, b in itertools.pairwise(requests)):
         raise StreamError(f"{path}: send times go backwards")
     return RequestStream(
         path=path, client_id=hello.client_id, fps=hello.fps, hello=hello,

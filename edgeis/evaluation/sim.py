@@ -12,7 +12,7 @@ the edge profiles give. Device steps cost the CPU time the device thread spent o
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from edgeis.client.report import ClientReport
 from edgeis.evaluation.edge_profiles import EdgeProfile
@@ -47,7 +47,7 @@ class SimConfig:
     edge: EdgeProfile
     seconds: float
     seed: int = 0
-    timing: DeviceTiming = DeviceTiming()
+    timing: DeviceTiming = field(default_factory=DeviceTiming)
     mobile: EdgeProfile | None = None
     request_timeout_s: float = 2.0
 

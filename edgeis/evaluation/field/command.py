@@ -53,7 +53,9 @@ FIELD_SYSTEMS = "edgeis,eaar,edgeduet,bound"
 def lte_trace_profiles(folder: Path, count: int) -> list[NetworkProfile]:
     """``count`` LTE links on the mahimahi pairs in ``folder``: link ``j`` plays pair ``j`` mod
     the number of pairs, from an offset that spreads the links over the trace's period."""
-    pairs = sorted(p.with_suffix("") for p in folder.glob("*.up") if p.with_suffix(".down").exists())
+    pairs = sorted(
+        p.with_suffix("") for p in folder.glob("*.up") if p.with_suffix(".down").exists()
+    )
     if not pairs:
         raise ValueError(f"--lte-traces {folder}: no mahimahi NAME.up / NAME.down pair there")
     lte = resolve_profile("lte")
@@ -150,7 +152,9 @@ def _timing(text: str) -> DeviceTiming:
     try:
         process, prepare, accept = (float(x) for x in text.split(","))
     except ValueError:
-        raise ValueError(f"--device-ms {text!r}: expected three numbers, process,prepare,accept")
+        raise ValueError(
+            f"--device-ms {text!r}: expected three numbers, process,prepare,accept"
+        ) from None
     if min(process, prepare, accept) < 0:
         raise ValueError(f"--device-ms {text!r}: costs must be >= 0")
     return DeviceTiming(measured=False, process_ms=process, prepare_ms=prepare, accept_ms=accept)

@@ -76,15 +76,13 @@ def system_summary(name: str, devices: list[dict[str, object]]) -> dict[str, obj
     ious = [float(d["mean_iou"]) for d in devices if d["mean_iou"] is not None]
     rates = [float(d["results_per_s"]) for d in devices]
     mean_iou = float(np.mean(ious)) if ious else math.nan
+    falses = [float(d["false_rate_075"]) for d in devices if d["false_rate_075"] is not None]
     ages = [float(d["mask_age_ms_p50"]) for d in devices if d["mask_age_ms_p50"] is not None]
     return {
         "name": name,
         "devices": devices,
         "mean_iou": _clean(mean_iou),
-        "false_rate_075": _clean(
-            float(np.mean([d["false_rate_075"] for d in devices if d["false_rate_075"] is not None]))
-            if devices else math.nan
-        ),
+        "false_rate_075": _clean(float(np.mean(falses)) if falses else math.nan),
         "mask_age_ms_p50": _clean(float(np.median(ages)) if ages else math.nan),
         "results_per_s": _clean(float(np.sum(rates))),
         "fairness_results": _clean(jain_index(rates)),

@@ -1,0 +1,228 @@
+"""A simulated edge server of the field: the live server's admission and ``BatchScheduler`` on
+the virtual clock, the ground-truth oracle behind ``BatchInference``, a cost model's time."""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from edgeis.datasets import GroundTruth
+from edgeis.evaluation.field.clock import SERVER
+from edgeis.evaluation.field.device import ENVELOPE_REQUEST_ID, FieldDevice, Pending
+from edgeis.protocol import InferReply, InferRequest, ServerTimings, StatusCode, encode_reply
+from edgeis.server.config import SegmenterConfig, ServerConfig
+from edgeis.server.imageguard import ImageHeaderError, check_image_header
+from edgeis.server.inference import BatchInference, InferenceResult, RequestFailed
+from edgeis.server.ratelimit import RateLimiter
+from edgeis.server.scheduling import BatchScheduler, QueueFull, Ticket
+from edgeis.server.segmenters import Detection, SegmentationTask, SegmenterError
+
+if TYPE_CHECKING:
+    from edgeis.evaluation.field.engine import FieldConfig, FieldWorld
+
+
+@dataclass(frozen=True, kw_only=True)
+class EdgeSpec:
+    """The edge servers' settings, by ``ServerConfig``'s names and with its defaults: batching,
+    queue, order, the per-client rate limit (None = off), how often servers publish their
+    load, s."""
+
+    max_batch: int = ServerConfig.max_batch
+    max_wait_ms: float = ServerConfig.max_wait_ms
+    queue_capacity: int = ServerConfig.queue_capacity
+    order: str = "arrival"
+    rate_limit_per_s: float | None = ServerConfig.rate_limit_per_s
+    rate_limit_burst: float = ServerConfig.rate_limit_burst
+    stats_period_s: float = ServerConfig.stats_period_s
+
+
+@dataclass
+class EdgeCounters:
+    """What one simulated server measured: busy model time (ms), queue depth seen by each
+    arriving request, requests per batch, and replies by status."""
+
+    busy_ms: float = 0.0
+    queue_depths: list[int] = field(default_factory=list)
+    batch_sizes: Counter[int] = field(default_factory=Counter)
+    statuses: Counter[str] = field(default_factory=Counter)
+
+
+class TruthOracle:
+    """The ground-truth oracle of a simulated field: it answers a frame with the instances of
+    the ground truth the device rendered with that frame (``expect`` hands them over when the
+    request arrives), so the edge does not render the device's scene a second time. What
+    ``OracleSegmenter`` answers, without opening any source."""
+
+    name = "oracle"
+
+    def __init__(self, class_names: tuple[str, ...]) -> None:
+        self.class_names = class_names
+        # (source, frame) -> its truth and the requests expecting it (devices may share a scene)
+        self._truths: dict[tuple[str, int], tuple[GroundTruth, int]] = {}
+
+    def expect(self, source_ref: str, frame_id: int, truth: GroundTruth) -> None:
+        """A request for that frame is queued: keep its truth until it is segmented."""
+        key = (source_ref, frame_id)
+        self._truths[key] = (truth, self._truths.get(key, (truth, 0))[1] + 1)
+
+    def forget(self, source_ref: str, frame_id: int) -> None:
+        """A request for that frame will not be segmented (it expired in the queue)."""
+        self._take((source_ref, frame_id))
+
+    def _take(self, key: tuple[str, int]) -> GroundTruth | None:
+        entry = self._truths.get(key)
+        if entry is None:
+            return None
+        truth, count = entry
+        if count > 1:
+            self._truths[key] = (truth, count - 1)
+        else:
+            del self._truths[key]
+        return truth
+
+    def segment(self, tasks: Sequence[SegmentationTask]) -> list[list[Detection]]:
+        results = []
+        for task in tasks:
+            truth = self._take((task.source_ref, task.frame_id))
+            if truth is None:
+                raise SegmenterError("source_ref: is not open on this server")
+            results.append([
+                Detection(class_id=int(truth.classes[i]), score=1.0, mask=truth.mask(i))
+                for i in sorted(truth.classes) if truth.mask(i).any()
+            ])  # fmt: skip
+        return results
+
+
+class FieldEdge:
+    """One simulated edge server (see the module docstring)."""
+
+    def __init__(self, server_id: str, config: FieldConfig, world: FieldWorld) -> None:
+        self.server_id = server_id
+        self.world = world
+        self.config = config
+        spec = config.server
+        self.scheduler: BatchScheduler[tuple[FieldDevice, Pending, InferRequest]] = (
+            BatchScheduler(
+                max_batch=spec.max_batch, max_wait_ms=spec.max_wait_ms,
+                queue_capacity=spec.queue_capacity, order=spec.order,
+            )
+        )  # fmt: skip
+        self.rate_limiter = (
+            None
+            if spec.rate_limit_per_s is None
+            else RateLimiter(
+                rate_per_s=spec.rate_limit_per_s,
+                burst=spec.rate_limit_burst,
+                clock=lambda: world.clock.now,
+            )  # fmt: skip
+        )
+        self.oracle = TruthOracle(SegmenterConfig().oracle_class_names)
+        self.inference = BatchInference(self.oracle, contour_epsilon_px=1.0)
+        self.counters = EdgeCounters()
+        self.in_flight = 0
+        self._close_token = 0
+        self._close_at: float | None = None
+
+    @property
+    def load(self) -> float:
+        """(queue depth + in flight) / queue capacity, as the live server's Stats give it."""
+        return (len(self.scheduler) + self.in_flight) / self.scheduler.queue_capacity
+
+    def arrive(self, device: FieldDevice, pending: Pending, request: InferRequest) -> None:
+        """A request reached the server: admission, then the queue."""
+        now = self.world.clock.now
+        if self.rate_limiter is not None and not self.rate_limiter.allow(request.client_id):
+            self._refuse(device, pending, StatusCode.RESOURCE_EXHAUSTED, "rate limit")
+            return
+        try:
+            check_image_header(request.image)
+        except ImageHeaderError as error:
+            self._refuse(device, pending, StatusCode.INVALID_ARGUMENT, str(error))
+            return
+        try:
+            self.scheduler.offer(
+                (device, pending, request), client=request.client_id, now=now,
+                timeout_s=self.config.request_timeout_s,
+            )  # fmt: skip
+        except QueueFull as error:
+            self._refuse(device, pending, StatusCode.RESOURCE_EXHAUSTED, str(error))
+            return
+        if pending.step.frame.truth is not None:
+            self.oracle.expect(request.source_ref, request.frame_id, pending.step.frame.truth)
+        self.counters.queue_depths.append(len(self.scheduler))
+        self._kick()
+
+    def _kick(self) -> None:
+        """The model is free: open a batch, and (re)schedule its close."""
+        if self.in_flight:
+            return
+        now = self.world.clock.now
+        self.scheduler.open(now)
+        closes_at = self.scheduler.closes_at()
+        if closes_at is None or closes_at == self._close_at:
+            return
+        self._close_token += 1
+        token, self._close_at = self._close_token, closes_at
+        self.world.clock.at(max(now, closes_at), SERVER, lambda: self._close(token))
+
+    def _close(self, token: int) -> None:
+        if token != self._close_token:  # superseded: the batch filled up and closed earlier
+            return
+        self._close_at = None
+        now = self.world.clock.now
+        live, expired = self.scheduler.take(now)
+        for ticket in expired:
+            device, pending, request = ticket.item
+            self.oracle.forget(request.source_ref, request.frame_id)
+            self._refuse(device, pending, StatusCode.DEADLINE_EXCEEDED, "deadline passed")
+        if not live:
+            self._kick()
+            return
+        outcomes = self.inference([ticket.item[2] for ticket in live])
+        model_ms = self.config.edge.batch_ms(len(live), accelerated=self.config.system.accelerated)
+        self.in_flight = len(live)
+        self.counters.busy_ms += model_ms
+        self.counters.batch_sizes[len(live)] += 1
+        self.world.clock.at(
+            now + model_ms / 1e3, SERVER, lambda: self._done(live, outcomes, model_ms, now)
+        )
+
+    def _done(
+        self,
+        live: list[Ticket[tuple[FieldDevice, Pending, InferRequest]]],
+        outcomes: Sequence[InferenceResult | RequestFailed],
+        model_ms: float,
+        started: float,
+    ) -> None:
+        self.in_flight = 0
+        now = self.world.clock.now
+        for ticket, outcome in zip(live, outcomes, strict=True):
+            device, pending, request = ticket.item
+            if isinstance(outcome, RequestFailed):
+                self._refuse(device, pending, outcome.status, outcome.detail)
+                continue
+            reply = InferReply(
+                frame_id=request.frame_id, server_id=self.server_id, instances=outcome.instances,
+                timings=ServerTimings(queued_ms=(started - ticket.enqueued) * 1e3,
+                                      decode_ms=outcome.decode_ms, model_ms=model_ms,
+                                      encode_ms=outcome.encode_ms, batch_size=len(live)),
+            )  # fmt: skip
+            size = len(encode_reply(request_id=ENVELOPE_REQUEST_ID, status=StatusCode.OK,
+                                    message=reply))  # fmt: skip
+            self.counters.statuses[StatusCode.OK.name] += 1
+            back_s = device.link.send(device.link.down, now, size)
+            if back_s <= pending.deadline_s:  # later, the device has timed out already
+                device.receive(back_s, pending, reply=reply, bytes_down=size)
+        self._kick()
+
+    def _refuse(
+        self, device: FieldDevice, pending: Pending, status: StatusCode, detail: str
+    ) -> None:
+        now = self.world.clock.now
+        self.counters.statuses[status.name] += 1
+        size = len(encode_reply(request_id=ENVELOPE_REQUEST_ID, status=status, detail=detail))
+        back_s = device.link.send(device.link.down, now, size)
+        if back_s <= pending.deadline_s:
+            device.receive(back_s, pending, status=status.name, bytes_down=size)
