@@ -10,6 +10,13 @@ its server by liveliness and published load. A watcher session subscribes to the
 Stats for the whole run. With ``--ramp`` the same router and servers take stage after stage of
 devices; each stage reports per device fps, mask age, IoU and errors, per server queue depth,
 batch sizes and drops, and whether the targets held (``edgeis.loadtest.report``).
+
+What it shows depends on the host: every device runs its tracker in real time, about one core
+per device at camera rate, so on a machine with fewer cores than devices the devices, not the
+edge, are what saturates (frames dropped, masks old). To load real servers at the full request
+rate of many devices on a small machine, replay recorded streams instead (``--replay``,
+``edgeis.loadtest.replay``); to study accuracy under sharing, simulate the field on a virtual
+clock (``edgeis field``).
 """
 
 from __future__ import annotations
