@@ -17,7 +17,17 @@ import pytest
 
 from edgeis.client.edge import EdgeStub
 from edgeis.codecs import StillEncoder
-from edgeis.protocol import Hello, InferRequest
+from edgeis.protocol import (
+    METHOD_INFER,
+    SERVICE_SEGMENTATION,
+    Hello,
+    InferRequest,
+    StatusCode,
+    client_query_key,
+    decode_reply,
+    encode_request,
+    server_query_key,
+)
 from edgeis.security import (
     Subject,
     TlsSettings,
@@ -322,3 +332,54 @@ async def test_a_site_router_keeps_devices_from_posing_as_servers(pki, tmp_path,
         assert intercepted == []  # the evil queryable never reached anyone
     else:  # without the ACL another device can pose as the server
         assert "edgeis/v1/alive/evil" in spy.alive and b"fake stats" in spy.stats
+
+
+SHIPPED_ACL = Path(__file__).parent.parent / "deploy" / "secure" / "acl.json5"
+
+
+async def test_with_the_shipped_acl_a_device_cannot_spend_another_devices_budget(pki):
+    """cam-2 (authenticated by its certificate) tries to speak for cam-1 every way the keys allow:
+    on cam-1's v2 key, on the v1 key, and on its own key with cam-1 in the body; cam-1's budget
+    (burst 3) must be untouched, so its own Hello and Infers are answered."""
+    endpoint = tls_endpoint()
+    settings = ZenohSettings(
+        listen=(endpoint,), tls=pki.tls(pki.server), access_control_file=SHIPPED_ACL
+    )
+    server = SegmentationServer(
+        ServerConfig(server_id=SERVER, zenoh=settings, rate_limit_per_s=0.2, rate_limit_burst=3),
+        CornerSquareSegmenter(),
+    )
+    await server.start()
+    image = StillEncoder(codec="png").encode(np.zeros((24, 32, 3), np.uint8))
+    as_cam_1 = encode_request(
+        service=SERVICE_SEGMENTATION, method=METHOD_INFER, request_id=1, timeout_ms=1000,
+        message=InferRequest(client_id="cam-1", frame_id=1, capture_time_s=0.0, image=image),
+    )  # fmt: skip
+    keys = {
+        "cam-1's key": client_query_key(SERVER, "cam-1", SERVICE_SEGMENTATION, METHOD_INFER),
+        "v1 key": server_query_key(SERVER, SERVICE_SEGMENTATION, METHOD_INFER),
+        "own key": client_query_key(SERVER, "cam-2", SERVICE_SEGMENTATION, METHOD_INFER),
+    }
+    outcomes: dict[str, set[str]] = {}
+    try:
+        thief = device(endpoint, tls=pki.tls(pki.devices["cam-2"]))
+        async with await AsyncZenoh.open(thief) as session:
+            await asyncio.sleep(0.5)
+            for name, key in keys.items():
+                tries = await asyncio.gather(
+                    *(session.request(key, as_cam_1, timeout_s=1.0) for _ in range(40)),
+                    return_exceptions=True,
+                )
+                outcomes[name] = {
+                    decode_reply(t).status.name if isinstance(t, bytes) else "no reply"
+                    for t in tries
+                }
+        victim = await infer_once(device(endpoint, tls=pki.tls(pki.devices["cam-1"])))
+    finally:
+        await server.close()
+    assert outcomes["cam-1's key"] == {"no reply"}  # the ACL drops them: not cam-2's keys
+    assert outcomes["v1 key"] == {"no reply"}  # no v1 request key is allowed at all
+    assert outcomes["own key"] <= {"INVALID_ARGUMENT", "RESOURCE_EXHAUSTED"}  # cam-2's budget
+    assert "RESOURCE_EXHAUSTED" in outcomes["own key"]
+    assert not isinstance(victim, Exception), victim  # Hello + Infer: 2 of cam-1's 3 tokens
+    assert server.replies_by_status[StatusCode.OK] == 2

@@ -1,0 +1,109 @@
+"""Queries bounded in zenoh's callback; shared-memory settings; the exposure warning."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+
+import pytest
+
+from edgeis.server.config import ServerConfig
+from edgeis.server.service import SegmentationServer
+from edgeis.transport import AsyncZenoh, IncomingQuery, QueryBounds, Refusal, ZenohSettings
+from edgeis.transport.settings import exposure_warning
+from tests.helpers import CornerSquareSegmenter, free_endpoint
+
+
+@pytest.fixture
+async def pair():
+    endpoint = free_endpoint()
+    server = await AsyncZenoh.open(ZenohSettings.for_server(endpoint))
+    client = await AsyncZenoh.open(ZenohSettings.for_client(endpoint))
+    yield server, client
+    await client.close()
+    await server.close()
+
+
+def refuse(why: Refusal, payload: bytes) -> bytes:
+    return f"refused {why.name} after reading {len(payload)} bytes".encode()
+
+
+async def test_queries_beyond_the_bounds_are_answered_in_the_callback(pair):
+    server, client = pair
+    held: list[IncomingQuery] = []
+    bounds = QueryBounds(
+        max_queries=3, max_bytes=10_000, max_payload_bytes=5_000, refuse=refuse,
+        max_per_source=2, source_of=lambda key: key.rsplit("/", 1)[-1],
+    )  # fmt: skip
+    server.serve("bounded/*", held.append, bounds=bounds)
+    await asyncio.sleep(0.3)
+
+    def ask(source: str, size: int = 10):
+        return client.request(f"bounded/{source}", b"x" * size, timeout_s=3)
+
+    waiting = [asyncio.ensure_future(ask(s)) for s in ("a", "a", "a", "b", "c")]
+    await asyncio.sleep(0.5)
+    assert sorted(q.key for q in held) == ["bounded/a", "bounded/a", "bounded/b"]
+    assert server.waiting_queries == (3, 30)
+    too_large = await ask("d", 6_000)
+    assert too_large == b"refused TOO_LARGE after reading 6000 bytes"
+    for query in held:
+        query.reply(b"ok")
+    answers = await asyncio.gather(*waiting)
+    assert sorted(answers) == [b"ok", b"ok", b"ok",
+                               b"refused OVERLOADED after reading 10 bytes",
+                               b"refused SOURCE_OVERLOADED after reading 10 bytes"]  # fmt: skip
+    assert server.waiting_queries == (0, 0)
+    refused = server.refused_queries()
+    assert refused == {Refusal.TOO_LARGE: 1, Refusal.OVERLOADED: 1, Refusal.SOURCE_OVERLOADED: 1}
+    held.clear()
+    big = [asyncio.ensure_future(ask(s, 4_000)) for s in ("e", "f", "g")]
+    await asyncio.sleep(0.5)
+    assert len(held) == 2  # the third would take the waiting bytes past 10,000
+    for query in held:
+        query.reply(b"ok")
+    assert (await asyncio.gather(*big)).count(b"ok") == 2
+
+
+def test_shared_memory_settings_become_zenoh_entries():
+    on = ZenohSettings.from_mapping({"shared_memory": True, "shared_memory_pool_bytes": 1 << 20})
+    config = json.loads(on.to_zenoh_config().get_json("transport/shared_memory"))
+    assert config["enabled"] is True
+    assert config["transport_optimization"]["pool_size"] == 1 << 20
+    off = ZenohSettings(shared_memory=False).to_zenoh_config()
+    assert json.loads(off.get_json("transport/shared_memory/enabled")) is False
+    with pytest.raises(ValueError, match="needs shared_memory = true"):
+        ZenohSettings(shared_memory_pool_bytes=1 << 20)
+    with pytest.raises(ValueError, match="shared_memory_pool_bytes must be"):
+        ZenohSettings(shared_memory=True, shared_memory_pool_bytes=10)
+
+
+def test_exposure_warning_names_what_is_missing(tmp_path):
+    acl = tmp_path / "acl.json5"
+    acl.write_text(json.dumps({"enabled": True, "default_permission": "deny"}))
+    assert exposure_warning(ZenohSettings.for_server("tcp/127.0.0.1:7447")) is None
+    assert exposure_warning(ZenohSettings.for_server("tcp/[::1]:7447")) is None
+    plain = exposure_warning(ZenohSettings.for_server("tcp/0.0.0.0:7447"))
+    assert plain is not None and "without TLS or an access control list" in plain
+    with_acl = ZenohSettings(listen=("tcp/10.0.0.5:7447",), access_control_file=acl)
+    assert "without TLS:" in (exposure_warning(with_acl) or "")
+    from tests.test_security_tls import Pki  # a CA and a server certificate
+
+    pki = Pki(tmp_path / "pki")
+    secure = ZenohSettings(
+        listen=("tls/0.0.0.0:7447",), tls=pki.tls(pki.server), access_control_file=acl
+    )
+    assert exposure_warning(secure) is None
+
+
+async def test_the_server_warns_at_start_when_exposed_and_is_quiet_on_loopback(caplog):
+    caplog.set_level(logging.WARNING, logger="edgeis.server.service")
+    for host, expect in (("127.0.0.1", False), ("0.0.0.0", True)):
+        port = free_endpoint().rsplit(":", 1)[1]
+        config = ServerConfig(zenoh=ZenohSettings.for_server(f"tcp/{host}:{port}"))
+        async with SegmentationServer(config, CornerSquareSegmenter()):
+            pass
+        warned = [r for r in caplog.records if "without TLS" in r.getMessage()]
+        assert bool(warned) == expect, host
+        caplog.clear()
