@@ -121,6 +121,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError) as error:
         print(f"edgeis {args.command}: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: the command's children are stopped on the way out
+        print(f"edgeis {args.command}: interrupted", file=sys.stderr)
+        return 130
     json_path = getattr(args, "json", None)
     if code == 0 and json_path and str(json_path) != "-":
         stamp(Path(json_path), record)  # the command, CPU, cores and date beside the results

@@ -95,7 +95,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("usage: python -m edgeis.provenance OUT.json -- COMMAND ...", file=sys.stderr)
         return 2
     out, command = Path(args[0]), args[2:]
-    shown = ["python", *command[1:]] if command[0] == sys.executable else command
+    is_python = Path(command[0]).name.startswith("python")  # this venv's or another's
+    shown = ["python", *command[1:]] if is_python else command
     record = provenance(shown[1:], program=shown[0])
     result = subprocess.run(command, stdout=subprocess.PIPE, check=False)
     if result.returncode != 0:

@@ -7,7 +7,15 @@ import time
 
 import pytest
 
-from edgeis.transport import AsyncZenoh, IncomingQuery, NoResponder, RequestTimeout, ZenohSettings
+from edgeis.transport import (
+    AsyncZenoh,
+    IncomingQuery,
+    NoResponder,
+    QueryBounds,
+    Refusal,
+    RequestTimeout,
+    ZenohSettings,
+)
 from edgeis.transport.settings import tcp_host_port
 from tests.helpers import free_endpoint
 
@@ -121,3 +129,44 @@ def test_a_zenoh_config_file_sets_the_session_and_flags_override_it(tmp_path):
     plain = ZenohSettings().to_zenoh_config()
     assert plain.get_json("scouting/multicast/enabled") == "false"
     assert plain.get_json("mode") == '"peer"'
+
+
+def refuse(why: Refusal, payload: bytes) -> bytes:
+    return f"refused {why.name} after reading {len(payload)} bytes".encode()
+
+
+async def test_queries_beyond_the_bounds_are_answered_in_the_callback(pair):
+    server, client = pair
+    held: list[IncomingQuery] = []
+    bounds = QueryBounds(
+        max_queries=3, max_bytes=10_000, max_payload_bytes=5_000, refuse=refuse,
+        max_per_source=2, source_of=lambda key: key.rsplit("/", 1)[-1],
+    )  # fmt: skip
+    server.serve("bounded/*", held.append, bounds=bounds)
+    await asyncio.sleep(0.3)
+
+    def ask(source: str, size: int = 10):
+        return client.request(f"bounded/{source}", b"x" * size, timeout_s=3)
+
+    waiting = [asyncio.ensure_future(ask(s)) for s in ("a", "a", "a", "b", "c")]
+    await asyncio.sleep(0.5)
+    assert sorted(q.key for q in held) == ["bounded/a", "bounded/a", "bounded/b"]
+    assert server.waiting_queries == (3, 30)
+    too_large = await ask("d", 6_000)
+    assert too_large == b"refused TOO_LARGE after reading 6000 bytes"
+    for query in held:
+        query.reply(b"ok")
+    answers = await asyncio.gather(*waiting)
+    assert sorted(answers) == [b"ok", b"ok", b"ok",
+                               b"refused OVERLOADED after reading 10 bytes",
+                               b"refused SOURCE_OVERLOADED after reading 10 bytes"]  # fmt: skip
+    assert server.waiting_queries == (0, 0)
+    refused = server.refused_queries()
+    assert refused == {Refusal.TOO_LARGE: 1, Refusal.OVERLOADED: 1, Refusal.SOURCE_OVERLOADED: 1}
+    held.clear()
+    big = [asyncio.ensure_future(ask(s, 4_000)) for s in ("e", "f", "g")]
+    await asyncio.sleep(0.5)
+    assert len(held) == 2  # the third would take the waiting bytes past 10,000
+    for query in held:
+        query.reply(b"ok")
+    assert (await asyncio.gather(*big)).count(b"ok") == 2

@@ -142,3 +142,13 @@ def test_demo_whose_server_cannot_start_says_so_at_once(tmp_path):
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "broken.pt is not a readable torch checkpoint" in result.stderr  # the server's line
     assert "edgeis demo: the server exited (status 2) while the devices ran" in result.stderr
+
+
+def test_ctrl_c_on_the_server_while_it_loads_its_model_is_one_line():
+    command = [PY, "-m", "edgeis.server.daemon", "--listen", free_endpoint()]
+    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6)  # past the imports; building the model: no signal handler yet, or served
+    server.send_signal(signal.SIGINT)
+    _, stderr = server.communicate(timeout=60)
+    assert "Traceback" not in stderr, stderr
+    assert server.returncode in (0, 130)  # interrupted while starting, or a clean shutdown

@@ -289,6 +289,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"edgeis-client: cannot open the zenoh session: {zenoh_message(error)}",
               file=sys.stderr)  # fmt: skip
         return 2
+    except KeyboardInterrupt:  # before the run's signal handlers (opening the source)
+        print("edgeis-client: interrupted before the run started; no report", file=sys.stderr)
+        return 130
     if interrupted:
         print(f"edgeis-client: stopped after {report.seconds:.1f} s; the report covers the "
               f"{report.frames} frames so far", file=sys.stderr)  # fmt: skip

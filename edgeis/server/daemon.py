@@ -202,6 +202,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail(f"cannot start: {error}")  # metrics port in use
     except zenoh.ZError as error:  # a listen port in use, an endpoint zenoh cannot open
         return fail(f"cannot open the zenoh session: {zenoh_message(error)}")
+    except KeyboardInterrupt:  # before the signal handlers are in place (loading the model)
+        print("edgeis-server: interrupted while starting", file=sys.stderr)
+        return 130
     return 0
 
 

@@ -1,8 +1,7 @@
-"""Queries bounded in zenoh's callback; shared-memory settings; the exposure warning."""
+"""Shared-memory settings and the warning of a server exposed without TLS or ACL."""
 
 from __future__ import annotations
 
-import asyncio
 import json
 import logging
 
@@ -10,60 +9,9 @@ import pytest
 
 from edgeis.server.config import ServerConfig
 from edgeis.server.service import SegmentationServer
-from edgeis.transport import AsyncZenoh, IncomingQuery, QueryBounds, Refusal, ZenohSettings
+from edgeis.transport import ZenohSettings
 from edgeis.transport.settings import exposure_warning
 from tests.helpers import CornerSquareSegmenter, free_endpoint
-
-
-@pytest.fixture
-async def pair():
-    endpoint = free_endpoint()
-    server = await AsyncZenoh.open(ZenohSettings.for_server(endpoint))
-    client = await AsyncZenoh.open(ZenohSettings.for_client(endpoint))
-    yield server, client
-    await client.close()
-    await server.close()
-
-
-def refuse(why: Refusal, payload: bytes) -> bytes:
-    return f"refused {why.name} after reading {len(payload)} bytes".encode()
-
-
-async def test_queries_beyond_the_bounds_are_answered_in_the_callback(pair):
-    server, client = pair
-    held: list[IncomingQuery] = []
-    bounds = QueryBounds(
-        max_queries=3, max_bytes=10_000, max_payload_bytes=5_000, refuse=refuse,
-        max_per_source=2, source_of=lambda key: key.rsplit("/", 1)[-1],
-    )  # fmt: skip
-    server.serve("bounded/*", held.append, bounds=bounds)
-    await asyncio.sleep(0.3)
-
-    def ask(source: str, size: int = 10):
-        return client.request(f"bounded/{source}", b"x" * size, timeout_s=3)
-
-    waiting = [asyncio.ensure_future(ask(s)) for s in ("a", "a", "a", "b", "c")]
-    await asyncio.sleep(0.5)
-    assert sorted(q.key for q in held) == ["bounded/a", "bounded/a", "bounded/b"]
-    assert server.waiting_queries == (3, 30)
-    too_large = await ask("d", 6_000)
-    assert too_large == b"refused TOO_LARGE after reading 6000 bytes"
-    for query in held:
-        query.reply(b"ok")
-    answers = await asyncio.gather(*waiting)
-    assert sorted(answers) == [b"ok", b"ok", b"ok",
-                               b"refused OVERLOADED after reading 10 bytes",
-                               b"refused SOURCE_OVERLOADED after reading 10 bytes"]  # fmt: skip
-    assert server.waiting_queries == (0, 0)
-    refused = server.refused_queries()
-    assert refused == {Refusal.TOO_LARGE: 1, Refusal.OVERLOADED: 1, Refusal.SOURCE_OVERLOADED: 1}
-    held.clear()
-    big = [asyncio.ensure_future(ask(s, 4_000)) for s in ("e", "f", "g")]
-    await asyncio.sleep(0.5)
-    assert len(held) == 2  # the third would take the waiting bytes past 10,000
-    for query in held:
-        query.reply(b"ok")
-    assert (await asyncio.gather(*big)).count(b"ok") == 2
 
 
 def test_shared_memory_settings_become_zenoh_entries():
