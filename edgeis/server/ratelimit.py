@@ -2,10 +2,10 @@
 
 Each client may make ``rate_per_s`` requests a second on average and ``burst`` at once. Buckets
 live in an LRU map of at most ``max_clients`` entries; a client pushed out starts again with a full
-bucket. The key is whatever identifies a client to the caller: the server uses the request's identity
-(``edgeis.server.admission``: the client id of a v2 request key, which the zenoh ACL can bind to
-the device's authenticated name). A request may cost more than one token (``allow(client, cost)``:
-the decode budget counts pixels).
+bucket. The key is whatever identifies a client to the caller: the server uses the request's
+identity (``edgeis.server.admission``: the client id of a v2 request key, which the zenoh ACL can
+bind to the device's authenticated name). A request may cost more than one token
+(``allow(client, cost)``: the decode budget counts pixels).
 """
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
-from edgeis.codecs import CodecError, decodable_codecs
+from edgeis.codecs import decodable_codecs
 from edgeis.protocol import (
     SERVICE_SEGMENTATION,
     Hello,
@@ -61,11 +61,10 @@ from edgeis.protocol import (
 from edgeis.server.admission import Admission, Reason, refusal
 from edgeis.server.batcher import Batcher, DeadlineExceeded, QueueFull
 from edgeis.server.config import ServerConfig
-from edgeis.server.decodepool import DecodePool, DecodeRefused
-from edgeis.server.imageguard import ImageHeaderError, ImageTooCostly, check_image_header
 from edgeis.server.inference import BatchInference, DecodedRequest, InferenceResult, RequestFailed
+from edgeis.server.intake import FrameIntake
 from edgeis.server.metrics import MetricsEndpoint, ServerMetrics
-from edgeis.server.segmenters import Segmenter, SegmenterError
+from edgeis.server.segmenters import Segmenter
 from edgeis.server.worker import WorkerBatch
 from edgeis.transport import AsyncZenoh, IncomingQuery, QueryBounds, Refusal
 from edgeis.transport.settings import exposure_warning
@@ -111,11 +110,7 @@ class SegmentationServer:
         self._unanswered: dict[IncomingQuery, float] = {}  # query -> arrival, time.monotonic()
         self._closing = False
         self.admission = Admission(config)
-        self.decoder = DecodePool(
-            workers=config.decode_workers,
-            max_waiting=config.decode_queue,
-            deadline_ms=config.decode_deadline_ms,
-        )
+        self.intake = FrameIntake(config, segmenter, self.admission, self.metrics)
         self.metrics_endpoint: MetricsEndpoint | None = None
         self._withdraw_liveliness: Callable[[], None] | None = None
 
@@ -212,7 +207,7 @@ class SegmentationServer:
         if self._zenoh is not None:
             await self._zenoh.close()
             self._zenoh = None
-        self.decoder.close()
+        self.intake.close()
         self._executor.shutdown(wait=True, cancel_futures=True)
         log.info("server %s closed", self.config.server_id)
 
@@ -347,29 +342,8 @@ class SegmentationServer:
         """Answer ``request`` of ``identity`` by ``deadline`` (``time.monotonic()`` seconds)."""
         self._clients[request.client_id] = time.monotonic()
         self._prune_clients()
-        image = request.image
-        if image.width > self.config.max_image_width or image.height > self.config.max_image_height:
-            raise RequestFailed(
-                StatusCode.INVALID_ARGUMENT,
-                f"image is {image.width}x{image.height}, the limit is "
-                f"{self.config.max_image_width}x{self.config.max_image_height}",
-            )
-        try:
-            cost_px = check_image_header(image)
-        except ImageTooCostly:
-            self.metrics.decode_refused.inc(reason="too_costly")
-            detail = refusal("image", Reason.TOO_COSTLY)
-            raise RequestFailed(StatusCode.INVALID_ARGUMENT, detail) from None
-        except ImageHeaderError as error:
-            raise RequestFailed(StatusCode.INVALID_ARGUMENT, f"image: {error}") from None
-        try:
-            self.admission.charge_decode(identity, cost_px)
-        except RequestFailed:
-            self.metrics.decode_refused.inc(reason="budget")
-            raise
         with self.admission.working_for(identity):
-            await self._prepare_source(request.source_ref, deadline)
-            decoded = await self._decode(request, deadline)
+            decoded = await self.intake.take(request, identity, deadline)
             remaining_s = deadline - time.monotonic()
             result, info = await self.batcher.submit(decoded, timeout_s=remaining_s)
         self.metrics.queued.observe(info.queued_ms / 1e3)
@@ -386,44 +360,6 @@ class SegmentationServer:
                 batch_size=info.batch_size,
             ),
         )
-
-    async def _decode(self, request: InferRequest, deadline: float) -> DecodedRequest:
-        """The request with its frame decoded in the decode pool (see ``decodepool``)."""
-        try:
-            decoded = await self.decoder.decode(request.image, deadline)
-        except DecodeRefused as error:
-            self.metrics.decode_refused.inc(reason=error.reason)
-            reason = Reason.BUSY if error.reason == "busy" else Reason.TOO_COSTLY
-            raise RequestFailed(StatusCode.RESOURCE_EXHAUSTED, refusal("image", reason)) from None
-        except CodecError:
-            raise RequestFailed(
-                StatusCode.INVALID_ARGUMENT, refusal("image", Reason.UNDECODABLE)
-            ) from None
-        return DecodedRequest(request, decoded.image, decoded.decode_ms)
-
-    async def _prepare_source(self, ref: str, deadline: float) -> None:
-        """Refuse a ``source_ref`` not allowed here; have the segmenter open an allowed one.
-        A segmenter without the ``prepare`` hook opens no source: its requests' refs are not
-        looked at (a device names its source whatever the server runs)."""
-        prepare = getattr(self.segmenter, "prepare", None)  # optional hook, see Segmenter
-        if not ref or prepare is None:
-            return
-        allowed = self.config.allowed_source_refs
-        # A prefix is a path for folder and file sources: ".." would climb out of it.
-        if not any(ref.startswith(prefix) for prefix in allowed) or ".." in ref:
-            raise RequestFailed(
-                StatusCode.INVALID_ARGUMENT, refusal("source_ref", Reason.NOT_SERVED)
-            )
-        try:
-            await asyncio.wait_for(
-                asyncio.to_thread(prepare, ref), max(0.0, deadline - time.monotonic())
-            )
-        except SegmenterError as error:
-            raise RequestFailed(StatusCode.INVALID_ARGUMENT, str(error)) from None
-        except TimeoutError:
-            raise RequestFailed(
-                StatusCode.DEADLINE_EXCEEDED, refusal("source_ref", Reason.DEADLINE)
-            ) from None
 
     def _prune_clients(self) -> None:
         """Past MAX_TRACKED_CLIENTS, forget idle clients, then the least recent, down to 3/4."""

@@ -96,6 +96,11 @@ class OracleSegmenter:
         with self._lock:
             return sum(size for _, size in self._sources.values())
 
+    def is_open(self, source_ref: str) -> bool:
+        """Whether ``source_ref`` is open (then ``prepare`` has nothing to do)."""
+        with self._lock:
+            return source_ref in self._sources
+
     def prepare(self, source_ref: str) -> None:
         """Open ``source_ref`` now (outside the model worker), so ``segment`` finds it ready."""
         if not source_ref:
