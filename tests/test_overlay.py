@@ -133,3 +133,12 @@ def test_labels_of_objects_at_one_place_do_not_cover_each_other():
     rows_first = {y for y in range(120) if ((out[y] == first).all(axis=1)).sum() > 30}
     rows_second = {y for y in range(120) if ((out[y] == second).all(axis=1)).sum() > 30}
     assert rows_first and rows_second and not rows_first & rows_second  # stacked, not on top
+
+
+def test_a_label_at_the_top_edge_goes_below_the_hud_bar():
+    image = np.full((120, 160, 3), 128, np.uint8)
+    shown = [_tracked(0, (40, 0, 100, 110), "edge")]
+    out = draw_overlay(image, shown, ["background", "box"], Hud(1, 30.0, 0.0, ""))
+    color = overlay._PALETTE[0]
+    rows = [y for y in range(120) if ((out[y] == color).all(axis=1)).sum() > 30]
+    assert rows and min(rows) >= 22  # under the bar, not hidden by it

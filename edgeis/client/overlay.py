@@ -119,7 +119,8 @@ def draw_overlay(
             region.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
         )
         cv2.drawContours(out, contours, -1, tuple(int(c) for c in color), 2)
-    taken: list[tuple[int, int, int, int]] = []
+    bar = max(22, round(34 * scale)) if hud is not None else 0
+    taken = [(0, 0, out.shape[1], bar)] if bar else []  # labels stay below the HUD bar
     for tracked in masks:  # labels after every tint, so no mask covers another's label
         ys, xs = np.nonzero(tracked.mask)
         if not len(xs):
@@ -131,7 +132,6 @@ def draw_overlay(
         left = int(xs[ys == top].min())  # the label sits on the object's topmost point
         _label(out, f"{name} | {tracked.method}", left, top - 24, color, scale, taken)
     if hud is not None:
-        bar = max(22, round(34 * scale))
         out[:bar] = (0.35 * out[:bar]).astype(np.uint8)
         cv2.putText(out, hud.text(), (8, bar - round(9 * scale)), _FONT, scale, (255, 255, 255),
                     max(1, round(scale * 2)), cv2.LINE_AA)  # fmt: skip
