@@ -89,3 +89,54 @@ def test_errors_never_name_the_servers_files(tmp_path) -> None:
             oracle.prepare(ref)
         details.add(str(caught.value))
     assert details == {"source_ref: cannot be opened"}  # existing and missing look the same
+
+
+async def test_a_server_opens_sources_in_its_opener_thread_with_few_waiting(monkeypatch):
+    import asyncio
+
+    from edgeis.client.edge import EdgeError, EdgeStub
+    from edgeis.codecs import StillEncoder
+    from edgeis.protocol import InferRequest
+    from edgeis.server.config import ServerConfig
+    from edgeis.server.service import SegmentationServer
+    from edgeis.transport import AsyncZenoh, ZenohSettings
+    from tests.helpers import free_endpoint, greet
+
+    threads: list[str] = []
+
+    def open_slowly(ref: str):
+        threads.append(threading.current_thread().name)
+        time.sleep(0.3)
+        return open_source(ref)
+
+    monkeypatch.setattr(oracle_module, "open_source", open_slowly)
+    endpoint = free_endpoint()
+    oracle = OracleSegmenter(class_names=("background", "box"), open_on_segment=False)
+    config = ServerConfig(
+        server_id="edge-o", zenoh=ZenohSettings.for_server(endpoint), rate_limit_per_s=None,
+        allowed_source_refs=("synthetic:",), max_inflight_per_client=32,
+    )  # fmt: skip
+    image = StillEncoder(codec="png").encode(open_source(FAST).frame(0).image)
+    async with (
+        SegmentationServer(config, oracle),
+        await AsyncZenoh.open(ZenohSettings.for_client(endpoint)) as client,
+    ):
+        await asyncio.sleep(0.3)
+        await greet(client, "edge-o", "cam")
+        stub = EdgeStub(client, timeout_s=10)
+
+        async def ask(seed: int) -> str:
+            request = InferRequest(
+                client_id="cam", frame_id=0, capture_time_s=0.0, image=image,
+                source_ref=f"synthetic:easy:seed={seed}:frames=4",
+            )  # fmt: skip
+            try:
+                await stub.infer("edge-o", request)
+            except EdgeError as error:
+                return error.detail
+            return "OK"
+
+        outcomes = await asyncio.gather(*(ask(seed) for seed in range(20, 30)))
+    assert outcomes.count("OK") == 4  # the openings the opener may have waiting
+    assert set(outcomes) == {"OK", "source_ref: cannot be taken now, the server is busy"}
+    assert set(threads) == {"source_0"}  # never the model worker's, never the loop's
