@@ -114,6 +114,8 @@ def test_shipped_secure_configs_load():
     assert server.zenoh.listen == ("tls/0.0.0.0:7447",)
     assert server.allowed_source_refs == () and server.metrics_port == 9464
     assert server.rate_limit_per_s == 40.0 and server.max_request_bytes == 2 * 1024 * 1024
+    assert server.zenoh.shared_memory is False and server.zenoh.access_control_file is not None
+    assert server.max_pending_per_client == 32 and server.decode_deadline_ms == 250.0
     acl = dataclasses.replace(server.zenoh, access_control_file=DEPLOY / "secure" / "acl.json5")
     config = acl.to_zenoh_config()
     assert json.loads(config.get_json("access_control"))["default_permission"] == "deny"
