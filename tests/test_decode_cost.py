@@ -5,6 +5,7 @@ cannot hold up."""
 from __future__ import annotations
 
 import asyncio
+import json
 import statistics
 import threading
 import time
@@ -17,6 +18,7 @@ from edgeis.client.edge import EdgeError, EdgeStub
 from edgeis.codecs import StillEncoder
 from edgeis.datasets import open_source
 from edgeis.protocol import ImagePayload, InferRequest
+from edgeis.server.bench_decode import many_scans, progressive_jpeg, scan_count, segments
 from edgeis.server.config import ServerConfig
 from edgeis.server.decodepool import DecodePool, DecodeRefused
 from edgeis.server.imageguard import (
@@ -29,7 +31,6 @@ from edgeis.server.imageguard import (
 from edgeis.server.service import SegmentationServer
 from edgeis.transport import AsyncZenoh, ZenohSettings
 from tests.helpers import free_endpoint, greet
-from tests.hostile_jpeg import many_scans, progressive_jpeg, scan_count, segments
 
 SERVER = "edge-dc"
 
@@ -188,3 +189,13 @@ async def test_no_hostile_jpeg_holds_the_model_thread_longer_than_twice_a_normal
     }
     assert server.metrics.decode_refused.value(reason="too_costly") == 5
     assert segmenter.threads == {"segmenter_0"}  # the model ran in its worker only
+
+
+def test_the_decode_benchmark_writes_its_measurements(tmp_path, capsys):
+    from edgeis.server.bench_decode import main
+
+    assert main(["--rounds", "1", "--json", str(tmp_path / "decode.json")]) == 0
+    result = json.loads((tmp_path / "decode.json").read_text())
+    assert [row["scans"] for row in result["decodes"]] == [1, 10, MAX_JPEG_SCANS, 3010, 30010]
+    assert result["guard"]["scans"] == 600_010 and result["guard"]["ms"] > 0
+    assert "x normal" in capsys.readouterr().out
