@@ -19,6 +19,9 @@ from edgeis.transport import ZenohSettings
 def test_device_status_line_before_and_after_a_server():
     config = ClientConfig(network="lte", zenoh=ZenohSettings.for_client("tcp/10.0.0.5:7447"))
     recorder = ClientRecorder(client_id="device-0", tracker="edgeis")
+    assert format_status(config, recorder, DeviceSample(0.0, 0), DeviceSample(5.0, 0)) == (
+        "device-0: starting, server none (waiting on tcp/10.0.0.5:7447), link lte"
+    )
     line = format_status(config, recorder, DeviceSample(0.0, 0), DeviceSample(5.0, 47))
     assert line == (
         "device-0: 9.4 fps, 0 offloads answered, rtt p50 -, mask age p50 -, "
@@ -62,6 +65,9 @@ def test_server_status_numbers_over_one_period():
     )
     idle = status_fields(after, after, queue_depth=0, queue_capacity=32, clients=0)
     assert idle["batch_size"] == 0.0 and idle["requests_per_s"] == 0.0
+    assert server_line("edge-0", idle) == (
+        "edge-0: 0.0 req/s, queue 0/32, batch -, clients 0, refused 0"
+    )
 
 
 async def test_a_running_server_logs_its_status(caplog):

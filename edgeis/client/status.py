@@ -60,6 +60,8 @@ def format_status(
     span = max(after.t_s - before.t_s, 1e-9)
     fps = (after.frames - before.frames) / span
     server = recorder.server_id or f"none (waiting on {endpoint_text(config)})"
+    if after.frames == 0:  # opening the source, preloading, waiting for a server
+        return f"{config.client_id}: starting, server {server}, link {link_text(config)}"
     return (
         f"{config.client_id}: {fps:.1f} fps, {recorder.offloads_answered} offloads answered, "
         f"rtt p50 {_ms(recorder.rtt_ms.percentile(50))}, "

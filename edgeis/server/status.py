@@ -66,12 +66,13 @@ def status_fields(
 
 
 def format_status(server_id: str, fields: dict[str, float]) -> str:
-    """One line: ``edge-0: 12.4 req/s, queue 0/32, batch 1.8, clients 2, refused 0``."""
+    """One line: ``edge-0: 12.4 req/s, queue 0/32, batch 1.8, clients 2, refused 0`` (batch
+    "-" when no batch ran in the period)."""
+    batch = f"{fields['batch_size']:.1f}" if fields["batch_size"] else "-"
     return (
         f"{server_id}: {fields['requests_per_s']:.1f} req/s, "
         f"queue {fields['queue_depth']:.0f}/{fields['queue_capacity']:.0f}, "
-        f"batch {fields['batch_size']:.1f}, clients {fields['clients']:.0f}, "
-        f"refused {fields['refused']:.0f}"
+        f"batch {batch}, clients {fields['clients']:.0f}, refused {fields['refused']:.0f}"
     )
 
 
