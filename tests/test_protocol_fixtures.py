@@ -244,3 +244,23 @@ def test_every_stored_file_is_checked() -> None:
         "reply_error.bin",
     }
     assert names == checked
+
+
+def test_stored_request_keys_of_both_layouts_parse_and_rebuild() -> None:
+    from edgeis.protocol import client_query_key, parse_request_key, server_query_key
+
+    lines = (FIXTURES / "request_keys.txt").read_text().splitlines()
+    layouts = []
+    for line in lines:
+        layout, key = line.split(" ")
+        parsed = parse_request_key(key)
+        layouts.append(parsed.layout)
+        assert parsed.layout == int(layout)
+        if parsed.client_id is None:
+            rebuilt = server_query_key(parsed.server_id, parsed.service, parsed.method)
+        else:
+            rebuilt = client_query_key(
+                parsed.server_id, parsed.client_id, parsed.service, parsed.method
+            )
+        assert rebuilt == key
+    assert layouts == [1, 1, 2, 2]
