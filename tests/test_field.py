@@ -170,3 +170,31 @@ def test_the_field_oracle_answers_what_the_servers_oracle_answers():
         assert a.class_id == b.class_id and np.array_equal(a.mask, b.mask)
     with pytest.raises(SegmenterError, match="not open"):
         oracle.segment([task])  # each expected request is answered once
+
+
+def test_kept_frames_are_the_sources_frames_and_the_bound_sees_no_difference():
+    from edgeis.client.tracker import TrackedMask
+    from edgeis.datasets import open_source
+    from edgeis.datasets.recent import RecentFrames
+    from edgeis.evaluation.transfer_bound import SeenBound, TruthLabelled
+
+    source = open_source("synthetic:easy:seed=1:frames=12")
+    kept = RecentFrames(open_source("synthetic:easy:seed=1:frames=12"), keep=2)
+    for index in (3, 3, 4, 3, 5, 3):
+        a, b = source.frame(index), kept.frame(index)
+        assert np.array_equal(a.image, b.image)
+        assert np.array_equal(a.truth.instance_map, b.truth.instance_map)
+    first = kept.frame(5)
+    first.image[:] = 0  # a caller drawing on its frame does not reach the kept one
+    assert kept.frame(5).image.any()
+    plain, cached = TruthLabelled(SeenBound(source)), TruthLabelled(SeenBound(kept))
+    truth = source.frame(2).truth
+    masks = [m for m in (truth.mask(i) for i in sorted(truth.classes)) if m.any()]
+    shown = [TrackedMask(instance_id=n, class_id=1, score=1.0, mask=m, source_frame=2,
+                         method="edge") for n, m in enumerate(masks)]  # fmt: skip
+    for tracker in (plain, cached):
+        tracker.update(2, source.frame(2).image, shown)
+    for index in (4, 8):
+        a, b = plain.predict(index, None), cached.predict(index, None)
+        assert [m.instance_id for m in a] == [m.instance_id for m in b]
+        assert all(np.array_equal(x.mask, y.mask) for x, y in zip(a, b, strict=True))

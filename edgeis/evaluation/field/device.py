@@ -24,6 +24,7 @@ from edgeis.client.pipeline import (
 from edgeis.client.recording import STREAM_SUFFIX, RequestRecorder
 from edgeis.client.report import ClientReport, VirtualSampler
 from edgeis.datasets import open_source
+from edgeis.datasets.recent import RecentFrames
 from edgeis.evaluation.field.clock import DELIVER, DEVICE, SimLink
 from edgeis.evaluation.transfer_bound import BOUNDS, TruthLabelled
 from edgeis.netem import NetworkProfile
@@ -114,7 +115,7 @@ class FieldDevice:
                 raise ValueError(f"system {system.name!r} runs the model on the device: "
                                  "give the simulation a mobile profile")  # fmt: skip
             on_device = SegmenterConfig(name="oracle", oracle_class_names=names)
-        self.source = open_source(spec.source)
+        self.source = RecentFrames(open_source(spec.source))  # the bound re-reads each frame
         bound = None
         if system.tracker in BOUNDS:  # the ceiling of a transfer, from the ground truth
             bound = TruthLabelled(BOUNDS[system.tracker](self.source))
