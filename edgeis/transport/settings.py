@@ -14,8 +14,11 @@ larger than this before the application sees it) come from the TOML tables ``[ze
 
 Shared memory (``shared_memory``, ``shared_memory_pool_bytes``): zenoh turns it on by default, and
 a session that accepts it maps every shared-memory segment a peer on the same host sends from (a
-16 MiB pool by default), which stays mapped after that peer leaves. Servers therefore turn it off
-unless their configuration turns it on (``edgeis.server``); devices keep zenoh's default.
+16 MiB pool by default), which stays mapped after that peer leaves (zenoh 1.10: 60 device
+sessions grew a server by 1.1 GiB of mapped segments, freed only at exit). No zenoh setting
+bounds that, so servers turn shared memory off unless their configuration turns it on
+(``edgeis.server``), which is for trusted devices on the server's own host only; the pool size
+bounds only the session's own segment. Devices keep zenoh's default.
 """
 
 from __future__ import annotations
