@@ -140,3 +140,24 @@ async def test_a_server_opens_sources_in_its_opener_thread_with_few_waiting(monk
     assert outcomes.count("OK") == 4  # the openings the opener may have waiting
     assert set(outcomes) == {"OK", "source_ref: cannot be taken now, the server is busy"}
     assert set(threads) == {"source_0"}  # never the model worker's, never the loop's
+
+
+async def test_a_server_whose_oracle_may_open_nothing_says_so_at_start(caplog):
+    import logging
+
+    from edgeis.server.config import ServerConfig
+    from edgeis.server.service import SegmentationServer
+    from edgeis.transport import ZenohSettings
+    from tests.helpers import free_endpoint
+
+    caplog.set_level(logging.WARNING, logger="edgeis.server.service")
+    oracle = OracleSegmenter(class_names=("background", "box"), open_on_segment=False)
+    for allowed, warned in (((), True), (("synthetic:",), False)):
+        config = ServerConfig(
+            zenoh=ZenohSettings.for_server(free_endpoint()), allowed_source_refs=allowed
+        )
+        async with SegmentationServer(config, oracle):
+            pass
+        said = [r for r in caplog.records if "allowed_source_refs" in r.getMessage()]
+        assert bool(said) == warned, allowed
+        caplog.clear()

@@ -132,6 +132,12 @@ class SegmentationServer:
         warning = exposure_warning(settings)
         if warning is not None:
             log.warning("server %s is %s", self.config.server_id, warning)
+        if hasattr(self.segmenter, "prepare") and not self.config.allowed_source_refs:
+            log.warning(
+                "server %s: %s opens the sources requests name, and none is allowed; list the "
+                "prefixes it may open in allowed_source_refs (--allow-source synthetic:)",
+                self.config.server_id, self.segmenter.name,
+            )  # fmt: skip
         self._zenoh = await AsyncZenoh.open(settings)
         if self.config.metrics_port is not None:
             self.metrics_endpoint = MetricsEndpoint(
