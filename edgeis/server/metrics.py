@@ -118,8 +118,8 @@ class ServerMetrics:
             ("method", "status"),
         )  # fmt: skip
         self.latency = histogram(
-            "edgeis_request_duration_seconds", "Time from a query's arrival to its reply, by method.",
-            LATENCY_BUCKETS_S, ("method",),
+            "edgeis_request_duration_seconds",
+            "Time from a query's arrival to its reply, by method.", LATENCY_BUCKETS_S, ("method",),
         )  # fmt: skip
         self.queued = histogram(
             "edgeis_queue_wait_seconds", "Time an Infer request waited before its batch started.",
@@ -163,7 +163,8 @@ class ServerMetrics:
 
 
 class MetricsEndpoint:
-    """Serves ``render()`` (a ``Registry.render``) on ``http://host:port/metrics``; use ``async with``.
+    """Serves ``render()`` (a ``Registry.render``) on ``http://host:port/metrics``; use
+    ``async with``.
 
     port 0 picks a free port (read ``port`` once started).
     """
