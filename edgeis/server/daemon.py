@@ -180,10 +180,12 @@ async def serve(config: ServerConfig, *, status_period_s: float | None = STATUS_
         ticker = None
         if status_period_s is not None:
             ticker = asyncio.create_task(log_status(server, status_period_s), name="status")
-        await stop.wait()
-        log.info("signal received, shutting down")
-        if ticker is not None:
-            ticker.cancel()
+        try:
+            await stop.wait()
+            log.info("signal received, shutting down")
+        finally:
+            if ticker is not None:
+                ticker.cancel()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
