@@ -8,8 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from edgeis.client.keyframes import KeyframeConfig
-from edgeis.configfile import load_config
 from edgeis.client.policy import POLICIES
+from edgeis.configfile import load_config
 from edgeis.encoding.config import EncodingConfig
 from edgeis.protocol import validate_name
 from edgeis.protocol.limits import MAX_FPS
@@ -29,11 +29,13 @@ class ClientConfig:
     client_id: name of the device (1..64 of [A-Za-z0-9_.-]). source: frame source spec
     (``synthetic:medium``, ``davis:ROOT:SEQ``, ``folder:DIR``, ``video:PATH``). fps: capture rate
     (None = the source's). server_id: a fixed edge server, or None to pick by liveliness and
-    load. request_timeout_s: per-request deadline. server_wait_s: how long to wait for a server
-    at start. jpeg_quality: 1..100, of the whole-frame still codecs. max_in_flight: outstanding
-    requests allowed (K). tracker: mask tracker name. policy: when frames are sent
-    ("best-effort": whenever a slot is free; "keyframe": on new content, object motion, low
-    transfer confidence or periodic refresh, knobs in ``keyframe``, table ``[keyframe]``).
+    load. request_timeout_s: per-request deadline. warmup_timeout_s: deadline of the first
+    request after a Hello to a server (it may still be warming its model up). server_wait_s: how
+    long to wait for a server at start. jpeg_quality: 1..100, of the whole-frame still codecs.
+    max_in_flight: outstanding requests allowed (K). tracker: mask tracker name. policy: when
+    frames are sent ("best-effort": whenever a slot is free; "keyframe": on new content, object
+    motion, low transfer confidence or periodic refresh, knobs in ``keyframe``, table
+    ``[keyframe]``).
     codec: frame encoder (``edgeis.encoding.encoders``: "jpeg", "jpeg-tiles", "hevc-roi", ...);
     encoding: tiles and per-region qualities (table ``[encoding]``). network: netem profile
     between device and edge ("none" = direct). network_seed: seed of the emulated link.
