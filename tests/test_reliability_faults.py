@@ -45,9 +45,9 @@ class Timeline:
         recorder = device.recorder
         frame, answered, failed = recorder.frame, recorder.answered, recorder.failed
 
-        def on_frame(device_ms, age_ms, score, **when) -> None:  # device thread
+        def on_frame(device_ms, age_ms, **when) -> None:  # device thread
             timeline.frames.append((time.monotonic(), age_ms))
-            frame(device_ms, age_ms, score, **when)
+            frame(device_ms, age_ms, **when)
 
         def on_answered(*args) -> None:
             timeline.answered.append(time.monotonic())
@@ -97,7 +97,7 @@ def device_config(endpoint: str, client_id: str, **changes) -> ClientConfig:
 
 @pytest.fixture
 def server(tmp_path):
-    process = ServerProcess(free_endpoint(), tmp_path / "server.log")
+    process = ServerProcess(free_endpoint(), tmp_path / "server.log", "--allow-source", "synthetic:")
     process.start().wait_ready()
     yield process
     process.stop()

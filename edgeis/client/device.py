@@ -243,6 +243,8 @@ class DeviceClient:
             self.pipeline.failed(type(error).__name__)
         except EdgeError as error:
             log.info("%s: frame %d: %s", self.config.client_id, frame.index, error)
+            if error.detail.startswith("client_id:"):  # e.g. the server forgot this device's
+                self._greeted.pop(server_id, None)  # Hello: greet it again next time
             self.pipeline.failed(error.status.name)
         except TransportError as error:
             log.info("%s: frame %d: %s", self.config.client_id, frame.index, error)

@@ -11,6 +11,7 @@ from edgeis.configfile import load_config
 from edgeis.protocol import MAX_MESSAGE_BYTES, validate_name
 from edgeis.protocol.limits import MAX_BATCH, MAX_IMAGE_SIDE
 from edgeis.server.models.resize import MIN_RESIZE_PX
+from edgeis.server.scheduling import ORDERS as SCHEDULING_ORDERS
 from edgeis.transport import ZenohSettings
 
 SEGMENTERS = ("oracle", "maskrcnn")
@@ -76,7 +77,9 @@ class ServerConfig:
     server_id: name in key expressions (1..64 of [A-Za-z0-9_.-]).
     queue_capacity: requests waiting for the model beyond which RESOURCE_EXHAUSTED is returned.
     max_batch: most requests per model call. max_wait_ms: how long the batcher waits for a batch
-    to fill after its first request. max_request_bytes: largest encoded request accepted.
+    to fill after its first request. scheduling: which waiting request the model runs next,
+    "arrival" (first come, first served) or "need" (the clients whose newest result is oldest
+    first; ``edgeis.server.scheduling``). max_request_bytes: largest encoded request accepted.
     max_image_width / max_image_height: largest frame accepted, pixels.
     stats_period_s: how often Stats are published. contour_epsilon_px: Douglas-Peucker tolerance
     of the contours in replies.
@@ -105,6 +108,7 @@ class ServerConfig:
     queue_capacity: int = 32
     max_batch: int = 4
     max_wait_ms: float = 5.0
+    scheduling: str = "arrival"
     max_request_bytes: int = MAX_MESSAGE_BYTES
     max_image_width: int = 1920
     max_image_height: int = 1080
@@ -133,6 +137,10 @@ class ServerConfig:
             raise ValueError(f"queue_capacity must be >= 1, got {self.queue_capacity}")
         if not 1 <= self.max_batch <= MAX_BATCH:
             raise ValueError(f"max_batch must be 1..{MAX_BATCH}, got {self.max_batch}")
+        if self.scheduling not in SCHEDULING_ORDERS:
+            raise ValueError(
+                f"scheduling must be one of {SCHEDULING_ORDERS}, got {self.scheduling!r}"
+            )
         for name in ("max_image_width", "max_image_height"):  # both go out in HelloReply
             if not 1 <= getattr(self, name) <= MAX_IMAGE_SIDE:
                 raise ValueError(f"{name} must be 1..{MAX_IMAGE_SIDE}, got {getattr(self, name)}")

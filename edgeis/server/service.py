@@ -100,6 +100,7 @@ class SegmentationServer:
             max_batch=config.max_batch,
             max_wait_ms=config.max_wait_ms,
             queue_capacity=config.queue_capacity,
+            order=config.scheduling,
         )
         self.replies_by_status: Counter[StatusCode] = Counter()
         self._model_ms: deque[float] = deque(maxlen=_MODEL_MS_WINDOW)

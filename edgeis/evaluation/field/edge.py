@@ -32,7 +32,7 @@ class EdgeSpec:
     max_batch: int = ServerConfig.max_batch
     max_wait_ms: float = ServerConfig.max_wait_ms
     queue_capacity: int = ServerConfig.queue_capacity
-    order: str = "arrival"
+    order: str = ServerConfig.scheduling
     rate_limit_per_s: float | None = ServerConfig.rate_limit_per_s
     rate_limit_burst: float = ServerConfig.rate_limit_burst
     stats_period_s: float = ServerConfig.stats_period_s
