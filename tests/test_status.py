@@ -102,3 +102,21 @@ async def test_a_running_server_logs_its_status(caplog):
     assert lines and all(line.startswith("edge-s: ") for line in lines)
     assert any("clients 1" in line and "batch 1.0" in line for line in lines), lines
     assert all("queue 0/32" in line and "refused 0" in line for line in lines)
+
+
+def test_client_json_dash_prints_the_report_as_json_only_and_quiet_prints_no_status():
+    import json
+    import subprocess
+    import sys
+
+    from tests.helpers import free_endpoint
+
+    result = subprocess.run(
+        [sys.executable, "-m", "edgeis.client.app", "--seconds", "1", "--server-wait", "0",
+         "--connect", free_endpoint(), "--source", "synthetic:easy", "--json", "-", "--quiet"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)  # nothing but the JSON on stdout
+    assert report["client_id"] == "device-0" and report["frames"] > 0
+    assert "edgeis.status" not in result.stderr and "fps," not in result.stderr
