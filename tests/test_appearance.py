@@ -42,7 +42,7 @@ def test_colour_pulls_a_drifted_contour_back_to_the_object() -> None:
 
 def test_without_colour_evidence_the_mask_stays() -> None:
     edge_mask = disk((120, 100))
-    grey = np.full(edge_mask.shape + (3,), 128, np.uint8)  # object and background alike
+    grey = np.full((*edge_mask.shape, 3), 128, np.uint8)  # object and background alike
     model = ColourModel.learn(grey, edge_mask)
     assert model is not None
     carried = disk((124, 100))

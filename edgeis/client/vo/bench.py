@@ -151,8 +151,8 @@ def main() -> None:
         print(f"update   median {np.median(update):6.1f} ms (once per edge result)")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"source": args.source, "core": core, **result,
-                                         "summary": summary}))
+        record = {"source": args.source, "core": core, **result, "summary": summary}
+        args.json.write_text(json.dumps(record))
 
 
 if __name__ == "__main__":

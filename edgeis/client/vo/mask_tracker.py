@@ -16,8 +16,9 @@ frame k as its source. On every frame each object's mask is carried:
   mask shown on the previous frame is carried by dense DIS flow computed around that object
   only (``flow``: per-pixel motion follows deformation; its cost grows with the object, not the
   image), its pixels near the contour then decided by the object's colours in the edge result
-  against those of the background around it (``appearance``); without dense flow, a homography of the object's own tracked features, else their
-  median ``shift``, else ``hold`` (``fallback``).
+  against those of the background around it (``appearance``); without dense flow, a homography
+  of the object's own tracked features, else their median ``shift``, else ``hold``
+  (``fallback``).
 
 Objects are drawn far to near so a nearer one hides a farther one.
 """
