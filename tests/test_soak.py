@@ -30,7 +30,9 @@ DEVICES = 8
 SEND_EVERY = 30  # frames: 1 request a second per device at 30 fps
 SAMPLE_S = 5.0
 
-pytestmark = pytest.mark.slow
+SOAK_S = float(os.environ.get("EDGEIS_SOAK_S", DEFAULT_SOAK_S))
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(SOAK_S + 240)]  # set-up and warm-up
 
 
 def _streams(folder) -> list:
@@ -69,7 +71,7 @@ def _slope_mib_per_min(samples: list[tuple[float, int]]) -> float:
 
 
 async def test_eight_replaying_devices_run_without_errors_or_memory_growth(tmp_path):
-    seconds = float(os.environ.get("EDGEIS_SOAK_S", DEFAULT_SOAK_S))
+    seconds = SOAK_S
     streams = _streams(tmp_path)
     endpoint = free_endpoint()
     server = ServerProcess(endpoint, tmp_path / "server.log", "--allow-source", "synthetic:",
