@@ -64,6 +64,7 @@ class FieldConfig:
     pacing: float = 0.0
 
     def ids(self) -> tuple[str, ...]:
+        """The servers' ids."""
         if self.server_ids is not None:
             if len(self.server_ids) != self.servers:
                 raise ValueError(f"{self.servers} servers but {len(self.server_ids)} ids")
@@ -78,6 +79,7 @@ class Directory:
         self.loads = {sid: 0.0 for sid in server_ids}  # no Stats yet: idle
 
     def choose(self, salt: str) -> str | None:
+        """The server the device ``salt`` picks by the live discovery rule."""
         return choose_server(self.loads, salt)
 
 
