@@ -23,7 +23,8 @@ The steps, in the order a driver calls them:
 5. ``answered(...)`` or ``failed(reason)``, then ``end_offload()`` (the slot is given back).
 
 Pacing (``pacing`` > 0): a reply says how long its request waited in the server's queue
-(``ServerTimings.queued_ms``); the device then sends nothing for ``pacing`` x that long. Devices
+(``ServerTimings.queued_ms``); the device then sends nothing for ``pacing`` x that long, in
+whole frames rounded down (a batching wait of a few ms holds nothing back). Devices
 sharing a busy edge thus stop keeping frames in its queue that will be stale when they are
 served: the frame they send after the pause is newer, and its result fresher.
 """
@@ -347,7 +348,7 @@ class DevicePipeline:
 
         _, accept_ms = self.cost.run(STEP_ACCEPT, work)
         if self.pacing > 0:  # the server's queue: wait it out
-            hold = math.ceil(self.pacing * reply.timings.queued_ms / 1e3 * self.fps)
+            hold = math.floor(self.pacing * reply.timings.queued_ms / 1e3 * self.fps)
             self._hold_until = max(self._hold_until, self.last_index + 1 + hold)
         return accept_ms
 
