@@ -26,6 +26,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from edgeis.client.config import ClientConfig
 from edgeis.evaluation.field.costs import EdgeCostModel, resolve_cost_model
 from edgeis.evaluation.field.engine import (
     DeviceSpec,
@@ -131,9 +132,11 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the servers' batch limit, or 'auto': the size up to "
                         f"{server.max_batch} with the best throughput in the edge's cost "
                         "model (default auto)")  # fmt: skip
-    parser.add_argument("--pacing", type=float, default=0.0,
+    pacing = ClientConfig().pacing
+    parser.add_argument("--pacing", type=float, default=pacing,
                         help="devices pause this share of their last request's queue wait "
-                        "before sending again (edgeis-client's pacing; default 0: off)")
+                        f"before sending again (edgeis-client's pacing; default {pacing:g}, "
+                        "0: off)")  # fmt: skip
     parser.add_argument("--device-ms", default="",
                         help="fixed device costs process,prepare,accept ms (deterministic); "
                         "default: the CPU time measured here")  # fmt: skip

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import cv2
 
+from edgeis.client.config import ClientConfig
 from edgeis.client.discovery import choose_server
 from edgeis.evaluation.field.clock import SERVER, VirtualClock
 from edgeis.evaluation.field.costs import EdgeCostModel
@@ -61,7 +62,7 @@ class FieldConfig:
     mobile_ms: float | None = None
     server_ids: tuple[str, ...] | None = None
     record_dir: Path | None = None
-    pacing: float = 0.0
+    pacing: float = ClientConfig.pacing
 
     def ids(self) -> tuple[str, ...]:
         """The servers' ids."""
