@@ -138,7 +138,7 @@ def test_pacing_waits_out_the_servers_queue_before_the_next_send():
     pipeline.end_offload()
     sends = [pipeline.process(_frame(i)).send for i in range(1, 6)]
     assert sends == [False, False, False, True, True]  # frames 1-3 held, 4 goes
-    unpaced, _ = _pipeline()
+    unpaced, _ = _pipeline(pacing=0.0)
     step = unpaced.process(_frame(0))
     unpaced.begin_offload()
     unpaced.accept_reply(step, queued)

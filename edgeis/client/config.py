@@ -74,7 +74,7 @@ class ClientConfig:
     preload: bool = False
     trace: Path | None = None
     record: Path | None = None
-    pacing: float = 0.0
+    pacing: float = 1.0
 
     def __post_init__(self) -> None:
         validate_name("client_id", self.client_id)

@@ -108,7 +108,7 @@ class ServerConfig:
     queue_capacity: int = 32
     max_batch: int = 4
     max_wait_ms: float = 5.0
-    scheduling: str = "arrival"
+    scheduling: str = "need"
     max_request_bytes: int = MAX_MESSAGE_BYTES
     max_image_width: int = 1920
     max_image_height: int = 1080
