@@ -18,7 +18,7 @@ from edgeis.client.config import ClientConfig
 from edgeis.client.pipeline import DevicePipeline, FixedCost, device_hello
 from edgeis.client.recording import RequestRecorder, read_stream
 from edgeis.datasets import open_source
-from edgeis.loadtest.replay import ReplayStage, run_replay_stage
+from edgeis.loadtest.replay import ReplayStage, run_replay_stage, warm_up
 from tests.daemon_harness import ServerProcess
 from tests.helpers import free_endpoint
 
@@ -78,10 +78,7 @@ async def test_eight_replaying_devices_run_without_errors_or_memory_growth(tmp_p
                            "--rate-limit", "0", "--torch-threads", "1").start()  # fmt: skip
     try:
         server.wait_ready()
-        await run_replay_stage(  # warm-up: the server opens the scene and warms its caches
-            streams=streams[:1], clients=1, networks=["none"], router=endpoint, rate_scale=1.0,
-            seconds=2.0, request_timeout_s=30.0,
-        )  # fmt: skip
+        await warm_up(streams[:1], endpoint)  # the server opens the (one) scene
         samples: list[tuple[float, int]] = []
         loop = asyncio.get_running_loop()
         started = loop.time()

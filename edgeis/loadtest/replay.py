@@ -205,6 +205,29 @@ def replay_knee(stages: Sequence[dict[str, object]]) -> dict[str, object] | None
     return None
 
 
+WARM_TIMEOUT_S = 60.0
+WARM_ROUNDS = 8
+
+
+async def warm_up(streams: Sequence[RequestStream], router: str) -> None:
+    """Send each stream's first request until every one is answered OK, so that the servers
+    have opened every stream's source before a stage is measured (opening a synthetic scene
+    takes seconds, and a server opens few at once: the others are refused as busy)."""
+    waiting = list(streams)
+    for _ in range(WARM_ROUNDS):
+        firsts = [dataclasses.replace(s, requests=s.requests[:1]) for s in waiting]
+        outcomes = await run_replay_stage(
+            streams=firsts, clients=len(firsts), networks=["none"] * len(firsts), router=router,
+            rate_scale=1.0, seconds=float("inf"), request_timeout_s=WARM_TIMEOUT_S,
+            first_seed=10_000,
+        )  # fmt: skip
+        waiting = [s for s, o in zip(waiting, outcomes, strict=True) if o.statuses["OK"] < 1]
+        if not waiting:
+            return
+    names = ", ".join(s.path.name for s in waiting)
+    raise RuntimeError(f"the servers did not answer the first request of {names}")
+
+
 async def run_replay_stage(
     *,
     streams: Sequence[RequestStream],

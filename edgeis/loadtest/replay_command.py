@@ -27,7 +27,7 @@ from edgeis.loadtest.command import (
     server_ids,
     site,
 )
-from edgeis.loadtest.replay import ReplayStage, replay_knee, run_replay_stage
+from edgeis.loadtest.replay import ReplayStage, replay_knee, run_replay_stage, warm_up
 from edgeis.loadtest.watch import StatsWatcher
 from edgeis.netem.mix import assign_networks
 
@@ -49,20 +49,15 @@ async def run_replay(
     config: LoadTestConfig, streams: list[RequestStream], *, rate_scale: float,
     request_timeout_s: float,
 ) -> list[ReplayStage]:  # fmt: skip
-    """Start the site, replay each stage in turn (after an unreported warm-up), stop it."""
+    """Start the site, have it open every stream's source, replay each stage in turn, stop
+    it."""
     longest = max(s.duration_s for s in streams) / rate_scale
     seconds = min(config.seconds, longest)
     stages = []
     with site(config) as router:
         async with StatsWatcher(router) as watcher:
             await watcher.wait_for(set(server_ids(config.servers)), SERVER_START_TIMEOUT_S)
-            if config.warmup_seconds > 0:  # the servers open every stream's source here
-                warm = max(max(config.stages), len(streams))
-                await run_replay_stage(
-                    streams=streams, clients=warm, networks=["none"] * warm, router=router,
-                    rate_scale=rate_scale, seconds=min(config.warmup_seconds, seconds),
-                    request_timeout_s=max(request_timeout_s, 20.0), first_seed=10_000,
-                )  # fmt: skip
+            await warm_up(streams, router)  # the servers open every stream's source first
             for clients in config.stages:
                 started = time.time()  # the watcher keeps wall-clock arrival times
                 outcomes = await run_replay_stage(
