@@ -67,6 +67,12 @@ COMMANDS: dict[str, Command] = {
         "eval_command",
         "the paper's experiments: systems x networks, sim or live",
     ),
+    "report": Command(
+        "edgeis.report",
+        "add_report_arguments",
+        "report_command",
+        "docs/results.md from the results' JSON files",
+    ),
 }
 
 

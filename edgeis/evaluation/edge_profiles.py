@@ -21,7 +21,7 @@ Systems with the contour-instructed inference acceleration (CIIA) run at a state
 profile's time (``--ciia``): by default ``CIIA_LATENCY_FACTOR``, the paper's claim (Fig. 14: the
 acceleration "reduces the latency by 48%", Sec. VI-E-2), or ``bench:PATH``, the total-time ratio
 of the ``+pruning`` variant to ``vanilla`` that ``edgeis bench edge --json PATH`` measured for
-this project's model (on this CPU it saves far less: see the README). The eval JSON records
+this project's model (on a CPU it saves far less: docs/design-notes.md). The eval JSON records
 which one was used.
 """
 

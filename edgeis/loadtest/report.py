@@ -1,6 +1,6 @@
 """What a load-test stage reports: a row per device, the servers' summaries, the verdicts.
 
-Targets (issue 6): every device keeps >= 29 fps on its loop, and its mask age p95 stays below
+Targets: every device keeps >= 29 fps on its loop, and its mask age p95 stays below
 3 x (its network round trip + model latency). The round trip is the profile's base RTT plus the
 time the device's mean request takes to cross the uplink at the profile's rate; the model
 latency is the server's published median model time.

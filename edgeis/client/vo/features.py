@@ -6,7 +6,7 @@ ORB's pyramid, orientation and descriptors, which cost several times more than t
 Frame-to-frame ORB descriptor matching kept only about half of the features at 5 px of motion on
 the synthetic scenes (a feature lives ~2 frames), too few to carry an object over 10 frames; LK
 keeps most of them, so tracks are extended by LK and FAST supplies new corners where tracks are
-missing. (The descriptor matching was removed once nothing used it.)"""
+missing."""
 
 from __future__ import annotations
 

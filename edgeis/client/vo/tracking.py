@@ -45,10 +45,9 @@ class TrackingParams:
     the background shows no parallax; init_planar: under that residual, start from the
     homography's decomposition (a planar background: a floor, a table top; without it such a
     scene never starts the map; a rotation fails it for want of parallax). Off by default: the
-    map it starts carries objects by contour projection, which transferred masks worse than the
-    2D path it replaces (transfer-eval interval 10, medium and hard seeds 0-2: 0.905 -> 0.899;
-    DAVIS: 0.803 -> 0.790), though at less device time on planar scenes (medium seed 1: median
-    21.9 -> 17.8 ms); on for a device that needs poses on a table top. lost_after: failed
+    map it starts carries objects by contour projection, which transfers masks worse than the
+    2D path it replaces, though at less device time on planar scenes (``edgeis transfer-eval``;
+    docs/design-notes.md); on for a device that needs poses on a table top. lost_after: failed
     frames before the map is dropped; history: how far back frames are kept, in frame indices
     (camera frames, so a device that skips frames keeps fewer records, not older ones; pinned
     frames and the reference are kept regardless);

@@ -37,9 +37,8 @@ class AnchorPlacementConfig:
     share of a level's map above which that whole level is evaluated (one dense conv is cheaper
     than many windows). fallback_coverage: share of all cells above which the image uses the
     stock RPN: beyond about 0.6 the windows' convs cost as much as the dense ones, and the
-    stock RPN's proposals agree better with vanilla (bundled model on this CPU, ``edgeis bench
-    edge`` on synthetic medium seed 7: at 0.95, RPN 1.07 x vanilla and mask IoU against vanilla
-    0.974; at 0.6, 0.99 x and 0.982; easy and hard unchanged or faster). scale_budget: scale
+    stock RPN's proposals agree better with vanilla (``edgeis bench edge``; docs/design-notes.md).
+    scale_budget: scale
     the pre- and post-NMS top-n budgets by the share of cells evaluated (the stock budgets are
     for anchors over the whole image)."""
 

@@ -161,24 +161,19 @@ def serving_layout(
     fold_batch_norms: bool = True,
 ) -> torch.nn.Module:
     """``model`` (a torchvision Mask R-CNN in eval mode) with its trunk's batch norms folded
-    into the convolutions before them (``fold_batch_norms``, ``torch.fx`` ``fuse``: 0.95-0.97 x
-    the call's time in float32 and in bfloat16, ``bench_layout``; float32 detections equal to
-    rounding); on the CPU, its backbone's weights in
+    into the convolutions before them (``fold_batch_norms``, ``torch.fx`` ``fuse``; float32
+    detections equal to rounding); on the CPU, its backbone's weights in
     channels-last memory and its feature maps handed on in the stock (contiguous) layout; with
     ``backbone_bf16``, on any device, the backbone's weights in bfloat16, its input cast to
     bfloat16 and its maps handed on in the model's own dtype, so that the RPN, the RoI heads and
     the boxes keep full precision.
 
-    The compact model's convolutions run faster channels-last on this CPU, but RoIAlign and
-    the mask head's convolutions slower on such maps (the heads alone, timed apart: 38.3
-    against 33.7 ms a frame), so the maps are copied back (under 1 MB). ``python -m
-    edgeis.server.bench_layout``: the bundled model's call took 0.92 x the time vanilla and
-    0.89-0.91 x accelerated (synthetic medium and easy seed 7), boxes equal to 6e-5 px;
-    ResNet-50's backbone was unchanged within noise. On CUDA the stock layout is kept: it was
-    not measured there. A bfloat16 backbone was measured on an AMX CPU only (0.66-0.68 x the
-    served call, ``bench_layout``); where the hardware has no bfloat16 arithmetic (no AMX or
-    AVX512-BF16) it is converted in software and expected to be slower, so it is off unless
-    asked for: run ``bench_layout`` on the edge box first.
+    The compact model's convolutions run faster channels-last on a CPU, but RoIAlign and the
+    mask head's convolutions run slower on such maps, so the maps are copied back (under
+    1 MB); on CUDA the stock layout is kept. Where the hardware has no bfloat16 arithmetic (no
+    AMX or AVX512-BF16) bfloat16 is converted in software and expected to be slower, so the
+    bfloat16 backbone is off unless asked for: time it with ``python -m
+    edgeis.server.bench_layout`` on the edge box first (measurements: docs/design-notes.md).
     """
     if model.training:
         raise ValueError("serving_layout folds batch norms into convolutions: give an eval model")

@@ -1,0 +1,394 @@
+"""``edgeis report``: ``docs/results.md`` from the JSON files the benchmarks and evaluations
+write, so that no figure is copied by hand.
+
+    edgeis report            # docs/results/*.json -> docs/results.md and README.md's table
+    edgeis report --check    # exit 1 when either is not what the JSON gives
+
+Each JSON file becomes one section: what it measures, the command that produced it, the CPU
+model, the cores and the date (its ``provenance``, ``edgeis.provenance``), and its tables.
+Sections come in the order of ``SECTIONS``, files of one kind in name order; a file this
+module does not know is refused, not skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from edgeis.provenance import KEY as PROVENANCE
+
+Document = Mapping[str, Any]
+RESULTS_DIR = Path("docs/results")
+OUT = Path("docs/results.md")
+README = Path("README.md")
+
+
+class ReportError(ValueError):
+    """A results file that cannot be reported (the message names the file and why)."""
+
+
+def _number(value: Any, digits: int) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    if isinstance(value, int) and not isinstance(value, bool) and digits == 0:
+        return f"{value:,}"
+    return f"{float(value):,.{digits}f}"
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _mean(values: Sequence[float]) -> float:
+    kept = [v for v in values if v is not None and not math.isnan(v)]
+    return sum(kept) / len(kept) if kept else math.nan
+
+
+def _median(values: Sequence[float]) -> float:
+    kept = sorted(v for v in values if v is not None and not math.isnan(v))
+    if not kept:
+        return math.nan
+    middle = len(kept) // 2
+    return kept[middle] if len(kept) % 2 else (kept[middle - 1] + kept[middle]) / 2
+
+
+Column = tuple[str, str, int | None]
+"""(header, key, digits): digits None shows the value as text."""
+
+
+def _columns_table(columns: Sequence[Column], records: Sequence[Mapping[str, Any]]) -> str:
+    """A table of ``records`` (one row each), one column per ``(header, key, digits)``;
+    KeyError for a record without a key (a null value shows as "-")."""
+    rows = [
+        [str(r[key]) if digits is None else _number(r[key], digits)
+         for _, key, digits in columns]
+        for r in records
+    ]  # fmt: skip
+    return _table([header for header, _, _ in columns], rows)
+
+
+MODEL_COLUMNS: tuple[Column, ...] = (
+    ("weights", "weights", None), ("scenes", "scenes", 0), ("frames", "frames", 0),
+    ("objects", "objects", 0), ("mean IoU", "mean_iou", 3), ("false@0.5", "false_rate_50", 3),
+    ("false@0.75", "false_rate_75", 3), ("false positives", "false_positives", 0),
+)  # fmt: skip
+DEMO_COLUMNS: tuple[Column, ...] = (
+    ("device", "client_id", None), ("frames", "frames", 0), ("fps", "fps", 1),
+    ("offloads answered", "offloads_answered", 0), ("rtt ms p50", "rtt_ms_p50", 1),
+    ("mask age ms p50", "mask_age_ms_p50", 0), ("mean IoU", "mean_iou", 3),
+    ("IoU from first mask", "mean_iou_after_first_mask", 3),
+    ("false@0.75", "false_rate_075", 3),
+)  # fmt: skip
+EVAL_COLUMNS: tuple[Column, ...] = (
+    ("system", "name", None), ("mean IoU", "mean_iou", 3), ("false@0.5", "false_rate_05", 3),
+    ("false@0.75", "false_rate_075", 3), ("device ms p50", "device_ms_p50", 1),
+    ("mask age ms p50", "mask_age_ms_p50", 0),
+)  # fmt: skip
+
+
+def _run_note(config: Mapping[str, Any], keys: Sequence[str] | None = None) -> str:
+    shown = [k for k in (keys if keys is not None else config) if k in config]
+    parts = [f"{k} {config[k]}" for k in shown]
+    timing = config.get("device_timing")
+    if isinstance(timing, Mapping) and timing.get("measured") is False:
+        steps = ", ".join(
+            f"{k.removesuffix('_ms')} {v:g}" for k, v in timing.items() if k != "measured"
+        )
+        parts.append(f"device steps fixed at {steps} ms")
+    return f"Run: {', '.join(parts)}.\n\n" if parts else ""
+
+
+def model_section(doc: Document) -> str:
+    """``python -m edgeis.training.evaluate``: the model's held-out scores."""
+    return _columns_table(MODEL_COLUMNS, [doc])
+
+
+def demo_section(doc: Document) -> str:
+    """``edgeis demo``: one row per device."""
+    return _run_note(doc.get("config", {})) + _columns_table(DEMO_COLUMNS, doc["clients"])
+
+
+def transfer_section(doc: Document) -> str:
+    """``edgeis transfer-eval``: mean IoU per sequence and tracker, and the mean over
+    sequences with the per-frame time."""
+    rows = [r for r in doc["results"] if "tracker" in r and "mean_iou" in r]
+    if not rows:
+        raise ReportError("no tracker results")
+    trackers = list(dict.fromkeys(r["tracker"] for r in rows))
+    sequences = list(dict.fromkeys(r["sequence"] for r in rows))
+    by = {(r["sequence"], r["tracker"]): r for r in rows}
+    matrix = [
+        [f"`{s}`", *(_number(by[(s, t)]["mean_iou"], 3) if (s, t) in by else "-" for t in trackers)]
+        for s in sequences
+    ]
+    summary = []
+    for t in trackers:
+        mine = [r for r in rows if r["tracker"] == t]
+        times = [ms for r in mine for ms in r.get("per_frame_ms", [])]
+        summary.append([
+            t, _number(_mean([r["mean_iou"] for r in mine]), 3),
+            _number(_mean([r["false_rate_075"] for r in mine]), 3), _number(_median(times), 1),
+        ])  # fmt: skip
+    interval = rows[0].get("interval")
+    intro = f"An edge result every {interval} frames.\n\n" if interval else ""
+    return (
+        intro
+        + _table(("sequence", *trackers), matrix)
+        + "\n\nMean over the sequences (ms: median per-frame time of the tracker, every frame):"
+        + "\n\n"
+        + _table(("tracker", "mean IoU", "false@0.75", "ms per frame p50"), summary)
+    )
+
+
+def eval_section(doc: Document) -> str:
+    """``edgeis eval``: one row per system."""
+    keys = ("mode", "dataset", "network", "motion", "edge_profile", "edge_model_ms", "ciia_factor",
+            "seconds", "seeds")  # fmt: skip
+    return _run_note(doc.get("config", {}), keys) + _columns_table(EVAL_COLUMNS, doc["systems"])
+
+
+def bench_edge_section(doc: Document) -> str:
+    """``edgeis bench edge``: the model's stage times by variant, and batching."""
+    variants = doc["variants"]
+    base = variants[0]
+    rows = [
+        [
+            v["name"],
+            _number(v["rpn_ms"], 1),
+            _number(v["heads_ms"], 1),
+            _number(v["total_ms"], 1),
+            _number(v["total_ms"] / base["total_ms"], 2),
+            _number(v.get("iou_vs_vanilla"), 3),
+        ]
+        for v in variants
+    ]
+    single = doc["batching"][0]["frames_per_s"]
+    batching = [
+        [str(b["batch"]), _number(b["frames_per_s"], 2), _number(b["frames_per_s"] / single, 2)]
+        for b in doc["batching"]
+    ]
+    intro = f"{doc.get('frames')} frames of `{doc.get('source')}`; {doc.get('device')}.\n\n"
+    return (
+        intro
+        + _table(
+            (
+                "variant",
+                "RPN ms",
+                "heads ms",
+                "total ms",
+                f"total / {base['name']}",
+                "mask IoU vs vanilla",
+            ),
+            rows,
+        )
+        + "\n\n"
+        + _table(("batch", "frames/s", "x batch 1"), batching)
+    )
+
+
+SECTIONS: tuple[tuple[str, str, Callable[[Document], bool], Callable[[Document], str]], ...] = (
+    (
+        "Bundled model, held-out scenes",
+        "mean IoU and false rates of the served model on scenes it was not trained on",
+        lambda d: "objects" in d and "weights" in d,
+        model_section,
+    ),
+    (
+        "Demo",
+        "an edge server and two devices on loopback over real zenoh",
+        lambda d: "clients" in d,
+        demo_section,
+    ),
+    (
+        "Mask transfer",
+        "how well each tracker carries the edge's masks between results",
+        lambda d: "results" in d,
+        transfer_section,
+    ),
+    (
+        "System evaluation",
+        "the paper's experiments (systems on one network)",
+        lambda d: "systems" in d,
+        eval_section,
+    ),
+    (
+        "Edge inference",
+        "the model's time by variant (paper IV: anchor placement, RoI pruning) and batching",
+        lambda d: "variants" in d and "batching" in d,
+        bench_edge_section,
+    ),
+)
+"""(title, what it measures, recogniser, renderer) of each kind of results file."""
+
+
+def provenance_line(doc: Document, name: str) -> str:
+    """ "Produced by `command` on CPU (N cores), date" for a document; ReportError without."""
+    record = doc.get(PROVENANCE)
+    if not isinstance(record, Mapping) or not {"command", "cpu", "cores", "date"} <= set(record):
+        raise ReportError(f"{name}: no provenance (command, cpu, cores, date); rerun the command")
+    load = record.get("load_1m")
+    busy = f", load average {load:g} at its start" if load is not None else ""
+    return (
+        f"Produced by `{record['command']}` on {record['cpu']} ({record['cores']} cores"
+        f"{busy}), {record['date']}."
+    )
+
+
+def kind_of(path: Path, doc: Document) -> int:
+    """The index in SECTIONS of the kind of results ``doc`` holds; ReportError if none."""
+    for index, (_, _, matches, _) in enumerate(SECTIONS):
+        if matches(doc):
+            return index
+    raise ReportError(f"{path.name}: not a results file edgeis report knows")
+
+
+def section(path: Path, doc: Document) -> str:
+    """The markdown section of one results file."""
+    title, what, _, render_body = SECTIONS[kind_of(path, doc)]
+    try:
+        body = render_body(doc)
+    except (KeyError, TypeError, IndexError, ZeroDivisionError) as error:
+        raise ReportError(f"{path.name}: not a {title.lower()} result ({error!r})") from None
+    link = f"[`{path.name}`](results/{path.name})"
+    return (
+        f"## {title}\n\n{what[0].upper()}{what[1:]}: {link}.\n"
+        f"{provenance_line(doc, path.name)}\n\n{body}\n"
+    )
+
+
+def load(paths: Sequence[Path]) -> list[tuple[int, str, Path, Document]]:
+    """(kind, name, path, document) of each results file, by kind, then name."""
+    if not paths:
+        raise ReportError("no results files")
+    documents = []
+    for path in paths:
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as error:
+            raise ReportError(f"{path}: cannot read as JSON ({error})") from error
+        if not isinstance(doc, dict):
+            raise ReportError(f"{path}: not a JSON object")
+        documents.append((kind_of(path, doc), path.name, path, doc))
+    return sorted(documents, key=lambda d: d[:2])
+
+
+def render(paths: Sequence[Path]) -> str:
+    """``docs/results.md`` from the results files ``paths``."""
+    parts = [
+        "# Results",
+        "",
+        "Generated by `edgeis report` from the JSON files in `docs/results/`; every table "
+        "names the command that wrote its file and the machine it ran on. To refresh one, "
+        "rerun its command, then `edgeis report`. Timings depend on the host and on what else "
+        "runs there (the load average is given); accuracy figures of the transfer evaluation, "
+        "and of the simulator with fixed device costs (`--device-ms`), do not.",
+        "",
+    ]
+    for _, _, path, doc in load(paths):
+        parts.append(section(path, doc))
+    return "\n".join(parts)
+
+
+BEGIN, END = "<!-- results:begin (edgeis report) -->", "<!-- results:end -->"
+
+
+def _anchor(title: str) -> str:
+    return "results.md#" + "".join(
+        c for c in title.lower().replace(" ", "-") if c.isalnum() or c == "-"
+    )
+
+
+def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
+    """(what, figure, where) rows of the README's results table, one per kind present, each
+    figure linking to its section of results.md (``docs/`` relative)."""
+    rows = []
+    for kind, doc in documents:
+        title = SECTIONS[kind][0]
+        link = f"docs/{_anchor(title)}"
+        if title.startswith("Bundled model"):
+            false = _number(doc["false_rate_75"], 3)
+            text = f"mean IoU {_number(doc['mean_iou'], 3)}, false@0.75 {false}"
+            text += f" on {doc['frames']} held-out frames"
+        elif title == "Demo":
+            clients = doc["clients"]
+            text = (f"{_number(_mean([c['fps'] for c in clients]), 1)} fps, mean IoU "
+                    f"{_number(_mean([c['mean_iou'] for c in clients]), 3)} over "
+                    f"{len(clients)} devices")  # fmt: skip
+        elif title == "Mask transfer":
+            rows_ = [r for r in doc["results"] if "tracker" in r and "mean_iou" in r]
+            means = {t: _mean([r["mean_iou"] for r in rows_ if r["tracker"] == t])
+                     for t in dict.fromkeys(r["tracker"] for r in rows_)}  # fmt: skip
+            text = "mean IoU " + ", ".join(f"{t} {_number(v, 3)}" for t, v in means.items())
+        elif title == "System evaluation":
+            mode = doc.get("config", {}).get("mode", "eval")
+            text = f"mean IoU ({mode}) " + ", ".join(
+                f"{r['name']} {_number(r.get('mean_iou'), 3)}" for r in doc["systems"]
+            )
+        else:
+            variants = {v["name"]: v for v in doc["variants"]}
+            base = doc["variants"][0]
+            parts = [f"{name} {_number(v['total_ms'] / base['total_ms'], 2)} x {base['name']}"
+                     for name, v in variants.items() if v is not base]  # fmt: skip
+            text = ", ".join(parts) + f" ({_number(base['total_ms'], 1)} ms a frame)"
+        rows.append([title, f"[{text}]({link})"])
+    return rows
+
+
+def readme_block(documents: Sequence[tuple[int, Document]]) -> str:
+    """The README's results table between its markers."""
+    table = _table(("result", "figures (each links to its command and machine)"),
+                   headline_rows(documents))  # fmt: skip
+    return f"{BEGIN}\n{table}\n{END}"
+
+
+def with_readme_block(readme: str, block: str) -> str:
+    """``readme`` with the text between its results markers replaced by ``block``."""
+    start, end = readme.find(BEGIN), readme.find(END)
+    if start < 0 or end < start:
+        raise ReportError(f"the README has no results markers ({BEGIN} ... {END})")
+    return readme[:start] + block + readme[end + len(END) :]
+
+
+def add_report_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "inputs", nargs="*", type=Path,
+        help=f"results JSON files or folders (default: {RESULTS_DIR})",
+    )  # fmt: skip
+    parser.add_argument("--out", type=Path, default=OUT, help="the markdown file to write")
+    parser.add_argument(
+        "--readme", type=Path, default=README,
+        help="the README whose results table (between its markers) is rewritten",
+    )  # fmt: skip
+    parser.add_argument(
+        "--check", action="store_true",
+        help="write nothing; exit 1 when --out or the README's table is not up to date",
+    )  # fmt: skip
+
+
+def report_command(args: argparse.Namespace) -> int:
+    """Run ``edgeis report``; 0 on success (with --check: 1 when a file is stale)."""
+    paths: list[Path] = []
+    for given in args.inputs or [RESULTS_DIR]:
+        paths += sorted(given.glob("*.json")) if given.is_dir() else [given]
+    text = render(paths)
+    readme = args.readme.read_text(encoding="utf-8")
+    new_readme = with_readme_block(readme, readme_block([(k, d) for k, _, _, d in load(paths)]))
+    current = args.out.read_text(encoding="utf-8") if args.out.is_file() else ""
+    if args.check:
+        pairs = ((args.out, current, text), (args.readme, readme, new_readme))
+        stale = [str(path) for path, old, new in pairs if old != new]
+        if stale:
+            print(f"edgeis report: stale: {', '.join(stale)}; run edgeis report", flush=True)
+            return 1
+        return 0
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text, encoding="utf-8")
+    args.readme.write_text(new_readme, encoding="utf-8")
+    print(f"{args.out} and the table in {args.readme}: {len(paths)} results files")
+    return 0

@@ -1,0 +1,86 @@
+"""edgeis report: docs/results.md from the results JSON, each table with its provenance."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from edgeis.report import ReportError, render
+
+ROOT = Path(__file__).resolve().parents[1]
+PROVENANCE = {"command": "edgeis demo --json demo.json", "cpu": "Test CPU @ 1GHz", "cores": 2,
+              "date": "2026-12-21", "load_1m": 0.5}  # fmt: skip
+
+
+def _write(tmp_path: Path, name: str, doc: dict) -> Path:
+    path = tmp_path / name
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def _client(name: str, iou: float) -> dict:
+    return {"client_id": name, "frames": 240, "fps": 24.0, "offloads_answered": 30,
+            "rtt_ms_p50": 206.5, "mask_age_ms_p50": 300.0, "mean_iou": iou,
+            "mean_iou_after_first_mask": None, "false_rate_075": 0.4}  # fmt: skip
+
+
+def test_each_table_names_command_cpu_cores_and_date(tmp_path):
+    demo = _write(tmp_path, "demo.json", {"clients": [_client("device-0", 0.6)],
+                                          "provenance": PROVENANCE})  # fmt: skip
+    transfer = _write(tmp_path, "transfer.json", {"provenance": {**PROVENANCE, "command": "t"},
+        "results": [
+            {"sequence": "s1", "tracker": "edgeis", "interval": 10, "mean_iou": 0.9,
+             "false_rate_075": 0.1, "per_frame_ms": [5.0, 7.0, 9.0]},
+            {"sequence": "s2", "tracker": "edgeis", "interval": 10, "mean_iou": 0.8,
+             "false_rate_075": 0.2, "per_frame_ms": [6.0]},
+            {"sequence": "s1", "tracker": "hold", "interval": 10, "mean_iou": 0.5,
+             "false_rate_075": 0.5, "per_frame_ms": [0.1]},
+        ]})  # fmt: skip
+    text = render([transfer, demo])
+    assert text.index("## Demo") < text.index("## Mask transfer")  # by kind, not by name
+    assert ("Produced by `edgeis demo --json demo.json` on Test CPU @ 1GHz (2 cores, load "
+            "average 0.5 at its start), 2026-12-21.") in text  # fmt: skip
+    assert "| device-0 | 240 | 24.0 | 30 | 206.5 | 300 | 0.600 | - | 0.400 |" in text
+    assert "| `s1` | 0.900 | 0.500 |" in text and "| `s2` | 0.800 | - |" in text
+    assert "| edgeis | 0.850 | 0.150 | 6.5 |" in text  # means over sequences, pooled median
+    assert "[`demo.json`](results/demo.json)" in text
+
+
+def test_files_without_provenance_or_of_unknown_kind_are_refused(tmp_path):
+    bare = _write(tmp_path, "bare.json", {"clients": [_client("d", 0.5)]})
+    with pytest.raises(ReportError, match=r"bare\.json: no provenance"):
+        render([bare])
+    odd = _write(tmp_path, "odd.json", {"something": 1, "provenance": PROVENANCE})
+    with pytest.raises(ReportError, match=r"odd\.json: not a results file edgeis report knows"):
+        render([odd])
+    broken = _write(tmp_path, "broken.json", {"clients": [{"client_id": "d"}],
+                                              "provenance": PROVENANCE})  # fmt: skip
+    with pytest.raises(ReportError, match=r"broken\.json: not a demo result"):
+        render([broken])
+
+
+def test_committed_results_page_is_what_its_json_gives():
+    results = sorted((ROOT / "docs" / "results").glob("*.json"))
+    assert results, "docs/results/ holds the results JSON"
+    assert (ROOT / "docs" / "results.md").read_text() == render(results), (
+        "docs/results.md is stale: run edgeis report"
+    )
+
+
+def test_readme_results_table_is_what_the_json_gives():
+    from edgeis.report import load, readme_block, with_readme_block
+
+    results = sorted((ROOT / "docs" / "results").glob("*.json"))
+    readme = (ROOT / "README.md").read_text()
+    block = readme_block([(kind, doc) for kind, _, _, doc in load(results)])
+    assert with_readme_block(readme, block) == readme, "README's table is stale: edgeis report"
+    assert "docs/results.md#demo" in block and "docs/results.md#mask-transfer" in block
+
+
+def test_a_readme_without_markers_is_refused():
+    from edgeis.report import with_readme_block
+
+    with pytest.raises(ReportError, match="no results markers"):
+        with_readme_block("# a readme\n", "table")
