@@ -192,6 +192,78 @@ def bench_edge_section(doc: Document) -> str:
     )
 
 
+def _device_costs(timing: object) -> str:
+    if isinstance(timing, Mapping):
+        return (f"fixed, {timing['process_ms']:g} / {timing['prepare_ms']:g} / "
+                f"{timing['accept_ms']:g} ms to process / encode / accept")  # fmt: skip
+    return "the CPU time measured"
+
+
+def field_section(doc: Document) -> str:
+    """``edgeis field``: each system on the shared edge, against its one-device figure."""
+    config = doc["config"]
+    single = doc["single_device"]
+    rows = [
+        [
+            s["name"],
+            _number(s["mean_iou"], 3),
+            _number(single.get(s["name"]), 3),
+            _number(s["mean_iou"] / single[s["name"]], 2) if single.get(s["name"]) else "-",
+            _number(s["mask_age_ms_p50"], 0),
+            _number(s["results_per_s"], 1),
+            _number(s["fairness_results"], 3),
+            _number(s["min_iou_share"], 2),
+            _number(s["bytes_up"] / 1e6, 1),
+        ]
+        for s in doc["systems"]
+    ]
+    servers = [
+        [r["system"], r["server_id"], _number(r["utilisation"], 2),
+         _number(r["queue_depth_p95"], 1),
+         ", ".join(f"{k}: {v}" for k, v in r["batch_sizes"].items()), str(r["refusals"])]
+        for r in doc["servers"]
+    ]  # fmt: skip
+    edge = config["edge"]
+    intro = (
+        f"{config['devices']} devices ({config['mix']}) on `{config['dataset']}`, "
+        f"{config['seconds']:g} s, {config['servers']} server(s) `{edge['name']}` "
+        f"({_number(edge['frame_ms'], 0)} ms a frame, CIIA x {_number(edge['ciia_factor'], 2)}), "
+        f"batch limit {config['server']['max_batch']}, order {config['server']['order']}, "
+        f"pacing {config.get('pacing', 0)}; device costs {_device_costs(config['device_timing'])}."
+        " A server's utilisation is its model's busy share of the run (a call still running at "
+        "the end counts whole).\n\n"
+    )
+    return (
+        intro
+        + _table(("system", "mean IoU", "1 device", "shared / alone", "mask age p50 ms",
+                  "results/s", "fairness (results)", "lowest device / mean", "MB up"),
+                 rows)  # fmt: skip
+        + "\n\n"
+        + _table(("system", "server", "utilisation", "queue p95", "batch sizes", "refusals"),
+                 servers)  # fmt: skip
+    )
+
+
+def replay_section(doc: Document) -> str:
+    """``edgeis loadtest --replay``: recorded streams against real servers, stage by stage."""
+    rows = [
+        [str(s["clients"]), _number(s["offered_per_s"], 1), _number(s["answered_per_s"], 1),
+         ", ".join(f"{k} {v}" for k, v in s["status_counts"].items()),
+         _number(s["latency_ms_p50"], 1), _number(s["latency_ms_p95"], 1),
+         _number(s["latency_ms_p99"], 1), _number(s["fairness_answered"], 3)]
+        for s in doc["stages"]
+    ]  # fmt: skip
+    knee = doc.get("knee")
+    note = (f"The knee (p95 latency twice the first stage's): {knee['clients']} devices, "
+            f"{_number(knee['offered_per_s'], 1)} requests/s." if knee
+            else "No stage doubled the first stage's p95 latency.")  # fmt: skip
+    return (
+        _table(("devices", "offered /s", "answered /s", "statuses", "p50 ms", "p95 ms",
+                "p99 ms", "fairness"), rows)  # fmt: skip
+        + f"\n\n{note}"
+    )
+
+
 SECTIONS: tuple[tuple[str, str, Callable[[Document], bool], Callable[[Document], str]], ...] = (
     (
         "Bundled model, held-out scenes",
@@ -210,6 +282,18 @@ SECTIONS: tuple[tuple[str, str, Callable[[Document], bool], Callable[[Document],
         "how well each tracker carries the edge's masks between results",
         lambda d: "results" in d,
         transfer_section,
+    ),
+    (
+        "Field deployment",
+        "devices sharing edge servers on a virtual clock (edgeis field)",
+        lambda d: "single_device" in d and "systems" in d,
+        field_section,
+    ),
+    (
+        "Replayed load",
+        "recorded device request streams against a real edgeis-server (loadtest --replay)",
+        lambda d: "stages" in d and "knee" in d,
+        replay_section,
     ),
     (
         "System evaluation",
@@ -325,6 +409,21 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
             means = {t: _mean([r["mean_iou"] for r in rows_ if r["tracker"] == t])
                      for t in dict.fromkeys(r["tracker"] for r in rows_)}  # fmt: skip
             text = "mean IoU " + ", ".join(f"{t} {_number(v, 3)}" for t, v in means.items())
+        elif title == "Field deployment":
+            single = doc["single_device"]
+            config = doc["config"]
+            servers = "one edge server" if config["servers"] == 1 else f"{config['servers']} servers"
+            text = (f"{config['devices']} devices on {servers} (order {config['server']['order']}, "
+                    f"pacing {config.get('pacing', 0):g}): mean IoU ") + ", ".join(
+                f"{r['name']} {_number(r['mean_iou'], 3)} ({_number(single.get(r['name']), 3)}"
+                " alone)" for r in doc["systems"]
+            )  # fmt: skip
+        elif title == "Replayed load":
+            ok = [st for st in doc["stages"] if set(st["status_counts"]) == {"OK"}]
+            top = max(ok, key=lambda st: st["clients"]) if ok else None
+            text = (f"all OK up to {top['clients']} devices ({_number(top['offered_per_s'], 1)} "
+                    f"requests/s, p99 {_number(top['latency_ms_p99'], 0)} ms)" if top
+                    else "no stage answered everything")  # fmt: skip
         elif title == "System evaluation":
             mode = doc.get("config", {}).get("mode", "eval")
             text = f"mean IoU ({mode}) " + ", ".join(

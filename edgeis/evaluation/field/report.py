@@ -58,8 +58,9 @@ def device_rows(world: FieldWorld) -> list[dict[str, object]]:
 
 
 def server_row(edge: FieldEdge, seconds: float) -> dict[str, object]:
-    """One server: model utilisation (busy share of the run), queue depth p95 as arriving
-    requests saw it, batch-size histogram, replies by status."""
+    """One server: model utilisation (busy share of the run; a model call still running when
+    the run ends counts whole), queue depth p95 as arriving requests saw it, batch-size
+    histogram, replies by status."""
     depths = edge.counters.queue_depths
     return {
         "server_id": edge.server_id,
