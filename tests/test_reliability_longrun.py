@@ -48,7 +48,9 @@ def growth_after_warmup(samples: list[tuple[float, int]]) -> int:
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 async def test_eight_devices_for_an_hour_of_scene_time_keep_memory_flat(tmp_path):
-    server = ServerProcess(free_endpoint(), tmp_path / "server.log").start()
+    server = ServerProcess(
+        free_endpoint(), tmp_path / "server.log", "--allow-source", "synthetic:"
+    ).start()
     server.wait_ready()
     try:
         devices = [
