@@ -31,7 +31,9 @@ __all__ = ["DeviceTiming", "SimConfig", "simulate"]
 
 SIM_DEVICE_ID = "sim-device"
 SIM_SERVER_ID = "sim-edge"
-ONE_AT_A_TIME = EdgeSpec(max_batch=1, max_wait_ms=0.0, queue_capacity=1024, rate_limit_per_s=None)
+ONE_AT_A_TIME = EdgeSpec(
+    max_batch=1, max_wait_ms=0.0, queue_capacity=1024, order="arrival", rate_limit_per_s=None
+)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -42,7 +42,6 @@ from edgeis.transport.settings import tcp_host_port
 KNEE_FACTOR = 2.0
 SERVER_WAIT_S = 30.0
 HELLO_TIMEOUT_S = 30.0
-STATUS_TIMEOUT = "TIMEOUT"
 STATUS_NO_SERVER = "NO_SERVER"
 
 
@@ -143,10 +142,7 @@ class ReplayDevice:
             self.outcome.statuses[error.status.name] += 1
             self.outcome.details.setdefault(error.status.name, error.detail)
             return
-        except TimeoutError:
-            self.outcome.statuses[STATUS_TIMEOUT] += 1
-            return
-        except (TransportError, ProtocolError) as error:
+        except (TransportError, ProtocolError) as error:  # a time-out is RequestTimeout
             self.outcome.statuses[type(error).__name__] += 1
             return
         self.outcome.statuses["OK"] += 1
