@@ -102,7 +102,11 @@ async def outcome(stub: EdgeStub, req: InferRequest, timeout_s: float | None = N
 
 async def test_a_slow_model_keeps_every_queue_bounded_and_drops_expired_requests():
     segmenter = SlowSegmenter(delay_s=0.25)
-    async with running(segmenter, max_batch=2, queue_capacity=4, rate_limit_per_s=None) as (
+    # Arrival order: the requests admitted behind the first batch include short deadlines that
+    # pass while it runs. The "need" order may run exactly those first, so nothing would expire.
+    async with running(
+        segmenter, max_batch=2, queue_capacity=4, rate_limit_per_s=None, scheduling="arrival"
+    ) as (
         server,
         client,
         _,
