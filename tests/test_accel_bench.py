@@ -8,7 +8,7 @@ import json
 import numpy as np
 
 from edgeis.datasets import GroundTruth
-from edgeis.evaluation.metrics import Prediction, agreement
+from edgeis.scoring import Prediction, agreement
 from edgeis.server.bench_edge import (
     PriorNoise,
     add_bench_arguments,

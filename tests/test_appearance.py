@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from edgeis.client.vo.appearance import BAND_PX, ColourModel
-from edgeis.evaluation.metrics import iou
+from edgeis.scoring import iou
 
 
 def disk(centre: tuple[int, int], shape: tuple[int, int] = (200, 260)) -> np.ndarray:

@@ -14,7 +14,7 @@ from edgeis.client.report import (
     VirtualSampler,
     process_rss_mb,
 )
-from edgeis.evaluation.metrics import FrameScore, RunningMetrics
+from edgeis.scoring import FrameScore, RunningMetrics
 
 
 def _score(*ious: float) -> FrameScore:

@@ -12,7 +12,7 @@ from edgeis.client.trackers.flow import COARSE_SCALE, FlowTracker, _dis, mask_bo
 from edgeis.client.trackers.kcf import KcfTracker
 from edgeis.client.trackers.replay import HISTORY_FRAMES
 from edgeis.client.vo.labels import padded_box
-from edgeis.evaluation.metrics import iou
+from edgeis.scoring import iou
 
 H, W = 240, 320
 INTRINSICS = CameraIntrinsics.guess(W, H)

@@ -19,7 +19,7 @@ from edgeis.client.vo.mask_tracker import VoMaskTracker
 from edgeis.client.vo.pose import solve_pose, to_matrix
 from edgeis.client.vo.tracking import TrackingParams, VisualOdometry
 from edgeis.datasets import SyntheticSource, open_source
-from edgeis.evaluation.metrics import iou
+from edgeis.scoring import iou
 from edgeis.evaluation.transfer_eval import edge_masks
 
 K_SMALL = CameraIntrinsics(fx=500.0, fy=500.0, cx=320.0, cy=240.0, width=640, height=480)

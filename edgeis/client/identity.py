@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from edgeis.evaluation.metrics import Prediction, max_weight_assignment, same_class_ious
+from edgeis.scoring import Prediction, max_weight_assignment, same_class_ious
 
 MIN_MATCH_IOU = 0.3
 

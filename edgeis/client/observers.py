@@ -8,7 +8,7 @@ from edgeis.client.overlay import OverlayWriter
 from edgeis.client.pipeline import FrameShown, PipelineObserver, ResultApplied
 from edgeis.client.report import ClientRecorder
 from edgeis.client.trace import FrameTrace
-from edgeis.evaluation.metrics import FrameScore, Prediction, match_instances
+from edgeis.scoring import FrameScore, Prediction, match_instances
 
 
 class Scoring(PipelineObserver):

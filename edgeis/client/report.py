@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from edgeis.evaluation.metrics import FrameScore, RunningMetrics
+from edgeis.scoring import FrameScore, RunningMetrics
 
 
 class Samples:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from edgeis.client.tracker import TrackedMask
-from edgeis.evaluation.metrics import FrameScore
+from edgeis.scoring import FrameScore
 
 
 class FrameTrace:

@@ -3,7 +3,7 @@
 Two measures, both named in the bench's output:
 
 * ``ModelAccuracy`` (weights given): a Mask R-CNN segments the decoded frame; ``iou`` is the
-  mean mask IoU against ground truth (``edgeis.evaluation.metrics``), and ``iou_vs_uncompressed``
+  mean mask IoU against ground truth (``edgeis.scoring``), and ``iou_vs_uncompressed``
   the mean IoU of each detection on the uncompressed frame to its one-to-one same-class match on
   the decoded frame (a paired measure: it moves only with what the codec changed).
 * ``GrabCutAgreement`` (no weights): a model-free stand-in. GrabCut (OpenCV, 2 iterations)
@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from edgeis.datasets import GroundTruth
-from edgeis.evaluation.metrics import (
+from edgeis.scoring import (
     MetricAccumulator,
     Prediction,
     agreement,

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from edgeis.evaluation.metrics import iou
+from edgeis.scoring import iou
 from edgeis.masks import fit_rings, mask_box, mask_to_rings, rings_to_mask
 from edgeis.protocol import (
     InferReply,

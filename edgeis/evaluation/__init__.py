@@ -1,19 +1,12 @@
-"""Evaluation: accuracy metrics of predicted instance masks against ground truth."""
+"""Evaluation: the compared systems run on scored sources, simulated or live, and their figures.
 
-from edgeis.evaluation.metrics import (
-    FrameScore,
-    MetricAccumulator,
-    Prediction,
-    iou,
-    match_instances,
-    max_weight_assignment,
-)
-
-__all__ = [
-    "FrameScore",
-    "MetricAccumulator",
-    "Prediction",
-    "iou",
-    "match_instances",
-    "max_weight_assignment",
-]
+Modules: ``systems`` (the compared systems and ablations as client configurations),
+``edge_profiles`` (named edge model latencies for the simulation), ``sim`` (one device and its
+edge on a virtual clock), ``field`` (many devices sharing edge servers on one virtual clock),
+``runs`` (one system on one source, and the JSON row of its runs), ``eval_command``
+(``edgeis eval``), ``paper`` (the paper's experiment set), ``transfer_eval`` and
+``transfer_bound`` (``edgeis transfer-eval``: mask transfer between edge results),
+``pose_eval`` (VO pose accuracy), ``plots`` (the paper's figures from the JSON) and ``progress``
+(a text progress bar). Scoring itself (IoU, matching, accumulated metrics) is
+``edgeis.scoring``, shared with the device.
+"""

@@ -3,7 +3,7 @@
 Every ``interval``-th frame gets the ground-truth masks (the "accurate edge result" of the
 paper's Fig. 2a), delivered ``delay`` frames later as the device would get them; every other
 frame gets the tracker's transferred masks, scored against the ground truth with
-``edgeis.evaluation.metrics``. Results per sequence and tracker: mean IoU, false rate at 0.75,
+``edgeis.scoring``. Results per sequence and tracker: mean IoU, false rate at 0.75,
 IoU by distance from the keyframe, and the tracker's per-frame time. A ``kitti:`` sequence has no
 masks: it reports the VO's pose accuracy instead (``edgeis.evaluation.pose_eval``).
 """
@@ -26,7 +26,7 @@ from edgeis.camera import CameraIntrinsics
 from edgeis.client.tracker import TRACKERS, MaskTracker, TrackedMask, build_tracker
 from edgeis.client.trackers.flow import ChainedDisReference
 from edgeis.datasets import FrameSource, GroundTruth, open_source
-from edgeis.evaluation.metrics import (
+from edgeis.scoring import (
     DEFAULT_MIN_VISIBLE_PX,
     MetricAccumulator,
     Prediction,

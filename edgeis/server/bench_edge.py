@@ -9,7 +9,7 @@ leave to compute, of the maps it ran on; 1.0 for the stock RPN), and mean mask I
 against the vanilla output and against ground truth. Then throughput of the ``+pruning`` model
 for batch sizes 1, 2, 4, 8 over the same frames.
 IoU against vanilla: every vanilla detection (score >= 0.5) is matched one-to-one within its class
-to the variant's (Hungarian, as ``edgeis.evaluation.metrics``); unmatched ones count 0. The same
+to the variant's (Hungarian, as ``edgeis.scoring``); unmatched ones count 0. The same
 over vanilla's true detections only (``iou_vs_vanilla_true``: those matched to a ground-truth
 object at IoU >= TRUE_DETECTION_IOU) tells a variant that changes the masks of real objects from
 one that drops vanilla's false positives (which lowers the first and not the second).
@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from edgeis.datasets import Frame, GroundTruth, open_source
-from edgeis.evaluation.metrics import (
+from edgeis.scoring import (
     MetricAccumulator,
     Prediction,
     agreement,

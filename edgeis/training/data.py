@@ -19,7 +19,7 @@ from edgeis.datasets import FrameSource, GroundTruth, open_source
 from edgeis.server.models.inputs import image_tensor
 from edgeis.training.split import FRAMES_PER_SEQUENCE, train_spec
 
-MIN_INSTANCE_PX = 64  # the evaluation's smallest scored instance (edgeis.evaluation.metrics)
+MIN_INSTANCE_PX = 64  # the evaluation's smallest scored instance (edgeis.scoring)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,4 +1,4 @@
-"""Held-out mask IoU of a Mask R-CNN on synthetic frames (``edgeis.evaluation.metrics``)."""
+"""Held-out mask IoU of a Mask R-CNN on synthetic frames (``edgeis.scoring``)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from edgeis.datasets import open_source
-from edgeis.evaluation.metrics import MetricAccumulator, Prediction, match_instances
+from edgeis.scoring import MetricAccumulator, Prediction, match_instances
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import threshold_output
 from edgeis.server.models.resize import MIN_RESIZE_PX

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from edgeis.datasets import GroundTruth, open_source
-from edgeis.evaluation.metrics import MetricAccumulator, match_instances
+from edgeis.scoring import MetricAccumulator, match_instances
 from edgeis.server.models.outputs import drop_scores_below
 from edgeis.server.models.resize import scaled_long_side
 from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig, MaskRCNNSegmenter

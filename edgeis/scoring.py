@@ -2,6 +2,9 @@
 
 IoU of a predicted mask P and a ground-truth mask G is |P ∩ G| / |P ∪ G| (Eq. 8).
 
+Shared by the evaluation and the device (whose identity matching uses the same assignment), so
+it sits below both.
+
 How one frame is scored (``match_instances``):
 
 1. Ground-truth instances are the ids with pixels in ``truth.instance_map``. Those with fewer than

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from edgeis.datasets import GroundTruth
-from edgeis.evaluation import (
+from edgeis.scoring import (
     FrameScore,
     MetricAccumulator,
     Prediction,
@@ -209,7 +209,7 @@ def test_perfect_predictions_on_a_synthetic_frame():
 
 
 def test_running_metrics_match_the_accumulator():
-    from edgeis.evaluation.metrics import FrameScore, MetricAccumulator, RunningMetrics
+    from edgeis.scoring import FrameScore, MetricAccumulator, RunningMetrics
 
     rng = np.random.default_rng(5)
     full, running = MetricAccumulator(), RunningMetrics()
