@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from edgeis.client.edge import EdgeStub
-from edgeis.codecs import StillEncoder
 from edgeis.datasets import open_source
+from edgeis.encoding.still import StillEncoder
 from edgeis.masks import rings_to_mask
 from edgeis.protocol import Hello, InferRequest
 from edgeis.transport import AsyncZenoh

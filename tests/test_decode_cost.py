@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from edgeis.client.edge import EdgeError, EdgeStub
-from edgeis.codecs import StillEncoder
 from edgeis.datasets import open_source
+from edgeis.encoding.still import StillEncoder
 from edgeis.protocol import ImagePayload, InferRequest
 from edgeis.server.bench_decode import many_scans, progressive_jpeg, scan_count, segments
 from edgeis.server.config import ServerConfig

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from edgeis.client.config import ENCODER_NAMES
-from edgeis.codecs import CodecError, decodable_codecs, decode_image, register_decoder
 from edgeis.encoding import atlas
 from edgeis.encoding.config import EncodingConfig
+from edgeis.encoding.decoders import decodable_codecs, decode_image, register_decoder
 from edgeis.encoding.encoders import ENCODERS, build_encoder
+from edgeis.encoding.errors import CodecError
 from edgeis.encoding.partition import RegionObject, partition_tiles, tile_pixels
 from edgeis.protocol import ImagePayload, InferRequest, RegionLayout, TileClass
 from edgeis.server.inference import BatchInference, InferenceResult

@@ -10,12 +10,12 @@ import pytest
 from edgeis.camera import CameraIntrinsics
 from edgeis.client.config import ClientConfig
 from edgeis.client.device import DeviceClient
-from edgeis.client.pipeline import FrameStep
 from edgeis.client.edge import EdgeStub
 from edgeis.client.keyframes import KeyframeSignals, ObjectSignal
+from edgeis.client.pipeline import FrameStep
 from edgeis.client.tracker import TrackedMask
-from edgeis.codecs import decode_image
 from edgeis.datasets import Frame, GroundTruth
+from edgeis.encoding.decoders import decode_image
 from edgeis.masks import rings_to_mask
 from edgeis.protocol import TileClass
 from edgeis.server.config import ServerConfig

@@ -47,7 +47,7 @@ def server(tmp_path):
 FLOODER = r"""
 import asyncio, collections, json, sys
 import numpy as np
-from edgeis.codecs import StillEncoder
+from edgeis.encoding.still import StillEncoder
 from edgeis.protocol import (METHOD_INFER, SERVICE_SEGMENTATION, InferRequest, client_query_key,
                              decode_reply, encode_request)
 from edgeis.transport import AsyncZenoh, ZenohSettings

@@ -19,7 +19,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from edgeis.codecs import CodecError, decodable_codecs, decode_image
+from edgeis.encoding.decoders import decodable_codecs, decode_image
+from edgeis.encoding.errors import CodecError
 from edgeis.masks import rings_to_mask
 from edgeis.protocol import ImagePayload, InferRequest, InvalidField, RegionLayout, StatusCode
 from edgeis.server.imageguard import ImageHeaderError, check_image_header, image_header_size

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from edgeis.client.edge import EdgeError, EdgeStub
-from edgeis.codecs import StillEncoder
+from edgeis.encoding.still import StillEncoder
 from edgeis.protocol import (
     METHOD_HELLO,
     METHOD_INFER,

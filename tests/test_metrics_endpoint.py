@@ -11,7 +11,7 @@ import re
 import numpy as np
 
 from edgeis.client.edge import EdgeError, EdgeStub
-from edgeis.codecs import StillEncoder
+from edgeis.encoding.still import StillEncoder
 from edgeis.protocol import Hello, ImagePayload, InferRequest
 from edgeis.runtime import setup_logging
 from edgeis.server.config import ServerConfig

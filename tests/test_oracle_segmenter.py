@@ -95,7 +95,7 @@ async def test_a_server_opens_sources_in_its_opener_thread_with_few_waiting(monk
     import asyncio
 
     from edgeis.client.edge import EdgeError, EdgeStub
-    from edgeis.codecs import StillEncoder
+    from edgeis.encoding.still import StillEncoder
     from edgeis.protocol import InferRequest
     from edgeis.server.config import ServerConfig
     from edgeis.server.service import SegmentationServer

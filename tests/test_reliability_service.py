@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from edgeis.client.edge import EdgeError, EdgeStub
-from edgeis.codecs import StillEncoder
+from edgeis.encoding.still import StillEncoder
 from edgeis.protocol import InferRequest, StatusCode
 from edgeis.server.config import ServerConfig
 from edgeis.server.segmenters import Detection
@@ -218,7 +218,7 @@ KILLED_CLIENT = textwrap.dedent(
     import asyncio, sys
     import numpy as np
     from edgeis.client.edge import EdgeStub
-    from edgeis.codecs import StillEncoder
+    from edgeis.encoding.still import StillEncoder
     from edgeis.protocol import InferRequest
     from edgeis.transport import AsyncZenoh, ZenohSettings
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from edgeis.client.edge import EdgeStub
-from edgeis.codecs import StillEncoder
+from edgeis.encoding.still import StillEncoder
 from edgeis.protocol import (
     METHOD_INFER,
     SERVICE_SEGMENTATION,

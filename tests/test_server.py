@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from edgeis.client.edge import EdgeError, EdgeStub
-from edgeis.codecs import StillEncoder
+from edgeis.encoding.still import StillEncoder
 from edgeis.masks import rings_to_mask
 from edgeis.protocol import (
     METHOD_INFER,

@@ -72,7 +72,7 @@ def test_server_status_numbers_over_one_period():
 
 async def test_a_running_server_logs_its_status(caplog):
     from edgeis.client.edge import EdgeStub
-    from edgeis.codecs import StillEncoder
+    from edgeis.encoding.still import StillEncoder
     from edgeis.protocol import Hello, InferRequest
     from edgeis.server.config import ServerConfig
     from edgeis.server.service import SegmentationServer

@@ -31,9 +31,9 @@ from edgeis.client.report import ClientReport
 from edgeis.client.status import link_text
 from edgeis.client.trace import FrameTrace
 from edgeis.client.tracker import MaskTracker
-from edgeis.codecs import CodecError
 from edgeis.datasets import FrameSource, open_source
 from edgeis.datasets.preload import PreloadedSource
+from edgeis.encoding.errors import CodecError
 from edgeis.netem import NetworkProfile, ShapingProxy, resolve_profile
 from edgeis.protocol import Hello, ProtocolError
 from edgeis.transport import AsyncZenoh, TransportError, ZenohSettings

@@ -8,9 +8,10 @@ candidates ``jpeg-lowpass``, ``jpeg-tiles``, ``webp-tiles``, ``hevc-roi`` (see
 masks dilated by ``margin_px``; an object is dynamic when its ground-truth pose moved since the
 previous frame, and always on sources without poses), as a device with exact transfer would.
 ``bytes`` is the encoded ImagePayload message (region layout included where it travels),
-``encode_ms`` / ``decode_ms`` the means per frame (decode through ``edgeis.codecs.decode_image``,
-the server's path). IoU: see ``edgeis.encoding.accuracy``; with ``--weights`` the synthetic rows
-use the model, DAVIS rows always use GrabCut agreement (the model's classes are not DAVIS's).
+``encode_ms`` / ``decode_ms`` the means per frame (decode through
+``edgeis.encoding.decoders.decode_image``, the server's path). IoU: see
+``edgeis.encoding.accuracy``; with ``--weights`` the synthetic rows use the model, DAVIS rows
+always use GrabCut agreement (the model's classes are not DAVIS's).
 ``verdict`` checks the target: bytes <= 40 % of ``jpeg-q90``'s with a mean IoU loss <= 0.01
 against it (the ``uncompressed`` row shows how far the model moves on any re-coding at all).
 ``replies`` gives the reply size for the 5 largest objects per contour tolerance.
@@ -31,10 +32,10 @@ from typing import Any
 
 import numpy as np
 
-from edgeis.codecs import decode_image
 from edgeis.datasets import FrameSource, GroundTruth, open_source
 from edgeis.encoding.accuracy import GrabCutAgreement, ModelAccuracy, Tally
 from edgeis.encoding.config import EncodingConfig
+from edgeis.encoding.decoders import decode_image
 from edgeis.encoding.encoders import FrameEncoder, build_encoder
 from edgeis.encoding.partition import RegionObject, class_shares, partition_tiles
 from edgeis.encoding.replies import prior_for, priors_bytes, reply_bytes, reply_for, ring_iou

@@ -2,7 +2,7 @@
 
 Encoder names (``ENCODERS``) and the codec each puts on the wire:
 
-* ``jpeg``, ``webp``, ``png``: the whole frame at one quality (``edgeis.codecs.StillEncoder``);
+* ``jpeg``, ``webp``, ``png``: the whole frame at one quality (``still.StillEncoder``);
 * ``jpeg-lowpass``: background and static-object tiles blurred (Gaussian, sigma per level)
   before one whole-frame JPEG, wire codec ``jpeg`` (any JPEG decoder reads it);
 * ``jpeg-tiles``, ``webp-tiles``: per-level atlases (``tiled``);
@@ -21,10 +21,10 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from edgeis.codecs import STILL_CODECS, StillEncoder
 from edgeis.encoding.config import LEVEL_OF_CLASS, LOW, MEDIUM, EncodingConfig
 from edgeis.encoding.hevc import HEVC_CODECS, HevcEncoder
 from edgeis.encoding.partition import tile_pixels
+from edgeis.encoding.still import STILL_CODECS, StillEncoder
 from edgeis.encoding.tiled import TILED_CODECS, TiledEncoder
 from edgeis.protocol import ImagePayload, RegionLayout
 

@@ -1,4 +1,4 @@
-"""The one error of frame codecs (re-exported by ``edgeis.codecs``)."""
+"""The one error of frame codecs."""
 
 from __future__ import annotations
 

@@ -12,7 +12,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from edgeis.scoring import iou
 from edgeis.masks import fit_rings, mask_box, mask_to_rings, rings_to_mask
 from edgeis.protocol import (
     InferReply,
@@ -24,6 +23,7 @@ from edgeis.protocol import (
     encode_reply,
 )
 from edgeis.protocol.limits import MAX_RING_POINTS, MAX_RINGS
+from edgeis.scoring import iou
 
 _TIMINGS = ServerTimings(queued_ms=0.0, decode_ms=0.0, model_ms=0.0, encode_ms=0.0, batch_size=1)
 

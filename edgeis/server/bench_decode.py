@@ -25,8 +25,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edgeis.codecs import StillEncoder
 from edgeis.datasets import open_source
+from edgeis.encoding.still import StillEncoder
 from edgeis.protocol import ImagePayload
 from edgeis.server.imageguard import MAX_JPEG_SCANS, ImageHeaderError, check_image_header
 

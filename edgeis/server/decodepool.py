@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edgeis.codecs import decode_image
+from edgeis.encoding.decoders import decode_image
 from edgeis.protocol import ImagePayload
 
 
@@ -53,7 +53,8 @@ class DecodePool:
 
     workers: decodes run at once (threads). max_waiting: decodes queued behind them.
     deadline_ms: the longest one decode may take before it is abandoned.
-    decoder: ``(payload) -> (H, W, 3) uint8`` (``edgeis.codecs.decode_image``; raises CodecError).
+    decoder: ``(payload) -> (H, W, 3) uint8`` (``edgeis.encoding.decoders.decode_image``;
+        raises CodecError).
     """
 
     def __init__(

@@ -19,10 +19,11 @@ image's decode cost in pixel-scans, for the server's per-client decode budget.
 
 It reads headers and segment markers only (at most ``MAX_JPEG_SEGMENTS_TOTAL`` Python steps), so
 it runs on the event loop. Codecs it does not know pass through unchecked: whoever registers a new
-decoder in ``edgeis.codecs`` should add its header reader here. HEVC (``hevc``, ``hevc-roi``) is
-not read: its size sits in the SPS behind emulation-prevention bytes and Exp-Golomb fields, so a
-stream can still make PyAV allocate one picture of whatever size the SPS claims before
-``decode_image`` compares it with the declaration (a bounded cost: one picture per request).
+decoder in ``edgeis.encoding.decoders`` should add its header reader here. HEVC (``hevc``,
+``hevc-roi``) is not read: its size sits in the SPS behind emulation-prevention bytes and
+Exp-Golomb fields, so a stream can still make PyAV allocate one picture of whatever size the SPS
+claims before ``decode_image`` compares it with the declaration (a bounded cost: one picture per
+request).
 """
 
 from __future__ import annotations

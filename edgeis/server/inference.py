@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edgeis.codecs import CodecError, decode_image
+from edgeis.encoding.decoders import decode_image
+from edgeis.encoding.errors import CodecError
 from edgeis.masks import fit_rings, mask_box, mask_to_rings
 from edgeis.protocol import InferRequest, Instance, StatusCode
 from edgeis.protocol.limits import MAX_INSTANCES, MAX_RING_POINTS, MAX_RINGS

@@ -15,7 +15,7 @@ import asyncio
 import time
 from concurrent.futures import ThreadPoolExecutor
 
-from edgeis.codecs import CodecError
+from edgeis.encoding.errors import CodecError
 from edgeis.protocol import InferRequest, StatusCode
 from edgeis.server.admission import Admission, Reason, refusal
 from edgeis.server.config import ServerConfig

@@ -36,7 +36,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
-from edgeis.codecs import decodable_codecs
+from edgeis.encoding.decoders import decodable_codecs
 from edgeis.protocol import (
     SERVICE_SEGMENTATION,
     Hello,
