@@ -14,7 +14,7 @@ import sys
 import cv2
 
 from edgeis.client.overlay import Hud, draw_overlay
-from edgeis.client.tracker import build_tracker
+from edgeis.client.trackers import build_tracker
 from edgeis.datasets import open_source
 from edgeis.evaluation.transfer_eval import edge_masks
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from edgeis.client.vo.appearance import BAND_PX, ColourModel
+from edgeis.client.transfer.appearance import BAND_PX, ColourModel
 from edgeis.scoring import iou
 
 

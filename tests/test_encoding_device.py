@@ -11,9 +11,9 @@ from edgeis.camera import CameraIntrinsics
 from edgeis.client.config import ClientConfig
 from edgeis.client.device import DeviceClient
 from edgeis.client.edge import EdgeStub
+from edgeis.client.interfaces import TrackedMask
 from edgeis.client.keyframes import KeyframeSignals, ObjectSignal
 from edgeis.client.pipeline import FrameStep
-from edgeis.client.tracker import TrackedMask
 from edgeis.datasets import Frame, GroundTruth
 from edgeis.encoding.decoders import decode_image
 from edgeis.masks import rings_to_mask

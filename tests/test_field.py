@@ -173,7 +173,7 @@ def test_the_field_oracle_answers_what_the_servers_oracle_answers():
 
 
 def test_kept_frames_are_the_sources_frames_and_the_bound_sees_no_difference():
-    from edgeis.client.tracker import TrackedMask
+    from edgeis.client.interfaces import TrackedMask
     from edgeis.datasets import open_source
     from edgeis.datasets.recent import RecentFrames
     from edgeis.evaluation.transfer_bound import SeenBound, TruthLabelled

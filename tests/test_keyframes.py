@@ -8,17 +8,17 @@ import numpy as np
 import pytest
 
 from edgeis.client.config import client_config_from_mapping
+from edgeis.client.interfaces import TrackedMask, TrackerSignals
 from edgeis.client.keyframes import (
     KeyframeConfig,
     KeyframePolicy,
     KeyframeSignals,
     ObjectSignal,
-    TrackerSignals,
     frame_signals,
     mask_motion,
 )
 from edgeis.client.policy import BestEffortPolicy, build_policy
-from edgeis.client.tracker import HoldLastMask, TrackedMask
+from edgeis.client.trackers.hold import HoldLastMask
 
 QUIET = KeyframeConfig(refresh_s=0.0)
 
@@ -109,7 +109,7 @@ def test_frame_signals_use_what_the_tracker_reports():
     class Reporting:
         name = "reporting"
 
-        def keyframe_signals(self):
+        def signals(self):
             return TrackerSignals(
                 has_edge_result=True,
                 new_content_share=0.4,

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from edgeis.client.interfaces import TrackedMask
 from edgeis.client.keyframes import KeyframeConfig, KeyframePolicy, frame_signals
-from edgeis.client.tracker import TrackedMask
-from edgeis.client.vo.mask_tracker import VoMaskTracker
+from edgeis.client.transfer.tracker import VoMaskTracker
 from edgeis.datasets import open_source
 
 H, W = 240, 320

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import edgeis.client.overlay as overlay
+from edgeis.client.interfaces import TrackedMask
 from edgeis.client.overlay import Hud, OverlayWriter, draw_overlay
-from edgeis.client.tracker import TrackedMask
 
 
 def _mask(height: int, width: int, box: tuple[int, int, int, int]) -> np.ndarray:

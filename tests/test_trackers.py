@@ -7,11 +7,13 @@ import numpy as np
 import pytest
 
 from edgeis.camera import CameraIntrinsics
-from edgeis.client.tracker import TRACKERS, TrackedMask, build_tracker
-from edgeis.client.trackers.flow import COARSE_SCALE, FlowTracker, _dis, mask_box
+from edgeis.client.flow_warp import COARSE_SCALE, _dis, mask_box
+from edgeis.client.interfaces import TrackedMask
+from edgeis.client.trackers import TRACKERS, build_tracker
+from edgeis.client.trackers.flow import FlowTracker
 from edgeis.client.trackers.kcf import KcfTracker
 from edgeis.client.trackers.replay import HISTORY_FRAMES
-from edgeis.client.vo.labels import padded_box
+from edgeis.client.transfer.labels import padded_box
 from edgeis.scoring import iou
 
 H, W = 240, 320
@@ -128,8 +130,7 @@ def test_unknown_tracker_is_refused() -> None:
 
 
 def test_roi_flow_follows_a_translation_and_an_object_entering_the_view() -> None:
-    from edgeis.client.trackers.flow import RoiFlowWarp
-    from edgeis.client.trackers.replay import to_gray
+    from edgeis.client.flow_warp import RoiFlowWarp, to_gray
 
     base, patch = textured(6), textured(7)[:60, :60]
     warp = RoiFlowWarp()
@@ -216,8 +217,7 @@ def test_roi_flow_forward_backward_check_is_small_where_the_flow_is_right() -> N
     """On a textured square sliding over a static background the two flows agree on the square
     and on the background; they disagree on the strip the square uncovered (it was hidden in
     the previous frame); the checked warp carries the mask as the plain one does."""
-    from edgeis.client.trackers.flow import RoiFlowWarp
-    from edgeis.client.trackers.replay import to_gray
+    from edgeis.client.flow_warp import RoiFlowWarp, to_gray
 
     base, patch = textured(6), textured(7)[:60, :60]
     (a, mask_a), (b, _) = scene(0, base, patch), scene(8, base, patch)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from edgeis.cli import main
-from edgeis.client.tracker import build_tracker
+from edgeis.client.trackers import build_tracker
 from edgeis.datasets import SyntheticSource, open_source
 from edgeis.evaluation.transfer_eval import evaluate_transfer, expand_datasets
 

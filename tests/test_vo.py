@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 from edgeis.camera import CameraIntrinsics
-from edgeis.client.tracker import TrackedMask
-from edgeis.client.vo.camera import PinholeCamera
-from edgeis.client.vo.fallback import transfer_2d
+from edgeis.client.interfaces import TrackedMask
+from edgeis.client.transfer.mask_prediction import project_mask
+from edgeis.client.transfer.sparse import transfer_2d
+from edgeis.client.transfer.tracker import VoMaskTracker
 from edgeis.client.vo.frame import VoFrame
 from edgeis.client.vo.initializer import initialise, initialise_planar
-from edgeis.client.vo.mask_prediction import project_mask
-from edgeis.client.vo.mask_tracker import VoMaskTracker
+from edgeis.client.vo.odometry import TrackingParams, VisualOdometry
+from edgeis.client.vo.pinhole import PinholeCamera
 from edgeis.client.vo.pose import solve_pose, to_matrix
-from edgeis.client.vo.tracking import TrackingParams, VisualOdometry
 from edgeis.datasets import SyntheticSource, open_source
 from edgeis.scoring import iou
 from edgeis.evaluation.transfer_eval import edge_masks
@@ -334,7 +334,7 @@ def test_two_view_refinement_removes_small_baseline_rotation_error() -> None:
 
 
 def test_rotation_only_motion_has_no_parallax_beyond_a_homography() -> None:
-    from edgeis.client.vo.tracking import homography_residual
+    from edgeis.client.vo.odometry import homography_residual
 
     rng = np.random.default_rng(4)
     xyz = random_points(rng, 200)
@@ -363,7 +363,7 @@ def test_mask_cut_by_the_border_is_extended_as_it_comes_into_view() -> None:
 
 def test_degenerate_feature_sets_give_no_wild_warp() -> None:
     """Eight features on a thin line: a similarity, never a homography that blows the mask up."""
-    from edgeis.client.vo.fallback import fit_homography
+    from edgeis.client.transfer.sparse import fit_homography
 
     mask = np.zeros((200, 200), bool)
     mask[90:100, 20:180] = True
@@ -378,7 +378,7 @@ def test_degenerate_feature_sets_give_no_wild_warp() -> None:
 def test_mask_warp_is_the_full_image_warp() -> None:
     """warp_mask warps only where the mask lands; the result is the full-image warp's, also for
     a mask cut by the border (which goes on beyond it) and for one moved out of view."""
-    from edgeis.client.vo.fallback import warp_mask
+    from edgeis.client.transfer.sparse import warp_mask
 
     rng = np.random.default_rng(3)
     boxes = [(300, 200, 80, 60), (0, 150, 90, 100), (560, 0, 80, 70), (250, 380, 100, 100)]
@@ -401,7 +401,7 @@ def test_mask_warp_is_the_full_image_warp() -> None:
 
 
 def test_contour_band_labels_match_the_full_image_labels() -> None:
-    from edgeis.client.vo.labels import label_image, label_points
+    from edgeis.client.transfer.labels import label_image, label_points
 
     masks = []
     for k, (y, x) in enumerate([(40, 50), (60, 90)], start=1):
@@ -448,13 +448,13 @@ def test_initial_pair_uses_object_parallax_when_the_background_is_far() -> None:
 
 
 def test_corners_looked_for_in_a_box_are_the_whole_image_ones() -> None:
-    """OrbExtractor.detect with a box finds the corners a whole-image search finds under the
+    """FastCornerDetector.detect with a box finds the corners a whole-image search finds under the
     same mask, in whole-image positions and buckets."""
-    from edgeis.client.vo.features import FeatureParams, OrbExtractor
+    from edgeis.client.vo.features import FastCornerDetector, FeatureParams
 
     rng = np.random.default_rng(5)
     gray = cv2.GaussianBlur(rng.integers(0, 255, (240, 320), dtype=np.uint8), (3, 3), 0)
-    detector = OrbExtractor(FeatureParams(target=60, grid=(4, 4), fast_threshold=5))
+    detector = FastCornerDetector(FeatureParams(target=60, grid=(4, 4), fast_threshold=5))
     mask = np.zeros((240, 320), np.uint8)
     mask[60:130, 200:300] = 255
     whole = detector.detect(gray, mask, 60)
@@ -470,7 +470,7 @@ def test_an_object_no_homography_fitted_is_not_fitted_again_until_the_next_resul
     """On medium seed 1 the VO never starts (a planar floor), so every object takes the 2D
     path: a homography of its tracks, else flow. One that failed the homography keeps failing
     (fewer tracks, more deformation), so it is flowed without another fit until a new result."""
-    import edgeis.client.vo.mask_tracker as mask_tracker
+    import edgeis.client.transfer.tracker as mask_tracker
 
     fitted: list[list[bool]] = []
     real_fit = mask_tracker.fit_homography
@@ -506,8 +506,8 @@ def test_the_half_resolution_flow_budget_goes_to_the_smallest_objects_first(
     """Objects are carried smallest first, so a frame's half-resolution flow budget is spent
     on the small masks (a quarter-resolution flow blurs those most), whatever their order in
     the edge result."""
-    import edgeis.client.trackers.flow as flow
-    import edgeis.client.vo.mask_tracker as mask_tracker
+    import edgeis.client.flow_warp as flow
+    import edgeis.client.transfer.tracker as mask_tracker
 
     boxes: list[list[tuple[int, bool]]] = []  # per frame: (box px, given half resolution)
     scales: list[int] = []

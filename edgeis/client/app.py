@@ -32,7 +32,7 @@ from edgeis.client.device import DeviceClient
 from edgeis.client.policy import POLICIES
 from edgeis.client.report import ClientReport
 from edgeis.client.status import STATUS_PERIOD_S, endpoint_text, log_status, summary_table
-from edgeis.client.tracker import TRACKERS
+from edgeis.client.trackers import TRACKERS
 from edgeis.configfile import default_text, require_file
 from edgeis.netem.profiles import PROFILE_NAMES, TRACE_PREFIX
 from edgeis.runtime import (

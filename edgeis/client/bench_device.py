@@ -15,7 +15,7 @@ import dataclasses
 from edgeis.benchmarking import median_ms
 from edgeis.client.config import ClientConfig
 from edgeis.client.device import DeviceClient
-from edgeis.client.tracker import TrackedMask
+from edgeis.client.interfaces import TrackedMask
 
 
 def main() -> None:

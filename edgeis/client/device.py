@@ -23,6 +23,7 @@ from concurrent.futures import ThreadPoolExecutor
 from edgeis.client.config import ClientConfig
 from edgeis.client.discovery import ServerDirectory
 from edgeis.client.edge import EdgeError, EdgeStub
+from edgeis.client.interfaces import MaskTracker
 from edgeis.client.observers import OverlayObserver, Scoring, TraceObserver
 from edgeis.client.overlay import OverlayWriter
 from edgeis.client.pipeline import DevicePipeline, FrameStep, MeasuredCost, device_hello
@@ -30,7 +31,6 @@ from edgeis.client.recording import RequestRecorder
 from edgeis.client.report import ClientReport
 from edgeis.client.status import link_text
 from edgeis.client.trace import FrameTrace
-from edgeis.client.tracker import MaskTracker
 from edgeis.datasets import FrameSource, open_source
 from edgeis.datasets.preload import PreloadedSource
 from edgeis.encoding.errors import CodecError

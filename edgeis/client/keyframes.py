@@ -12,8 +12,8 @@ A frame is sent when any rule fires, and never while ``max_in_flight`` requests 
 * ``low-confidence``: an object's transfer confidence (0..1) fell below ``min_confidence``;
 * ``refresh``: ``refresh_s`` seconds since the last frame sent (periodic refresh).
 
-The signals come from the tracker's optional ``keyframe_signals()`` (``TrackerSignals``; the
-``edgeis`` VO tracker has it). A tracker without it offers no new-content share, no confidence
+The signals come from the tracker's ``signals()`` (``TrackerSignals``; the ``edgeis`` VO
+tracker reports them). A tracker that reports None offers no new-content share, no confidence
 and no static objects: then only ``initial``, ``object-motion`` (from the masks it shows) and
 ``refresh`` can fire. Every object is taken as dynamic unless the tracker says it is static.
 """
@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from edgeis.client.interfaces import MaskTracker, TrackedMask
 from edgeis.client.slots import RequestSlots
-from edgeis.client.tracker import MaskTracker, TrackedMask
 
 MOTION_MIN_SIZE_PX = 32
 
@@ -82,23 +82,6 @@ def _no_points() -> np.ndarray:
 
 
 @dataclass(frozen=True, kw_only=True)
-class TrackerSignals:
-    """What a tracker can tell about its last predicted frame (``keyframe_signals()``).
-
-    has_edge_result: an edge result has been applied. new_content_share: share (0..1) of the
-    frame's features first seen after the last edge frame. new_content_xy: (N, 2) float32 pixels
-    of those features. static_ids: objects carried through 3D as static (world pose unchanged).
-    confidence: instance id -> transfer confidence 0..1, for the objects the tracker can judge.
-    """
-
-    has_edge_result: bool
-    new_content_share: float = 0.0
-    new_content_xy: np.ndarray = field(default_factory=_no_points)
-    static_ids: frozenset[int] = frozenset()
-    confidence: Mapping[int, float] = field(default_factory=dict)
-
-
-@dataclass(frozen=True, kw_only=True)
 class ObjectSignal:
     """One shown object: pose_change (share of its size, see ``mask_motion``), confidence 0..1,
     dynamic (moves in the world, or not known to be static)."""
@@ -147,8 +130,7 @@ def frame_signals(
 ) -> KeyframeSignals:
     """Signals of the frame just predicted: ``shown`` are its masks, ``edge_masks`` the (H, W)
     bool masks of the last edge result by instance id, ``edge_result_seen`` whether one came."""
-    own = getattr(tracker, "keyframe_signals", None)
-    reported = own() if callable(own) else None
+    reported = tracker.signals()
     objects = []
     for m in shown:
         static = reported is not None and m.instance_id in reported.static_ids

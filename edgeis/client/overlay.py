@@ -25,7 +25,7 @@ import av
 import cv2
 import numpy as np
 
-from edgeis.client.tracker import TrackedMask
+from edgeis.client.interfaces import TrackedMask
 
 log = logging.getLogger(__name__)
 

@@ -42,11 +42,12 @@ import numpy as np
 from edgeis.camera import CameraIntrinsics
 from edgeis.client.config import ClientConfig
 from edgeis.client.identity import InstanceIdentity
+from edgeis.client.interfaces import MaskTracker, TrackedMask
 from edgeis.client.keyframes import KeyframeSignals, frame_signals
 from edgeis.client.on_device import OnDeviceModel
 from edgeis.client.policy import OffloadPolicy, build_policy
 from edgeis.client.report import ClientRecorder
-from edgeis.client.tracker import MaskTracker, TrackedMask, build_tracker
+from edgeis.client.trackers import build_tracker
 from edgeis.datasets import Frame
 from edgeis.encoding.config import EncodingConfig
 from edgeis.encoding.encoders import FrameEncoder, build_encoder

@@ -30,7 +30,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from edgeis.client.tracker import TrackedMask
+from edgeis.client.interfaces import TrackedMask
 from edgeis.scoring import FrameScore
 
 

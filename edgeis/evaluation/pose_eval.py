@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 
 from edgeis.camera import CameraIntrinsics
-from edgeis.client.vo.camera import PinholeCamera
-from edgeis.client.vo.tracking import TrackingParams, VisualOdometry
+from edgeis.client.vo.odometry import TrackingParams, VisualOdometry
+from edgeis.client.vo.pinhole import PinholeCamera
 from edgeis.datasets import FrameSource
 
 

@@ -33,7 +33,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from edgeis.client.tracker import TrackedMask
+from edgeis.client.interfaces import TrackedMask, TrackerSignals
 from edgeis.datasets import FrameSource, GroundTruth
 
 BOUND_NAME = "bound"
@@ -57,6 +57,10 @@ class SeenBound:
         """Take frame ``frame_index`` as the (newest) edge frame, for the instances of
         ``masks``."""
         self.take(frame_index, self.truth(frame_index), [m.instance_id for m in masks])
+
+    def signals(self) -> TrackerSignals | None:
+        """None: the bound sees no features."""
+        return None
 
     def take(self, frame_index: int, truth: GroundTruth, instance_ids: Sequence[int]) -> None:
         """``update`` from the ground truth of frame ``frame_index`` already read (``truth``),
@@ -168,6 +172,9 @@ class TruthLabelled:
 
     def predict(self, frame_index: int, image: np.ndarray) -> list[TrackedMask]:
         return self._bound.predict(frame_index, image)
+
+    def signals(self) -> TrackerSignals | None:
+        return self._bound.signals()
 
 
 BOUNDS: dict[str, type[SeenBound]] = {BOUND_NAME: SeenBound, BOUND_ALL_NAME: SeenAnyBound}

@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from edgeis.camera import CameraIntrinsics
-from edgeis.client.tracker import TRACKERS, MaskTracker, TrackedMask, build_tracker
+from edgeis.client.interfaces import MaskTracker, TrackedMask
+from edgeis.client.trackers import TRACKERS, build_tracker
 from edgeis.client.trackers.flow import ChainedDisReference
 from edgeis.datasets import FrameSource, GroundTruth, open_source
 from edgeis.scoring import (

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edgeis.client.tracker import TrackedMask
+from edgeis.client.interfaces import TrackedMask
 from edgeis.client.trackers.kcf import KcfTracker
 from edgeis.client.trackers.replay import ObjectState, ReplayTracker, shift_scale_mask
 

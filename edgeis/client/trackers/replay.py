@@ -15,7 +15,8 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from edgeis.client.tracker import TrackedMask
+from edgeis.client.flow_warp import to_gray
+from edgeis.client.interfaces import TrackedMask, TrackerSignals
 
 HISTORY_FRAMES = 90  # frame indices: 3 s at 30 fps, longer than any useful edge round trip
 
@@ -31,11 +32,6 @@ class ObjectState:
     source: TrackedMask
     mask: np.ndarray
     extra: object = None
-
-
-def to_gray(image: np.ndarray) -> np.ndarray:
-    """(H, W) uint8 grey of an (H, W, 3) uint8 BGR image (or a grey image unchanged)."""
-    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
 
 
 class ReplayTracker:
@@ -83,6 +79,10 @@ class ReplayTracker:
             for o in self._objects
             if (o.mask >= 0.5).any()
         ]
+
+    def signals(self) -> TrackerSignals | None:
+        """None: a frame-to-frame tracker sees no features."""
+        return None
 
     # -- internals -----------------------------------------------------------------------------
 

@@ -28,8 +28,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edgeis.client.tracker import build_tracker
-from edgeis.client.vo.mask_tracker import VoMaskTracker
+from edgeis.client.trackers import build_tracker
+from edgeis.client.transfer.tracker import VoMaskTracker
 from edgeis.datasets import open_source
 from edgeis.evaluation.transfer_eval import edge_masks
 

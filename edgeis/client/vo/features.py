@@ -33,7 +33,7 @@ class FeatureParams:
     fast_threshold: int = 12
 
 
-class OrbExtractor:
+class FastCornerDetector:
     """ORB's FAST corners with at most ``target / cells`` of the strongest per grid cell."""
 
     def __init__(self, params: FeatureParams | None = None) -> None:

@@ -32,16 +32,10 @@ import cv2
 import numpy as np
 
 from edgeis.camera import CameraIntrinsics
-from edgeis.client.keyframes import TrackerSignals
-from edgeis.client.tracker import TrackedMask
-from edgeis.client.trackers.flow import RoiFlowWarp
-from edgeis.client.trackers.replay import to_gray
-from edgeis.client.vo.appearance import ColourModel
-from edgeis.client.vo.camera import PinholeCamera, invert, transform
-from edgeis.client.vo.fallback import MIN_HOMOGRAPHY_MATCHES, fit_homography, transfer_2d, warp_mask
-from edgeis.client.vo.features import FeatureParams, OrbExtractor
-from edgeis.client.vo.frame import VoFrame
-from edgeis.client.vo.labels import (
+from edgeis.client.flow_warp import RoiFlowWarp, to_gray
+from edgeis.client.interfaces import TrackedMask, TrackerSignals
+from edgeis.client.transfer.appearance import ColourModel
+from edgeis.client.transfer.labels import (
     CONTOUR_BAND_PX,
     core_mask,
     label_points,
@@ -49,9 +43,18 @@ from edgeis.client.vo.labels import (
     pixel_indices,
     touches_border,
 )
-from edgeis.client.vo.mask_prediction import SourceContours, project_contours, source_contours
+from edgeis.client.transfer.mask_prediction import SourceContours, project_contours, source_contours
+from edgeis.client.transfer.sparse import (
+    MIN_HOMOGRAPHY_MATCHES,
+    fit_homography,
+    transfer_2d,
+    warp_mask,
+)
+from edgeis.client.vo.features import FastCornerDetector, FeatureParams
+from edgeis.client.vo.frame import VoFrame
+from edgeis.client.vo.odometry import TrackingParams, VisualOdometry
+from edgeis.client.vo.pinhole import PinholeCamera, invert, transform
 from edgeis.client.vo.pose import reprojection_errors, solve_pose
-from edgeis.client.vo.tracking import TrackingParams, VisualOdometry
 
 MIN_OBJECT_POINTS = 3  # paper III-B: fewer points than this cannot give an object's pose
 MIN_OBJECT_PNP_POINTS = 8  # a moving object's own PnP needs this many points to be trusted
@@ -114,7 +117,7 @@ class VoMaskTracker:
         """``flow_fallback``: objects the VO cannot carry take dense flow around them (else the
         sparse 2D fallback of ``fallback``). ``transfer_3d``: carry objects through 3D where the
         VO can (else every object goes the 2D way: homography, then flow; the VO still runs for
-        the tracks and the keyframe signals). ``appearance``: a flow-carried mask is refined
+        the tracks and the offload-policy signals). ``appearance``: a flow-carried mask is refined
         near its contour by the object's colour model (``appearance``; colour images only).
         ``forward_backward``: that refinement trusts the flow less where its forward-backward
         check fails (a second flow call per object)."""
@@ -136,7 +139,7 @@ class VoMaskTracker:
         self._colours: dict[int, ColourModel | None] = {}
         if not transfer_3d:
             self.name = "edgeis-2d"
-        self._object_detector = OrbExtractor(
+        self._object_detector = FastCornerDetector(
             FeatureParams(target=OBJECT_FEATURES, grid=(4, 4), fast_threshold=5)
         )
 
@@ -201,8 +204,8 @@ class VoMaskTracker:
                     self._label(frame, label_points(masks, frame.xy[fresh]), only=fresh)
         return [m for m in masks if m.mask.any()]
 
-    def keyframe_signals(self) -> TrackerSignals:
-        """Keyframe-policy signals of the last predicted frame (``edgeis.client.keyframes``).
+    def signals(self) -> TrackerSignals:
+        """Offload-policy signals of the last predicted frame (``edgeis.client.keyframes``).
 
         New content: live features whose track started after the last edge frame and that lie
         more than NEW_CONTENT_RADIUS_PX from every live track the edge frame labelled (the VO

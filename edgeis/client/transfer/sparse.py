@@ -10,7 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from edgeis.client.vo.labels import padded_box
+from edgeis.client.transfer.labels import padded_box
 
 MIN_HOMOGRAPHY_MATCHES = 8
 MIN_HOMOGRAPHY_INLIERS = 6

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from edgeis.client.tracker import TrackedMask
+from edgeis.client.interfaces import TrackedMask
 from edgeis.client.vo.features import LK_SCALE, LK_WINDOW
 from edgeis.client.vo.map import AMBIGUOUS
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from edgeis.client.vo.camera import PinholeCamera, invert, transform
+from edgeis.client.vo.pinhole import PinholeCamera, invert, transform
 
 NEAREST_FEATURES = 5
 CONTOUR_STEP = 2  # use every 2nd contour pixel ...

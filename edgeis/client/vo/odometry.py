@@ -20,17 +20,17 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from edgeis.client.vo.camera import PinholeCamera, transform
 from edgeis.client.vo.features import (
     LK_SCALE,
+    FastCornerDetector,
     FeatureParams,
-    OrbExtractor,
     lk_image,
     track_lk,
 )
 from edgeis.client.vo.frame import VoFrame
 from edgeis.client.vo.initializer import initialise, initialise_planar, triangulate
 from edgeis.client.vo.map import UNLABELLED, TrackMap
+from edgeis.client.vo.pinhole import PinholeCamera, transform
 from edgeis.client.vo.pose import solve_pose
 from edgeis.client.vo.timing import StageClock
 
@@ -84,7 +84,7 @@ class VisualOdometry:
     def __init__(self, camera: PinholeCamera, params: TrackingParams | None = None) -> None:
         self.camera = camera
         self.p = params or TrackingParams()
-        self.extractor = OrbExtractor(self.p.features)
+        self.extractor = FastCornerDetector(self.p.features)
         self.map = TrackMap()
         self.frames: OrderedDict[int, VoFrame] = OrderedDict()
         self.pinned: set[int] = set()
