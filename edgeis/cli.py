@@ -49,6 +49,12 @@ COMMANDS: dict[str, Command] = {
         "transfer_eval",
         "mask transfer accuracy of the trackers",
     ),
+    "accel-eval": Command(
+        "edgeis.evaluation.accel_eval",
+        "add_accel_eval_arguments",
+        "accel_eval",
+        "contour-instructed inference on full sequences against the stock model",
+    ),
     "loadtest": Command(
         "edgeis.loadtest.command",
         "add_loadtest_arguments",

@@ -54,7 +54,7 @@ from edgeis.encoding.encoders import FrameEncoder, build_encoder
 from edgeis.encoding.partition import RegionObject, new_content_boxes, partition_tiles
 from edgeis.encoding.replies import prior_for
 from edgeis.masks import rings_to_mask
-from edgeis.protocol import Hello, InferReply, InferRequest, RegionLayout
+from edgeis.protocol import Hello, InferReply, InferRequest, RegionLayout, full_frame_box
 from edgeis.protocol.limits import MAX_INSTANCES
 
 T = TypeVar("T")
@@ -294,7 +294,10 @@ class DevicePipeline:
     def encode(self, step: FrameStep, *, capture_time_s: float, now_s: float) -> RequestBuilt:
         """The request for ``step``'s frame: its region layout (tiles classed from the shown
         masks and the new-content features), the encoded frame, one prior per shown object
-        and the new-content boxes. ``capture_time_s``: the frame's capture, wall-clock s."""
+        and the new-content boxes; a frame without an edge result to build on (the first, or
+        one on which the tracker shows none of the last result's objects: tracking was lost)
+        is marked new content whole, which asks the server for a full-frame search.
+        ``capture_time_s``: the frame's capture, wall-clock s."""
         (image, priors, boxes), prepare_ms = self.cost.run(
             STEP_PREPARE, lambda: self._prepare(step)
         )
@@ -328,7 +331,11 @@ class DevicePipeline:
             prior_for(m.instance_id, m.class_id, m.mask, config.prior_epsilon_px)
             for m in step.shown[:MAX_INSTANCES]
         ]
-        boxes = new_content_boxes(tiles, config.tile_size, shape)[:MAX_INSTANCES]
+        lost = bool(self._edge_masks) and not step.shown  # the tracker lost every object
+        if signals.has_edge_result and not lost:
+            boxes = new_content_boxes(tiles, config.tile_size, shape)[:MAX_INSTANCES]
+        else:  # the first frame, or tracking was lost: all of it is new
+            boxes = [full_frame_box(shape[1], shape[0])]
         return (
             self.encoder.encode(frame.image, layout),
             tuple(p for p in priors if p is not None),

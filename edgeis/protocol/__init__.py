@@ -72,6 +72,7 @@ from .messages import (
     RegionLayout,
     ServerTimings,
     Stats,
+    full_frame_box,
 )
 
 __all__ = [
@@ -120,6 +121,7 @@ __all__ = [
     "encode_reply",
     "encode_request",
     "encode_stats",
+    "full_frame_box",
     "parse_query_key",
     "parse_request_key",
     "peek_request_id",

@@ -154,7 +154,9 @@ class InferRequest(Message):
 
     frame_id: the client's frame counter; capture_time_s: client clock, seconds, echoed in
     latency accounting only (the server does not compare it with its own clock);
-    new_content_boxes: regions the device could not explain by transfer, pixels;
+    new_content_boxes: regions the device could not explain by transfer, pixels; a box that
+    covers the whole frame (``full_frame_box``) asks for a full-frame search, as does a request
+    with neither priors nor new-content boxes (``asks_full_search``);
     source_ref: names a dataset sequence for the ground-truth "oracle" segmenter, "" when none.
     """
 
@@ -169,6 +171,21 @@ class InferRequest(Message):
         tuple[Box, ...], Wire("ncb", TupleOf(BoxValue(), MAX_INSTANCES))
     ] = ()
     source_ref: Annotated[str, Wire("src", Text(0, MAX_TEXT_CHARS))] = ""
+
+    def asks_full_search(self) -> bool:
+        """Whether the device asks for the whole frame to be searched: it names no region, or
+        one of its new-content boxes covers the frame."""
+        if not self.priors and not self.new_content_boxes:
+            return True
+        w, h = self.image.width, self.image.height
+        return any(
+            x0 <= 0 and y0 <= 0 and x1 >= w and y1 >= h for x0, y0, x1, y1 in self.new_content_boxes
+        )
+
+
+def full_frame_box(width: int, height: int) -> Box:
+    """The new-content box that asks for a full-frame search of a ``width`` x ``height`` frame."""
+    return (0.0, 0.0, float(width), float(height))
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -12,6 +12,7 @@ from edgeis.protocol import MAX_MESSAGE_BYTES, validate_name
 from edgeis.protocol.limits import MAX_BATCH, MAX_IMAGE_SIDE
 from edgeis.server.models.resize import MIN_RESIZE_PX
 from edgeis.server.scheduling import ORDERS as SCHEDULING_ORDERS
+from edgeis.server.search import FullSearchConfig
 from edgeis.transport import ZenohSettings
 
 SEGMENTERS = ("oracle", "maskrcnn")
@@ -100,6 +101,9 @@ class ServerConfig:
     no request may name a source, so the oracle serves nothing. A prefix is a path for folder,
     video, davis and kitti sources: a ref with ".." is refused. metrics_host / metrics_port:
     Prometheus endpoint (port None: off, 0: a free port).
+    full_search_every / full_search_min_coverage: with an accelerated segmenter, at least every
+    K-th request of a client searches the whole frame (0: only when asked or for coverage), and
+    so does one whose regions cover less than that share of the frame (``edgeis.server.search``).
     """
 
     server_id: str = "edge-0"
@@ -130,9 +134,12 @@ class ServerConfig:
     allowed_source_refs: tuple[str, ...] = ()
     metrics_host: str = "127.0.0.1"
     metrics_port: int | None = None
+    full_search_every: int = FullSearchConfig().every
+    full_search_min_coverage: float = FullSearchConfig().min_coverage
 
     def __post_init__(self) -> None:
         validate_name("server_id", self.server_id)
+        _ = self.full_search  # raises ValueError for bad full-search settings
         if self.queue_capacity < 1:
             raise ValueError(f"queue_capacity must be >= 1, got {self.queue_capacity}")
         if not 1 <= self.max_batch <= MAX_BATCH:
@@ -172,6 +179,13 @@ class ServerConfig:
             raise ValueError("allowed_source_refs must be a list of prefixes")
         if self.metrics_port is not None and not 0 <= self.metrics_port <= 65535:
             raise ValueError(f"metrics_port must be 0..65535, got {self.metrics_port}")
+
+    @property
+    def full_search(self) -> FullSearchConfig:
+        """The full-search settings (``edgeis.server.search``)."""
+        return FullSearchConfig(
+            every=self.full_search_every, min_coverage=self.full_search_min_coverage
+        )
 
 
 def _known(cls: type, table: Mapping[str, Any], where: str) -> dict[str, Any]:

@@ -19,6 +19,7 @@ from edgeis.encoding.errors import CodecError
 from edgeis.masks import fit_rings, mask_box, mask_to_rings
 from edgeis.protocol import InferRequest, Instance, StatusCode
 from edgeis.protocol.limits import MAX_INSTANCES, MAX_RING_POINTS, MAX_RINGS
+from edgeis.server.search import FullSearchPolicy
 from edgeis.server.segmenters import Detection, SegmentationTask, Segmenter, SegmenterError
 
 
@@ -47,20 +48,33 @@ def request_of(item: InferRequest | DecodedRequest) -> InferRequest:
 
 @dataclass(frozen=True)
 class InferenceResult:
-    """Instances found in one frame and the worker-side timings (ms)."""
+    """Instances found in one frame and the worker-side timings (ms); full_search: why the whole
+    frame was searched although the request named regions (``edgeis.server.search``), None when
+    the model searched its regions only or had no policy to ask."""
 
     instances: tuple[Instance, ...]
     decode_ms: float
     model_ms: float
     encode_ms: float
+    full_search: str | None = None
 
 
 class BatchInference:
-    """Callable run by the Batcher: ``(requests) -> [InferenceResult | RequestFailed, ...]``."""
+    """Callable run by the Batcher: ``(requests) -> [InferenceResult | RequestFailed, ...]``.
 
-    def __init__(self, segmenter: Segmenter, *, contour_epsilon_px: float) -> None:
+    With a ``full_search`` policy, a request it picks reaches the segmenter without its priors
+    and new-content boxes, so an accelerated model searches the whole frame."""
+
+    def __init__(
+        self,
+        segmenter: Segmenter,
+        *,
+        contour_epsilon_px: float,
+        full_search: FullSearchPolicy | None = None,
+    ) -> None:
         self._segmenter = segmenter
         self._epsilon = contour_epsilon_px
+        self._full_search = full_search
 
     def __call__(
         self, requests: Sequence[InferRequest | DecodedRequest]
@@ -68,6 +82,7 @@ class BatchInference:
         outcomes: list[InferenceResult | RequestFailed | None] = [None] * len(requests)
         tasks: dict[int, SegmentationTask] = {}
         decode_ms: dict[int, float] = {}
+        full_search: dict[int, str | None] = {}
         for index, item in enumerate(requests):
             request = request_of(item)
             if isinstance(item, DecodedRequest):
@@ -82,12 +97,15 @@ class BatchInference:
                     )
                     continue
                 decode_ms[index] = (time.perf_counter() - started) * 1e3
+            why = full_search[index] = (
+                None if self._full_search is None else self._full_search.reason(request)
+            )
             tasks[index] = SegmentationTask(
                 image=image,
                 frame_id=request.frame_id,
                 source_ref=request.source_ref,
-                priors=request.priors,
-                new_content_boxes=request.new_content_boxes,
+                priors=request.priors if why is None else (),
+                new_content_boxes=request.new_content_boxes if why is None else (),
             )
         started = time.perf_counter()
         detections = self._segment(tasks)
@@ -104,6 +122,7 @@ class BatchInference:
                 decode_ms=decode_ms[index],
                 model_ms=model_ms,
                 encode_ms=(time.perf_counter() - started) * 1e3,
+                full_search=full_search[index],
             )
         assert all(outcome is not None for outcome in outcomes)
         return outcomes  # type: ignore[return-value]

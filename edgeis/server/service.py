@@ -64,6 +64,7 @@ from edgeis.server.config import ServerConfig
 from edgeis.server.inference import BatchInference, DecodedRequest, InferenceResult, RequestFailed
 from edgeis.server.intake import FrameIntake
 from edgeis.server.metrics import MetricsEndpoint, ServerMetrics
+from edgeis.server.search import FullSearchPolicy
 from edgeis.server.segmenters import Segmenter
 from edgeis.server.worker import WorkerBatch
 from edgeis.transport import AsyncZenoh, IncomingQuery, QueryBounds, Refusal
@@ -93,7 +94,15 @@ class SegmentationServer:
         )
         self.batcher: Batcher[DecodedRequest, InferenceResult] = Batcher(
             WorkerBatch(
-                BatchInference(segmenter, contour_epsilon_px=config.contour_epsilon_px),
+                BatchInference(
+                    segmenter,
+                    contour_epsilon_px=config.contour_epsilon_px,
+                    full_search=(
+                        FullSearchPolicy(config.full_search)
+                        if config.segmenter.accelerate
+                        else None
+                    ),
+                ),
                 self.metrics,
             ),
             executor=self._executor,
