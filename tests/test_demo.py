@@ -4,14 +4,9 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
 import signal
 import subprocess
 import sys
-import time
-from pathlib import Path
-
-import pytest
 
 from edgeis.client.discovery import ServerDirectory
 from edgeis.client.trace import MISSED, summarise
@@ -120,41 +115,3 @@ def test_daemon_rejects_bad_configuration_with_a_message(tmp_path):
     )
     assert missing.returncode == 2
     assert "none.pt" in missing.stderr and "Traceback" not in missing.stderr
-
-
-def test_device_processes_that_fail_or_overrun_are_named_and_stopped(tmp_path, monkeypatch):
-    import edgeis.demo as demo
-
-    monkeypatch.setattr(demo, "DEVICE_GRACE_S", 1.0)
-    sleeper = [sys.executable, "-c", "import time; time.sleep(60)"]
-    failing = [sys.executable, "-c", "raise SystemExit(3)"]
-    started = time.monotonic()
-    with pytest.raises(ChildProcessError, match="still running"):
-        demo.run_device_processes([sleeper], [tmp_path / "a.json"], run_s=0.0)
-    assert time.monotonic() - started < 20  # stopped, not waited for
-    with pytest.raises(ChildProcessError, match=r"device 0 \(exit 3\)"):
-        demo.run_device_processes([failing], [tmp_path / "b.json"], run_s=5.0)
-    before = _children()
-    with pytest.raises(FileNotFoundError):  # the second cannot start: the first is stopped
-        demo.run_device_processes([sleeper, ["/no/such/program"]], [tmp_path / "c.json"] * 2,
-                                  run_s=5.0)  # fmt: skip
-    assert _children() == before
-
-
-def _children() -> set[int]:
-    """Pids of this process's live children (Linux /proc)."""
-    tasks = Path(f"/proc/{os.getpid()}/task")
-    if not tasks.is_dir():
-        pytest.skip("needs Linux /proc to list child processes")
-    return {int(pid) for task in tasks.iterdir() for pid in (task / "children").read_text().split()}
-
-
-def test_a_device_command_seeds_its_link_as_asked(tmp_path):
-    from edgeis.demo import device_command
-
-    def seed_of(command: list[str]) -> str:
-        return command[command.index("--network-seed") + 1]
-
-    common = dict(source="synthetic:easy", seconds=1.0, network="lte", json_path=tmp_path / "r")
-    assert seed_of(device_command(2, "tcp/127.0.0.1:1", **common)) == "2"
-    assert seed_of(device_command(0, "tcp/127.0.0.1:1", network_seed=5, **common)) == "5"

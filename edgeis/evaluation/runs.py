@@ -9,7 +9,6 @@ score the masks shown on every processed frame against the ground truth.
 
 from __future__ import annotations
 
-import argparse
 import math
 import statistics
 from collections.abc import Sequence
@@ -17,16 +16,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from edgeis.client.report import ClientReport
-from edgeis.demo import (
+from edgeis.evaluation.edge_profiles import EdgeProfile
+from edgeis.evaluation.sim import DeviceTiming, SimConfig, simulate
+from edgeis.evaluation.systems import SystemSpec
+from edgeis.processes import (
     device_command,
     free_port,
     run_device_processes,
     start_server,
     stop_process,
 )
-from edgeis.evaluation.edge_profiles import EdgeProfile
-from edgeis.evaluation.sim import DeviceTiming, SimConfig, simulate
-from edgeis.evaluation.systems import SystemSpec
 
 LIVE_WARMUP_S = 1.5  # an unreported client run that warms a live server up, s
 
@@ -92,8 +91,8 @@ def run_live(
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     model_ms = config.edge.latency_ms(accelerated=system.accelerated)
     server = start_server(
-        endpoint, argparse.Namespace(segmenter="oracle", weights=None),
-        server_id="eval-edge", extra=["--oracle-per-image-ms", str(model_ms), "--rate-limit", "0"],
+        endpoint, segmenter="oracle", server_id="eval-edge",
+        extra=["--oracle-per-image-ms", str(model_ms), "--rate-limit", "0"],
     )  # fmt: skip
     try:
         # Unreported warm-up: the oracle opens this source's scene (0.4-2 s) for a first client,

@@ -35,14 +35,6 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from edgeis.demo import (
-    device_command,
-    free_port,
-    run_device_processes,
-    start_server,
-    stop_process,
-)
-from edgeis.netem.mix import MixEntry, assign_networks, parse_mix
 from edgeis.loadtest.report import (
     DEVICE_COLUMNS,
     SERVER_COLUMNS,
@@ -51,6 +43,14 @@ from edgeis.loadtest.report import (
     format_table,
 )
 from edgeis.loadtest.watch import StatsWatcher
+from edgeis.netem.mix import MixEntry, assign_networks, parse_mix
+from edgeis.processes import (
+    device_command,
+    free_port,
+    run_device_processes,
+    start_server,
+    stop_process,
+)
 
 SERVER_START_TIMEOUT_S = 90.0
 
@@ -169,7 +169,6 @@ def site(config: LoadTestConfig) -> Iterator[str]:
         stdout=subprocess.PIPE,
     )
     servers: list[subprocess.Popen[bytes]] = []
-    server_args = argparse.Namespace(segmenter=config.segmenter, weights=config.weights)
     extra = [
         "--mode", "client", "--connect", router_endpoint, "--rate-limit", "0",
         "--oracle-latency-ms", str(config.oracle_latency_ms),
@@ -183,7 +182,15 @@ def site(config: LoadTestConfig) -> Iterator[str]:
             raise ChildProcessError(f"the zenoh router did not start in {ROUTER_START_S:.0f} s")
         for server_id in server_ids(config.servers):
             endpoint = f"tcp/127.0.0.1:{free_port()}"
-            servers.append(start_server(endpoint, server_args, server_id=server_id, extra=extra))
+            servers.append(
+                start_server(
+                    endpoint,
+                    segmenter=config.segmenter,
+                    weights=config.weights,
+                    server_id=server_id,
+                    extra=extra,
+                )
+            )
         yield router_endpoint
     finally:
         for server in servers:
