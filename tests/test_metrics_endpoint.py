@@ -183,7 +183,7 @@ async def test_a_metrics_port_in_use_fails_the_start_and_leaves_no_session_open(
         server = SegmentationServer(config, CornerSquareSegmenter())
         with pytest.raises(OSError):
             await server.start()
-        assert server._zenoh is None  # the session opened first was closed again
+        assert server._transport is None  # the session opened first was closed again
         second = SegmentationServer(  # and its listen endpoint is free for the next start
             ServerConfig(server_id="edge-p", zenoh=ZenohSettings.for_server(endpoint)),
             CornerSquareSegmenter(),

@@ -258,7 +258,7 @@ async def test_access_control_lets_devices_only_ask_and_hear(pki, tmp_path, acl)
         async with await AsyncZenoh.open(settings) as session:
             intruder = Intruder(session)
             await asyncio.sleep(0.5)
-            seen = await what_the_server_sees(server._zenoh, intruder)
+            seen = await what_the_server_sees(server._transport, intruder)
         unknown = await infer_once(
             device(endpoint, tls=pki.tls(pki.devices["cam-2"])), "cam-2", timeout_s=1.0
         )

@@ -36,7 +36,7 @@ from edgeis.datasets.preload import PreloadedSource
 from edgeis.encoding.errors import CodecError
 from edgeis.netem import NetworkProfile, ShapingProxy, resolve_profile
 from edgeis.protocol import Hello, ProtocolError
-from edgeis.transport import AsyncZenoh, TransportError, ZenohSettings
+from edgeis.transport import AsyncZenoh, Connector, TransportError, ZenohSettings
 from edgeis.transport.settings import tcp_host_port
 
 log = logging.getLogger(__name__)
@@ -54,18 +54,19 @@ class DeviceClient:
         config: ClientConfig,
         *,
         source: FrameSource | None = None,
-        zenoh: AsyncZenoh | None = None,
+        connector: Connector = AsyncZenoh.open,
         tracker: MaskTracker | None = None,
     ) -> None:
-        """``source`` and ``zenoh`` default to opening ``config.source`` and ``config.zenoh``;
-        ``tracker`` to building ``config.tracker``."""
+        """``source`` defaults to opening ``config.source``; ``connector`` opens the session from
+        ``config.zenoh`` (default: a zenoh session; a ``MemoryNetwork``'s ``open`` joins
+        in-process peers); ``tracker`` defaults to building ``config.tracker``."""
         self.config = config
-        self._zenoh = zenoh
+        self._connector = connector
         self.network: NetworkProfile | None = (
             None if config.network == "none" else resolve_profile(config.network)
         )
-        if self.network is not None and zenoh is not None:
-            raise ValueError("an emulated network needs the device to open its own zenoh session")
+        if self.network is not None and connector != AsyncZenoh.open:
+            raise ValueError("an emulated network shapes a zenoh link: it needs a zenoh session")
         self.source: FrameSource = source if source is not None else open_source(config.source)
         self.fps = config.fps or self.source.fps
         self.pipeline = DevicePipeline.from_config(
@@ -122,15 +123,13 @@ class DeviceClient:
             return self.recorder.report(duration)
 
     async def _connect(self, stack: contextlib.AsyncExitStack) -> tuple[ServerDirectory, EdgeStub]:
-        """The zenoh session (closed by ``stack``), the server directory and the edge stub;
+        """The transport session (closed by ``stack``), the server directory and the edge stub;
         waits for a server unless one is fixed by configuration."""
-        zenoh = self._zenoh
-        if zenoh is None:
-            settings = await self._through_network(stack, self.config.zenoh)
-            zenoh = await AsyncZenoh.open(settings)
-            stack.push_async_callback(zenoh.close)
-        directory = ServerDirectory(zenoh)
-        stub = EdgeStub(zenoh, timeout_s=self.config.request_timeout_s)
+        settings = await self._through_network(stack, self.config.zenoh)
+        transport = await self._connector(settings)
+        stack.push_async_callback(transport.close)
+        directory = ServerDirectory(transport)
+        stub = EdgeStub(transport, timeout_s=self.config.request_timeout_s)
         if self.config.server_id is None:
             found = await directory.wait_for_server(self.config.server_wait_s)
             if found is None:

@@ -26,7 +26,7 @@ from edgeis.protocol import (
     decode_stats,
     server_id_from_liveliness_key,
 )
-from edgeis.transport import AsyncZenoh
+from edgeis.transport import Transport
 
 log = logging.getLogger(__name__)
 
@@ -56,17 +56,17 @@ def choose_server(
 
 
 class ServerDirectory:
-    """Live edge servers and their load, kept current from zenoh on the event loop."""
+    """Live edge servers and their load, kept current from the transport on the event loop."""
 
-    def __init__(self, zenoh: AsyncZenoh, *, salt: str | None = None) -> None:
-        """``salt``: what ranks the servers for this client (default: its zenoh session id)."""
-        self._salt = zenoh.session_id if salt is None else salt
+    def __init__(self, transport: Transport, *, salt: str | None = None) -> None:
+        """``salt``: what ranks the servers for this client (default: its session id)."""
+        self._salt = transport.session_id if salt is None else salt
         self._alive: set[str] = set()
         self._epochs: dict[str, int] = {}
         self._stats: dict[str, Stats] = {}
         self._changed = asyncio.Event()
-        zenoh.watch_liveliness(LIVELINESS_PATTERN, self._on_liveliness)
-        zenoh.subscribe(STATS_PATTERN, self._on_stats)
+        transport.watch_liveliness(LIVELINESS_PATTERN, self._on_liveliness)
+        transport.subscribe(STATS_PATTERN, self._on_stats)
 
     @property
     def alive(self) -> frozenset[str]:

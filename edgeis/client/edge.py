@@ -1,4 +1,4 @@
-"""Typed calls to an edge server's Segmentation service over zenoh (the client stub)."""
+"""Typed calls to an edge server's Segmentation service over a transport (the client stub)."""
 
 from __future__ import annotations
 
@@ -15,12 +15,12 @@ from edgeis.protocol import (
     InferRequest,
     ProtocolError,
     StatusCode,
+    client_query_key,
     decode_reply,
     decode_reply_body,
     encode_request,
-    client_query_key,
 )
-from edgeis.transport import AsyncZenoh
+from edgeis.transport import Transport
 
 
 class EdgeError(Exception):
@@ -44,8 +44,8 @@ class Exchange:
 class EdgeStub:
     """Calls Hello and Infer on one server at a time, with per-call timeouts (seconds)."""
 
-    def __init__(self, zenoh: AsyncZenoh, *, timeout_s: float) -> None:
-        self._zenoh = zenoh
+    def __init__(self, transport: Transport, *, timeout_s: float) -> None:
+        self._transport = transport
         self._timeout_s = timeout_s
         self._ids = itertools.count(1)
 
@@ -82,7 +82,7 @@ class EdgeStub:
             message=message,
         )
         key = client_query_key(server_id, message.client_id, SERVICE_SEGMENTATION, method)
-        raw = await self._zenoh.request(key, payload, timeout_s=timeout_s)
+        raw = await self._transport.request(key, payload, timeout_s=timeout_s)
         try:
             envelope = decode_reply(raw)
             if envelope.request_id != request_id:

@@ -36,7 +36,7 @@ from edgeis.client.recording import RecordedRequest, RequestStream
 from edgeis.evaluation.field.report import jain_index
 from edgeis.netem import ShapingProxy, resolve_profile
 from edgeis.protocol import ProtocolError
-from edgeis.transport import AsyncZenoh, TransportError, ZenohSettings
+from edgeis.transport import AsyncZenoh, Connector, TransportError, ZenohSettings
 from edgeis.transport.settings import tcp_host_port
 
 KNEE_FACTOR = 2.0
@@ -58,17 +58,20 @@ class DeviceOutcome:
 
 
 class ReplayDevice:
-    """One replaying device (see the module docstring)."""
+    """One replaying device (see the module docstring); ``connector`` opens its session."""
 
     def __init__(
         self, *, client_id: str, network: str, seed: int, stream: RequestStream, router: str,
-        request_timeout_s: float,
+        request_timeout_s: float, connector: Connector = AsyncZenoh.open,
     ) -> None:  # fmt: skip
         self.client_id = client_id
         self.stream = stream
         self.request_timeout_s = request_timeout_s
         self.outcome = DeviceOutcome(client_id=client_id, network=network)
         self._profile = None if network == "none" else resolve_profile(network)
+        if self._profile is not None and connector != AsyncZenoh.open:
+            raise ValueError("an emulated network shapes a zenoh link: it needs a zenoh session")
+        self._connector = connector
         self._seed = seed
         self._router = router
 
@@ -87,10 +90,10 @@ class ReplayDevice:
                                      seed=self._seed)  # fmt: skip
                 await stack.enter_async_context(proxy)
                 connect = f"tcp/127.0.0.1:{proxy.port}"
-            zenoh = await AsyncZenoh.open(ZenohSettings.for_client(connect))
-            stack.push_async_callback(zenoh.close)
-            directory = ServerDirectory(zenoh, salt=self.client_id)
-            stub = EdgeStub(zenoh, timeout_s=self.request_timeout_s)
+            transport = await self._connector(ZenohSettings.for_client(connect))
+            stack.push_async_callback(transport.close)
+            directory = ServerDirectory(transport, salt=self.client_id)
+            stub = EdgeStub(transport, timeout_s=self.request_timeout_s)
             server_id = await directory.wait_for_server(SERVER_WAIT_S)
             if server_id is None:
                 raise TimeoutError(f"{self.client_id}: no edge server came up")
@@ -235,12 +238,15 @@ async def run_replay_stage(
     request_timeout_s: float,
     first_seed: int = 0,
     repeat: bool = False,
+    connector: Connector = AsyncZenoh.open,
 ) -> tuple[DeviceOutcome, ...]:
-    """Replay ``clients`` devices at once (device n: stream n mod len, ``networks[n]``)."""
+    """Replay ``clients`` devices at once (device n: stream n mod len, ``networks[n]``), each
+    with a session ``connector`` opens."""
     devices = [
         ReplayDevice(
             client_id=f"replay-{n}", network=networks[n], seed=first_seed + n,
             stream=streams[n % len(streams)], router=router, request_timeout_s=request_timeout_s,
+            connector=connector,
         )  # fmt: skip
         for n in range(clients)
     ]

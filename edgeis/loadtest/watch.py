@@ -14,7 +14,7 @@ import statistics
 from dataclasses import dataclass, field
 
 from edgeis.protocol import STATS_PATTERN, ProtocolError, Stats, decode_stats
-from edgeis.transport import AsyncZenoh, ZenohSettings
+from edgeis.transport import AsyncZenoh, Connector, Transport, ZenohSettings
 
 log = logging.getLogger(__name__)
 
@@ -98,22 +98,24 @@ class StatsLog:
 
 
 class StatsWatcher:
-    """Subscribes to every server's Stats on the zenoh network at ``connect`` (async context)."""
+    """Subscribes to every server's Stats on the network at ``connect`` (async context), in a
+    session ``connector`` opens."""
 
-    def __init__(self, connect: str) -> None:
+    def __init__(self, connect: str, *, connector: Connector = AsyncZenoh.open) -> None:
         self.log = StatsLog()
         self.malformed = 0  # Stats samples that did not decode
         self._settings = ZenohSettings(mode="peer", connect=(connect,), gossip_scouting=False)
-        self._zenoh: AsyncZenoh | None = None
+        self._connector = connector
+        self._transport: Transport | None = None
 
     async def __aenter__(self) -> StatsWatcher:
-        self._zenoh = await AsyncZenoh.open(self._settings)
-        self._zenoh.subscribe(STATS_PATTERN, self._on_stats)
+        self._transport = await self._connector(self._settings)
+        self._transport.subscribe(STATS_PATTERN, self._on_stats)
         return self
 
     async def __aexit__(self, *exc_info: object) -> None:
-        if self._zenoh is not None:
-            await self._zenoh.close()
+        if self._transport is not None:
+            await self._transport.close()
 
     async def wait_for(self, server_ids: set[str], timeout_s: float) -> None:
         """Return once every server in ``server_ids`` has published Stats (TimeoutError)."""

@@ -67,7 +67,7 @@ from edgeis.server.metrics import MetricsEndpoint, ServerMetrics
 from edgeis.server.search import FullSearchPolicy
 from edgeis.server.segmenters import Segmenter
 from edgeis.server.worker import WorkerBatch
-from edgeis.transport import AsyncZenoh, IncomingQuery, QueryBounds, Refusal
+from edgeis.transport import AsyncZenoh, Connector, IncomingQuery, QueryBounds, Refusal, Transport
 from edgeis.transport.settings import exposure_warning
 
 log = logging.getLogger(__name__)
@@ -80,10 +80,17 @@ _METHODS = ("Hello", "Infer")
 
 
 class SegmentationServer:
-    """Serves one segmenter on zenoh. Use ``async with`` (or ``start``/``close``)."""
+    """Serves one segmenter on zenoh. Use ``async with`` (or ``start``/``close``).
 
-    def __init__(self, config: ServerConfig, segmenter: Segmenter) -> None:
+    ``connector`` opens the server's session from its settings (default: a zenoh session; a
+    ``MemoryNetwork``'s ``open`` serves in-process peers).
+    """
+
+    def __init__(
+        self, config: ServerConfig, segmenter: Segmenter, *, connector: Connector = AsyncZenoh.open
+    ) -> None:
         self.config = config
+        self._connector = connector
         self.segmenter = segmenter
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="segmenter")
         self.metrics = ServerMetrics(
@@ -114,7 +121,7 @@ class SegmentationServer:
         self.replies_by_status: Counter[StatusCode] = Counter()
         self._model_ms: deque[float] = deque(maxlen=_MODEL_MS_WINDOW)
         self._clients: dict[str, float] = {}
-        self._zenoh: AsyncZenoh | None = None
+        self._transport: Transport | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._answering: set[asyncio.Task[None]] = set()
         self._unanswered: dict[IncomingQuery, float] = {}  # query -> arrival, time.monotonic()
@@ -148,7 +155,7 @@ class SegmentationServer:
                 "prefixes it may open in allowed_source_refs (--allow-source synthetic:)",
                 self.config.server_id, self.segmenter.name,
             )  # fmt: skip
-        self._zenoh = await AsyncZenoh.open(settings)
+        self._transport = await self._connector(settings)
         if self.config.metrics_port is not None:
             self.metrics_endpoint = MetricsEndpoint(
                 self.metrics.registry.render,
@@ -158,8 +165,8 @@ class SegmentationServer:
             try:
                 await self.metrics_endpoint.start()
             except OSError:  # e.g. the port is taken: leave no zenoh session open behind
-                await self._zenoh.close()
-                self._zenoh = None
+                await self._transport.close()
+                self._transport = None
                 raise
         self._tasks = [
             asyncio.create_task(self.batcher.run(), name="batcher"),
@@ -180,8 +187,9 @@ class SegmentationServer:
             client_queryable_key(server_id, SERVICE_SEGMENTATION),
             server_queryable_key(server_id, SERVICE_SEGMENTATION),
         ):
-            self._zenoh.serve(key, self._on_query, bounds=bounds)
-        self._withdraw_liveliness = self._zenoh.declare_liveliness(server_liveliness_key(server_id))
+            self._transport.serve(key, self._on_query, bounds=bounds)
+        alive = server_liveliness_key(server_id)
+        self._withdraw_liveliness = self._transport.declare_liveliness(alive)
         log.info(
             "server %s serving %s (max_batch=%d, queue=%d) on %s",
             server_id,
@@ -220,9 +228,9 @@ class SegmentationServer:
         if self.metrics_endpoint is not None:
             await self.metrics_endpoint.close()
             self.metrics_endpoint = None
-        if self._zenoh is not None:
-            await self._zenoh.close()
-            self._zenoh = None
+        if self._transport is not None:
+            await self._transport.close()
+            self._transport = None
         self.intake.close()
         self._executor.shutdown(wait=True, cancel_futures=True)
         log.info("server %s closed", self.config.server_id)
@@ -278,7 +286,7 @@ class SegmentationServer:
     @property
     def pending(self) -> tuple[int, int]:
         """(queries, payload bytes) accepted and not yet answered."""
-        return self._zenoh.waiting_queries if self._zenoh is not None else (0, 0)
+        return self._transport.waiting_queries if self._transport is not None else (0, 0)
 
     def _request_id(self, query: IncomingQuery) -> int:
         """The id a refusal answers to (the envelope read for it; 0 when it cannot be read)."""
@@ -423,12 +431,12 @@ class SegmentationServer:
         query.reply(payload)
 
     async def _publish_stats(self) -> None:
-        assert self._zenoh is not None
+        assert self._transport is not None
         key = server_stats_key(self.config.server_id)
         while True:
             await asyncio.sleep(self.config.stats_period_s)
             try:
-                self._zenoh.publish(key, encode_stats(self.stats()))
+                self._transport.publish(key, encode_stats(self.stats()))
             except Exception:  # one lost sample must not end the stats (discovery reads them)
                 log.exception("server %s: stats not published", self.config.server_id)
 

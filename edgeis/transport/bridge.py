@@ -6,43 +6,31 @@ work and all application code runs on the loop. Requests are ``session.get`` cal
 resolve an ``asyncio.Future``; a query with no responder finishes at once and raises
 ``NoResponder``; one that outlives its timeout raises ``RequestTimeout``.
 
-A queryable may be bounded (``QueryBounds``): its callback counts the queries it has handed to the
-loop and not yet answered, and their payload bytes, and answers the ones beyond the bounds on
-zenoh's thread at once, so a flood never queues unbounded work or memory for the loop. The size of
-one payload is checked there too, on every path it can arrive by (TCP, TLS, shared memory).
+A bounded queryable (``bounds.QueryBounds``) admits each query in its callback, on zenoh's thread,
+and answers the ones beyond the bounds there at once, so a flood never queues unbounded work or
+memory for the loop. The size of one payload is checked there too, on every path it can arrive by
+(TCP, TLS, shared memory). ``AsyncZenoh`` is the zenoh implementation of ``interface.Transport``.
 """
 
 from __future__ import annotations
 
 import asyncio
-import enum
 import logging
-import threading
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import zenoh
 
+from edgeis.transport.bounds import BoundedQueryables, QueryBounds, nothing
+from edgeis.transport.errors import NoResponder, RequestTimeout, TransportError
+from edgeis.transport.interface import IncomingQuery
 from edgeis.transport.settings import ZenohSettings
 
 log = logging.getLogger(__name__)
 
 # How much longer zenoh keeps a query open than the caller waits for it (s).
 _TIMEOUT_GRACE_S = 0.5
-
-
-class TransportError(Exception):
-    """A request could not be carried out by the transport."""
-
-
-class RequestTimeout(TransportError):
-    """No reply arrived within the request's timeout."""
-
-
-class NoResponder(TransportError):
-    """The query finished without any reply: nobody serves that key."""
 
 
 def _post(loop: asyncio.AbstractEventLoop, callback: Callable[..., Any], *args: Any) -> None:
@@ -56,92 +44,15 @@ def _post(loop: asyncio.AbstractEventLoop, callback: Callable[..., Any], *args: 
         log.debug("event loop closed; dropped a zenoh event")
 
 
-class Refusal(enum.Enum):
-    """Why a bounded queryable answered a query on zenoh's thread."""
-
-    TOO_LARGE = "payload over the size limit"
-    OVERLOADED = "too many queries, or bytes, waiting"
-    SOURCE_OVERLOADED = "too many queries of one source waiting"
-
-
-@dataclass(frozen=True, kw_only=True)
-class QueryBounds:
-    """What a queryable lets through to the loop (see the module docstring).
-
-    max_queries: queries handed to the loop and not yet answered. max_bytes: their payload bytes.
-    max_payload_bytes: one query's payload. max_per_source: queries of one source waiting, where
-    ``source_of(key)`` names a query's source (None: no per-source bound).
-    refuse: ``(refusal, payload) -> reply bytes``, called on zenoh's thread for a query refused.
-    """
-
-    max_queries: int
-    max_bytes: int
-    max_payload_bytes: int
-    refuse: Callable[[Refusal, bytes], bytes]
-    max_per_source: int | None = None
-    source_of: Callable[[str], str] | None = None
-
-
-class _Admission:
-    """The counts a bounded queryable keeps, shared by zenoh's threads and the loop's."""
-
-    def __init__(self, bounds: QueryBounds) -> None:
-        self.bounds = bounds
-        self._lock = threading.Lock()
-        self.queries = 0
-        self.bytes = 0
-        self._per_source: Counter[str] = Counter()
-        self.refused: Counter[Refusal] = Counter()
-
-    def admit(self, key: str, size: int) -> tuple[Refusal | None, Callable[[], None]]:
-        """(None, release) when the query may go to the loop, (refusal, no-op) otherwise."""
-        bounds = self.bounds
-        source = bounds.source_of(key) if bounds.source_of is not None else ""
-        with self._lock:
-            refusal = None
-            if size > bounds.max_payload_bytes:
-                refusal = Refusal.TOO_LARGE
-            elif self.queries >= bounds.max_queries or self.bytes + size > bounds.max_bytes:
-                refusal = Refusal.OVERLOADED
-            elif bounds.max_per_source is not None and (
-                self._per_source[source] >= bounds.max_per_source
-            ):
-                refusal = Refusal.SOURCE_OVERLOADED
-            if refusal is not None:
-                self.refused[refusal] += 1
-                return refusal, _nothing
-            self.queries += 1
-            self.bytes += size
-            self._per_source[source] += 1
-
-        def release() -> None:
-            with self._lock:
-                self.queries -= 1
-                self.bytes -= size
-                self._per_source[source] -= 1
-                if self._per_source[source] <= 0:
-                    del self._per_source[source]
-
-        return None, release
-
-
-def _nothing() -> None:
-    return None
-
-
 @dataclass(eq=False)
-class IncomingQuery:
-    """A query delivered to a served key, handled on the event loop thread.
-
-    key: the concrete key expression queried. payload: the request bytes (b"" when none).
-    Call ``reply`` exactly once; later calls are ignored.
-    """
+class ZenohQuery:
+    """A zenoh query delivered to a served key (an ``interface.IncomingQuery``)."""
 
     key: str
     payload: bytes
     _query: zenoh.Query = field(repr=False)
     _answered: bool = field(default=False, repr=False)
-    _release: Callable[[], None] = field(default=_nothing, repr=False)
+    _release: Callable[[], None] = field(default=nothing, repr=False)
 
     def reply(self, payload: bytes) -> None:
         """Send ``payload`` as the reply and finish the query."""
@@ -161,15 +72,18 @@ class IncomingQuery:
             self._release()
 
 
-class AsyncZenoh:
-    """One zenoh session used from asyncio. Open with ``await AsyncZenoh.open(settings)``."""
+class AsyncZenoh(BoundedQueryables):
+    """One zenoh session used from asyncio (a ``Transport``).
+
+    Open with ``await AsyncZenoh.open(settings)``.
+    """
 
     def __init__(self, session: zenoh.Session, loop: asyncio.AbstractEventLoop) -> None:
+        super().__init__()
         self._session = session
         self._loop = loop
         self._declared: list[Any] = []
         self._closed = False
-        self._admissions: list[_Admission] = []
 
     @classmethod
     async def open(cls, settings: ZenohSettings) -> AsyncZenoh:
@@ -240,21 +154,6 @@ class AsyncZenoh:
         except TimeoutError as error:
             raise RequestTimeout(f"no reply on {key} within {timeout_s:.3f} s") from error
 
-    @property
-    def waiting_queries(self) -> tuple[int, int]:
-        """(queries, payload bytes) the bounded queryables have handed to the loop, unanswered."""
-        return (
-            sum(a.queries for a in self._admissions),
-            sum(a.bytes for a in self._admissions),
-        )
-
-    def refused_queries(self) -> Counter[Refusal]:
-        """Queries the bounded queryables answered on zenoh's thread, by reason."""
-        total: Counter[Refusal] = Counter()
-        for admission in self._admissions:
-            total.update(admission.refused)
-        return total
-
     def serve(
         self,
         key_expr: str,
@@ -264,21 +163,19 @@ class AsyncZenoh:
     ) -> None:
         """Call ``handler`` on the event loop for every query on ``key_expr`` (globs allowed);
         with ``bounds``, only for those within them (the others are answered here)."""
-        admission = _Admission(bounds) if bounds is not None else None
-        if admission is not None:
-            self._admissions.append(admission)
+        admission = self._admission(bounds)
 
         def on_query(query: zenoh.Query) -> None:  # zenoh thread
             payload = query.payload.to_bytes() if query.payload is not None else b""
             key = str(query.key_expr)
-            release = _nothing
+            release = nothing
             if admission is not None:
                 refusal, release = admission.admit(key, len(payload))
                 if refusal is not None:
                     answer = admission.bounds.refuse(refusal, payload)
-                    IncomingQuery(key, b"", query).reply(answer)
+                    ZenohQuery(key, b"", query).reply(answer)
                     return
-            _post(self._loop, handler, IncomingQuery(key, payload, query, _release=release))
+            _post(self._loop, handler, ZenohQuery(key, payload, query, _release=release))
 
         queryable = self._session.declare_queryable(
             key_expr, zenoh.handlers.Callback(on_query), complete=True
