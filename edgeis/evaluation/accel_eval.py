@@ -12,7 +12,7 @@ two runs:
   its time.
 
 Figures per run: ``agreement``, the mean IoU of the reference's detections matched one-to-one
-within class by the served ones (unmatched: 0; ``edgeis.evaluation.metrics.agreement``), over all
+within class by the served ones (unmatched: 0; ``edgeis.scoring.agreement``), over all
 requests and over those searched in their regions only; ``model_time_ratio``, the served model's
 total time over the reference's on the same requests; ``found_within_two``, of the ground-truth
 objects that come into view after the first result (while the device sends priors), the share
@@ -33,14 +33,14 @@ from pathlib import Path
 from edgeis.client.config import ClientConfig
 from edgeis.client.pipeline import DevicePipeline, FixedCost
 from edgeis.datasets import FrameSource, GroundTruth, open_source
-from edgeis.evaluation.metrics import (
+from edgeis.masks import rings_to_mask
+from edgeis.protocol import InferReply, InferRequest, ServerTimings
+from edgeis.scoring import (
     DEFAULT_MIN_VISIBLE_PX,
     Prediction,
     agreement,
     match_instances,
 )
-from edgeis.masks import rings_to_mask
-from edgeis.protocol import InferReply, InferRequest, ServerTimings
 from edgeis.server.inference import BatchInference, InferenceResult
 from edgeis.server.search import REASONS, FullSearchConfig, FullSearchPolicy
 from edgeis.server.segmenters import Segmenter
