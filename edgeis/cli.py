@@ -38,7 +38,7 @@ COMMANDS: dict[str, Command] = {
         "train the compact Mask R-CNN",
     ),
     "bench": Command(
-        "edgeis.server.bench_edge",
+        "edgeis.bench.command",
         "add_bench_arguments",
         "run_bench",
         "benchmarks (edge: paper IV; encode: paper V)",

@@ -7,15 +7,10 @@ import json
 
 import numpy as np
 
+from edgeis.bench.command import add_bench_arguments, run_bench
+from edgeis.bench.edge import PriorNoise, perturbed_priors, true_detections
 from edgeis.datasets import GroundTruth
 from edgeis.scoring import Prediction, agreement
-from edgeis.server.bench_edge import (
-    PriorNoise,
-    add_bench_arguments,
-    perturbed_priors,
-    run_bench,
-    true_detections,
-)
 
 
 def test_perturbed_priors_follow_the_truth() -> None:

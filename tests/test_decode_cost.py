@@ -14,11 +14,11 @@ import cv2
 import numpy as np
 import pytest
 
+from edgeis.bench.decode import many_scans, progressive_jpeg, scan_count, segments
 from edgeis.client.edge import EdgeError, EdgeStub
 from edgeis.datasets import open_source
 from edgeis.encoding.still import StillEncoder
 from edgeis.protocol import ImagePayload, InferRequest
-from edgeis.server.bench_decode import many_scans, progressive_jpeg, scan_count, segments
 from edgeis.server.config import ServerConfig
 from edgeis.server.decodepool import DecodePool, DecodeRefused
 from edgeis.server.imageguard import (
@@ -192,7 +192,7 @@ async def test_no_hostile_jpeg_holds_the_model_thread_longer_than_twice_a_normal
 
 
 def test_the_decode_benchmark_writes_its_measurements(tmp_path, capsys):
-    from edgeis.server.bench_decode import main
+    from edgeis.bench.decode import main
 
     assert main(["--rounds", "1", "--json", str(tmp_path / "decode.json")]) == 0
     result = json.loads((tmp_path / "decode.json").read_text())

@@ -7,13 +7,16 @@ import pytest
 import torch
 
 from edgeis.datasets import open_source
-from edgeis.server.models.outputs import drop_scores_below, threshold_output
+from edgeis.server.models.outputs import (
+    drop_scores_below,
+    outputs_to_predictions,
+    threshold_output,
+)
 from edgeis.server.segmenters.maskrcnn import (
     MaskRCNNConfig,
     MaskRCNNSegmenter,
     default_weights_path,
 )
-from edgeis.training.evaluate import outputs_to_predictions
 
 
 def output_of_three() -> dict[str, torch.Tensor]:

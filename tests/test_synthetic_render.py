@@ -138,7 +138,8 @@ def test_box_silhouette_matches_projected_corners():
 
 
 def test_render_benchmark_times_every_frame_of_every_pass(monkeypatch):
-    from edgeis.datasets import SyntheticSource, bench_render
+    from edgeis.bench import render as bench_render
+    from edgeis.datasets import SyntheticSource
 
     rendered: list[int] = []
     frame = SyntheticSource.frame

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from edgeis.client.vo.bench import run_benchmark, summarise
+from edgeis.bench.vo import run_benchmark, summarise
 
 
 def test_benchmark_times_the_dis_yardstick_beside_the_tracker() -> None:

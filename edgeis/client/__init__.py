@@ -10,6 +10,6 @@ the signals it reads), ``policy`` (policies by name), ``slots`` (requests in fli
 (frames and replies in, masks and requests out) and its ``observers``, ``report``, ``trace``,
 ``recording``, ``overlay``. The live device: ``device`` (the capture loop), ``edge`` (the
 client stub), ``discovery`` (which servers are up), ``on_device`` (the ``mobile-only`` model),
-``status``, ``config``, ``app`` (the ``edgeis-client`` command). ``bench_device``: the
-per-frame cost benchmark.
+``status``, ``config``, ``app`` (the ``edgeis-client`` command). Its benchmarks are in
+``edgeis.bench`` (``device``, ``vo``).
 """

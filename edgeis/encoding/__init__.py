@@ -5,6 +5,6 @@ content), ``config`` (quality per level, the ``[encoding]`` table), ``atlas`` (t
 compact images), ``tiled`` (``jpeg-tiles`` / ``webp-tiles``), ``hevc`` (libx265 intra frames,
 uniform or with per-region QP offsets), ``still`` (whole-frame ``jpeg`` / ``png`` / ``webp``),
 ``encoders`` (encoders by name, for the device), ``decoders`` (decoders by name, for the
-server), ``errors`` (``CodecError``), ``replies`` (reply and prior sizes), ``accuracy`` and
-``bench`` (``edgeis bench encode``).
+server), ``errors`` (``CodecError``), ``replies`` (reply and prior sizes). Its benchmark,
+``edgeis bench encode``, is ``edgeis.bench.encode``.
 """

@@ -16,10 +16,11 @@ import numpy as np
 import torch
 
 from edgeis.datasets import FrameSource, GroundTruth, open_source
+from edgeis.scoring import DEFAULT_MIN_VISIBLE_PX
 from edgeis.server.models.inputs import image_tensor
 from edgeis.training.split import FRAMES_PER_SEQUENCE, train_spec
 
-MIN_INSTANCE_PX = 64  # the evaluation's smallest scored instance (edgeis.scoring)
+MIN_INSTANCE_PX = DEFAULT_MIN_VISIBLE_PX  # the smallest instance the scoring scores
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -14,7 +14,7 @@ import torch
 from edgeis.datasets import open_source
 from edgeis.scoring import MetricAccumulator, Prediction, match_instances
 from edgeis.server.models.inputs import image_tensor
-from edgeis.server.models.outputs import threshold_output
+from edgeis.server.models.outputs import outputs_to_predictions
 from edgeis.server.models.resize import MIN_RESIZE_PX
 from edgeis.training.split import (
     FRAMES_PER_SEQUENCE,
@@ -27,15 +27,6 @@ from edgeis.training.split import (
 
 if TYPE_CHECKING:  # the server's segmenters (and zenoh behind their config) load only when used
     from edgeis.server.segmenters import Segmenter
-
-
-def outputs_to_predictions(
-    output: dict[str, torch.Tensor], *, score_threshold: float = 0.5, mask_threshold: float = 0.5
-) -> list[Prediction]:
-    """One torchvision output dict -> predictions with (H, W) bool masks, empty masks dropped
-    (``threshold_output``, as the server's segmenter keeps them)."""
-    kept = threshold_output(output, score_threshold=score_threshold, mask_threshold=mask_threshold)
-    return [Prediction(int(c), m) for c, m in zip(kept.labels, kept.masks, strict=True)]
 
 
 def score_frames(

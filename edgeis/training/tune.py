@@ -26,12 +26,11 @@ import torch
 
 from edgeis.datasets import GroundTruth, open_source
 from edgeis.scoring import MetricAccumulator, match_instances
-from edgeis.server.models.outputs import drop_scores_below
+from edgeis.server.models.outputs import drop_scores_below, outputs_to_predictions
 from edgeis.server.models.resize import scaled_long_side
 from edgeis.server.segmenters.maskrcnn import MaskRCNNConfig, MaskRCNNSegmenter
 from edgeis.training.evaluate import (
     add_scene_arguments,
-    outputs_to_predictions,
     parse_sizes,
     scenes_from_args,
 )

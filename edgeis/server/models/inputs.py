@@ -17,7 +17,7 @@ def image_tensor(
     The planes are laid out in numpy before the tensor is made (one uint8 copy): a permuted
     view of the interleaved image is channels-last in memory, and the detection transform's
     normalisation and resize take longer on it for the same values (``python -m
-    edgeis.server.bench_layout``: 0.62-0.74 x the time on one core of this project's CPU, 3 ms
+    edgeis.bench.layout``: 0.62-0.74 x the time on one core of this project's CPU, 3 ms
     of the bundled model's call).
     """
     if image_bgr.ndim != 3 or image_bgr.shape[2] != 3 or image_bgr.dtype != np.uint8:

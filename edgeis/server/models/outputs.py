@@ -8,6 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from edgeis.scoring import Prediction
+
 
 @dataclass(frozen=True)
 class ThresholdedOutput:
@@ -30,6 +32,15 @@ def threshold_output(
     scores = output["scores"][keep].float().cpu().numpy()
     shown = masks.any(axis=(1, 2))
     return ThresholdedOutput(labels=labels[shown], scores=scores[shown], masks=masks[shown])
+
+
+def outputs_to_predictions(
+    output: dict[str, torch.Tensor], *, score_threshold: float = 0.5, mask_threshold: float = 0.5
+) -> list[Prediction]:
+    """One torchvision output dict -> predictions with (H, W) bool masks, empty masks dropped
+    (``threshold_output``, as the server's segmenter keeps them), for ``edgeis.scoring``."""
+    kept = threshold_output(output, score_threshold=score_threshold, mask_threshold=mask_threshold)
+    return [Prediction(int(c), m) for c, m in zip(kept.labels, kept.masks, strict=True)]
 
 
 def drop_scores_below(model: torch.nn.Module, score_threshold: float) -> None:

@@ -173,7 +173,7 @@ def serving_layout(
     1 MB); on CUDA the stock layout is kept. Where the hardware has no bfloat16 arithmetic (no
     AMX or AVX512-BF16) bfloat16 is converted in software and expected to be slower, so the
     bfloat16 backbone is off unless asked for: time it with ``python -m
-    edgeis.server.bench_layout`` on the edge box first (measurements: docs/design-notes.md).
+    edgeis.bench.layout`` on the edge box first (measurements: docs/design-notes.md).
     """
     if model.training:
         raise ValueError("serving_layout folds batch norms into convolutions: give an eval model")

@@ -10,7 +10,7 @@ previous frame, and always on sources without poses), as a device with exact tra
 ``bytes`` is the encoded ImagePayload message (region layout included where it travels),
 ``encode_ms`` / ``decode_ms`` the means per frame (decode through
 ``edgeis.encoding.decoders.decode_image``, the server's path). IoU: see
-``edgeis.encoding.accuracy``; with ``--weights`` the synthetic rows use the model, DAVIS rows
+``edgeis.bench.encode_accuracy``; with ``--weights`` the synthetic rows use the model, DAVIS rows
 always use GrabCut agreement (the model's classes are not DAVIS's).
 ``verdict`` checks the target: bytes <= 40 % of ``jpeg-q90``'s with a mean IoU loss <= 0.01
 against it (the ``uncompressed`` row shows how far the model moves on any re-coding at all).
@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from edgeis.bench.encode_accuracy import GrabCutAgreement, ModelAccuracy, Tally
 from edgeis.datasets import FrameSource, GroundTruth, open_source
-from edgeis.encoding.accuracy import GrabCutAgreement, ModelAccuracy, Tally
 from edgeis.encoding.config import EncodingConfig
 from edgeis.encoding.decoders import decode_image
 from edgeis.encoding.encoders import FrameEncoder, build_encoder
@@ -383,12 +383,14 @@ def add_encode_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument(
-        "--davis", default="",
+        "--davis",
+        default="",
         help="DAVIS 2016 root, or 'none' to bench without (default: shared/data/davis2016 "
         "beside the checkout, when it is there)",
     )
     parser.add_argument(
-        "--davis-sequences", default=",".join(DEFAULT_DAVIS_SEQUENCES),
+        "--davis-sequences",
+        default=",".join(DEFAULT_DAVIS_SEQUENCES),
         help="comma-separated DAVIS sequences",
     )
     parser.add_argument("--davis-frames", type=int, default=5, help="frames per DAVIS sequence")

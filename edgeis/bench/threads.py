@@ -3,7 +3,7 @@ and as one batch, on one and on two intra-op threads, and as one batch split int
 two Python threads of one intra-op thread each (the accelerated model, its priors perturbed
 from the ground truth as ``edgeis bench edge`` perturbs them; medians of ``--rounds``).
 
-    python -m edgeis.server.bench_threads [--source synthetic:medium:seed=7 --rounds 3]
+    python -m edgeis.bench.threads [--source synthetic:medium:seed=7 --rounds 3]
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
-from edgeis.benchmarking import median_ms
-from edgeis.server.bench_edge import PriorNoise, bench_frames, served_model
+from edgeis.bench.edge import PriorNoise, bench_frames, served_model
+from edgeis.bench.timing import median_ms
 from edgeis.server.models.accelerated import StageTimes
 from edgeis.server.models.inputs import image_tensor
 

@@ -8,7 +8,7 @@ script), ``MAX_JPEG_SCANS`` and more scans, and ``check_image_header`` on a file
 scans (what the server runs instead of decoding it). Prints the ratios to the normal decode and
 writes them as JSON.
 
-    python -m edgeis.server.bench_decode [--rounds 5] [--json decode.json]
+    python -m edgeis.bench.decode [--rounds 5] [--json decode.json]
 """
 
 from __future__ import annotations

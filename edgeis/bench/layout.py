@@ -8,7 +8,7 @@ interleaved in one run (medians, and their ratio).
    ``serving_layout`` with a bfloat16 backbone (``--backbone-bf16`` of the server), vanilla
    and with the paper's anchor placement and RoI pruning.
 
-    python -m edgeis.server.bench_layout [--source synthetic:medium:seed=7 --frames 20]
+    python -m edgeis.bench.layout [--source synthetic:medium:seed=7 --frames 20]
 """
 
 from __future__ import annotations
@@ -21,15 +21,15 @@ import time
 import numpy as np
 import torch
 
-from edgeis.benchmarking import median_ms
-from edgeis.datasets import open_source
-from edgeis.server.bench_edge import (
+from edgeis.bench.edge import (
     SCORE_THRESHOLD,
     VARIANTS,
     PriorNoise,
     bench_frames,
     load_model,
 )
+from edgeis.bench.timing import median_ms
+from edgeis.datasets import open_source
 from edgeis.server.models.accelerated import VANILLA, AcceleratedMaskRCNN, StageTimes
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below

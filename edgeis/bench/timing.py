@@ -1,4 +1,4 @@
-"""Helpers the benchmark commands share."""
+"""Timing helpers the benchmarks share."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Benchmark: synthetic frame rendering time on one CPU core, per preset.
 
-    python -m edgeis.datasets.bench_render [--frames N] [--motion medium] [--seed 0] [--repeat K]
+    python -m edgeis.bench.render [--frames N] [--motion medium] [--seed 0] [--repeat K]
 
 Pins the process to one core (where the OS allows), sets OpenCV to one thread, renders N frames
 spread over each preset's sequence (``SyntheticSource.frame``: image plus all ground truth) and

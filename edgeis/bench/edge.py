@@ -35,6 +35,7 @@ import torch
 
 from edgeis.datasets import Frame, GroundTruth, open_source
 from edgeis.scoring import (
+    DEFAULT_MIN_VISIBLE_PX,
     MetricAccumulator,
     Prediction,
     agreement,
@@ -47,7 +48,7 @@ from edgeis.server.models.accelerated import (
     StageTimes,
 )
 from edgeis.server.models.inputs import image_tensor
-from edgeis.server.models.outputs import drop_scores_below
+from edgeis.server.models.outputs import drop_scores_below, outputs_to_predictions
 from edgeis.server.models.priors import ImagePriors
 from edgeis.server.segmenters.maskrcnn import (
     ARCHITECTURES,
@@ -57,8 +58,6 @@ from edgeis.server.segmenters.maskrcnn import (
     read_checkpoint,
     serving_layout,
 )
-from edgeis.training.data import MIN_INSTANCE_PX
-from edgeis.training.evaluate import outputs_to_predictions
 
 TRUE_DETECTION_IOU = 0.5
 # The server's default (MaskRCNNConfig.score_threshold): the model drops detections under it
@@ -91,7 +90,7 @@ def perturbed_priors(
     """Priors of one frame from its ground truth, perturbed as in the module docstring."""
     known, unknown = [], []
     h, w = truth.shape
-    for k in truth.visible_ids(MIN_INSTANCE_PX):
+    for k in truth.visible_ids(DEFAULT_MIN_VISIBLE_PX):
         ys, xs = np.nonzero(truth.instance_map == k)
         x0, y0, x1, y1 = xs.min(), ys.min(), xs.max() + 1.0, ys.max() + 1.0
         bw, bh = x1 - x0, y1 - y0
@@ -334,28 +333,8 @@ def bench_edge(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_bench(args: argparse.Namespace) -> int:
-    """``edgeis bench NAME``: run the benchmark the subcommand names."""
-    if args.bench == "encode":
-        from edgeis.encoding.bench import bench_encode
-
-        return bench_encode(args)
-    return bench_edge(args)
-
-
-def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
-    """``edgeis bench edge`` and ``edgeis bench encode`` flags (``bench`` takes the benchmark's
-    name as a subcommand)."""
-    from edgeis.encoding.bench import add_encode_arguments
-
-    benches = parser.add_subparsers(dest="bench", required=True)
-    shown = {"formatter_class": parser.formatter_class}  # the defaults in --help, as edgeis's
-    add_encode_arguments(
-        benches.add_parser(
-            "encode", help="region-quality frame encoding and reply sizes (V)", **shown
-        )
-    )
-    edge = benches.add_parser("edge", help="contour-instructed edge inference (paper IV)", **shown)
+def add_edge_arguments(edge: argparse.ArgumentParser) -> None:
+    """``edgeis bench edge`` flags."""
     edge.add_argument(
         "--weights", default="default", help='"default", a checkpoint path, or "random:<arch>"'
     )

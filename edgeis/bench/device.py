@@ -1,6 +1,6 @@
 """Benchmark: the device's per-frame steps on one synthetic scene, median ms.
 
-    python -m edgeis.client.bench_device [--source synthetic:medium:seed=0] [--frames 60]
+    python -m edgeis.bench.device [--source synthetic:medium:seed=0] [--frames 60]
 
 ``process`` is camera (rendering) + tracking + keyframe signals (the device pipeline's first
 step, with scoring attached as the live device has it); ``encode`` is region partition +
@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from edgeis.benchmarking import median_ms
+from edgeis.bench.timing import median_ms
 from edgeis.client.config import ClientConfig
 from edgeis.client.device import DeviceClient
 from edgeis.client.interfaces import TrackedMask
@@ -40,6 +40,7 @@ def main() -> None:
         for i, c in truth.classes.items() if truth.mask(i).any()
     ]  # fmt: skip
     captured = dataclasses.replace(captured, shown=shown)
+
     def encode() -> int:
         return len(pipeline.encode(captured, capture_time_s=0.0, now_s=0.0).request.image.data)
 
