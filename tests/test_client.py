@@ -1,4 +1,5 @@
-"""The device: capture pacing, offload policy, reply handling, against a real server over zenoh."""
+"""The device: capture pacing, offload policy, reply handling, against a real server (in-memory
+transport sessions; one device run over real zenoh on loopback as well)."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from edgeis.datasets import Frame, GroundTruth
 from edgeis.server.config import SegmenterConfig, ServerConfig
 from edgeis.server.segmenters import Detection
 from edgeis.server.service import SegmentationServer
-from edgeis.transport import ZenohSettings
+from edgeis.transport import AsyncZenoh, MemoryNetwork, ZenohSettings
 from tests.helpers import free_endpoint
 
 H, W = 96, 128
@@ -100,11 +101,10 @@ def test_hold_last_mask_keeps_the_newest_update():
 
 
 async def test_capture_is_paced_at_source_rate_without_a_server():
-    config = ClientConfig(
-        client_id="dev-alone", zenoh=ZenohSettings.for_client(free_endpoint()), server_wait_s=0.0
-    )
+    config = ClientConfig(client_id="dev-alone", server_wait_s=0.0)
     started = time.monotonic()
-    report = await DeviceClient(config, source=SquareScene()).run(1.0)
+    device = DeviceClient(config, source=SquareScene(), connector=MemoryNetwork().open)
+    report = await device.run(1.0)
     elapsed = time.monotonic() - started
     assert report.frames + report.dropped == 30
     assert report.frames >= 25
@@ -114,16 +114,20 @@ async def test_capture_is_paced_at_source_rate_without_a_server():
     assert report.mean_iou == 0.0  # nothing to show, every object missed
 
 
-async def test_offloads_one_at_a_time_and_shows_the_replies():
+@pytest.mark.parametrize("transport", ["memory", "zenoh"])
+async def test_offloads_one_at_a_time_and_shows_the_replies(transport: str):
     endpoint = free_endpoint()
     segmenter = SceneTruthSegmenter(delay_s=0.1)
+    connector = AsyncZenoh.open if transport == "zenoh" else MemoryNetwork().open
     server = SegmentationServer(
-        ServerConfig(server_id="edge-t", zenoh=ZenohSettings.for_server(endpoint)), segmenter
-    )
+        ServerConfig(server_id="edge-t", zenoh=ZenohSettings.for_server(endpoint)), segmenter,
+        connector=connector,
+    )  # fmt: skip
     await server.start()
     try:
         config = ClientConfig(client_id="dev-1", zenoh=ZenohSettings.for_client(endpoint))
-        report = await DeviceClient(config, source=SquareScene()).run(1.5)
+        device = DeviceClient(config, source=SquareScene(), connector=connector)
+        report = await device.run(1.5)
     finally:
         await server.close()
     assert report.server_id == "edge-t"
@@ -161,11 +165,8 @@ class SlowCamera(SquareScene):
 
 @pytest.mark.parametrize("preload", [False, True])
 async def test_preloaded_frames_cost_the_device_loop_nothing(preload: bool):
-    config = ClientConfig(
-        client_id="dev-pre", zenoh=ZenohSettings.for_client(free_endpoint()), server_wait_s=0.0,
-        preload=preload,
-    )  # fmt: skip
-    device = DeviceClient(config, source=SlowCamera())
+    config = ClientConfig(client_id="dev-pre", server_wait_s=0.0, preload=preload)
+    device = DeviceClient(config, source=SlowCamera(), connector=MemoryNetwork().open)
     report = await device.run(1.0)
     assert report.frames + report.dropped == 30
     if preload:  # every camera frame is processed, from memory
@@ -177,12 +178,12 @@ async def test_preloaded_frames_cost_the_device_loop_nothing(preload: bool):
 async def test_overlay_video_and_pngs_are_written(tmp_path):
     config = ClientConfig(
         client_id="dev-2",
-        zenoh=ZenohSettings.for_client(free_endpoint()),
         server_wait_s=0.0,
         video_out=tmp_path / "o.mp4",
         png_dir=tmp_path / "png",
     )
-    report = await DeviceClient(config, source=SquareScene()).run(0.3)
+    device = DeviceClient(config, source=SquareScene(), connector=MemoryNetwork().open)
+    report = await device.run(0.3)
     assert (tmp_path / "o.mp4").stat().st_size > 0
     # the overlay writer may drop frames when it falls behind; it never holds the device up
     assert 0 < len(list((tmp_path / "png").glob("*.png"))) <= report.frames
@@ -269,12 +270,12 @@ def test_trace_summary_splits_before_and_after_the_first_result(tmp_path):
 
 async def test_an_unwritable_trace_fails_before_the_run_starts(tmp_path):
     config = ClientConfig(
-        client_id="dev-bad-trace", zenoh=ZenohSettings.for_client(free_endpoint()),
-        server_wait_s=5.0, trace=tmp_path / "missing" / "t.jsonl",
-    )  # fmt: skip
+        client_id="dev-bad-trace", server_wait_s=5.0, trace=tmp_path / "missing" / "t.jsonl"
+    )
     started = time.monotonic()
+    device = DeviceClient(config, source=SquareScene(), connector=MemoryNetwork().open)
     with pytest.raises(FileNotFoundError):
-        await DeviceClient(config, source=SquareScene()).run(1.0)
+        await device.run(1.0)
     assert time.monotonic() - started < 2.0  # not after waiting for a server
 
 
@@ -288,8 +289,7 @@ def test_a_whole_source_is_every_one_of_its_frames(frames: int, fps: float):
 
     clip = Clip()
     clip.fps = fps
-    config = ClientConfig(client_id="dev-count", zenoh=ZenohSettings.for_client(free_endpoint()))
-    device = DeviceClient(config, source=clip)
+    device = DeviceClient(ClientConfig(client_id="dev-count"), source=clip)
     assert device.frame_count(frames / fps) == frames
     assert device.frame_count(1.0) == min(frames, math.ceil(fps))
     assert device.frame_count(100.0) == frames and device.frame_count(1e-9) == 1

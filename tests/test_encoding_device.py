@@ -21,7 +21,7 @@ from edgeis.protocol import TileClass
 from edgeis.server.config import ServerConfig
 from edgeis.server.segmenters import Detection
 from edgeis.server.service import SegmentationServer
-from edgeis.transport import ZenohSettings
+from edgeis.transport import MemoryNetwork, ZenohSettings
 from tests.helpers import free_endpoint
 
 H, W = 96, 128
@@ -77,17 +77,14 @@ async def test_requests_carry_layout_region_codec_and_priors(monkeypatch):
         return await original(self, server_id, request, timeout_s=timeout_s)
 
     monkeypatch.setattr(EdgeStub, "infer", recording_infer)
-    endpoint = free_endpoint()
+    network = MemoryNetwork()
     segmenter = TruthSegmenter()
-    server = SegmentationServer(
-        ServerConfig(server_id="edge-r", zenoh=ZenohSettings.for_server(endpoint)), segmenter
-    )
+    server = SegmentationServer(ServerConfig(server_id="edge-r"), segmenter, connector=network.open)
     await server.start()
     try:
-        config = ClientConfig(
-            client_id="dev-r", zenoh=ZenohSettings.for_client(endpoint), codec="jpeg-tiles"
-        )
-        report = await DeviceClient(config, source=TexturedSquare()).run(1.0)
+        config = ClientConfig(client_id="dev-r", codec="jpeg-tiles")
+        device = DeviceClient(config, source=TexturedSquare(), connector=network.open)
+        report = await device.run(1.0)
     finally:
         await server.close()
     assert report.offloads_answered >= 3

@@ -3,7 +3,6 @@ Hello before Infer, fresh ids held to one shared Hello rate, request ids echoed,
 
 from __future__ import annotations
 
-import asyncio
 import logging
 from pathlib import Path
 
@@ -27,8 +26,8 @@ from edgeis.protocol import (
 )
 from edgeis.server.config import ServerConfig
 from edgeis.server.service import SegmentationServer
-from edgeis.transport import AsyncZenoh, ZenohSettings
-from tests.helpers import CornerSquareSegmenter, free_endpoint
+from edgeis.transport import MemoryNetwork, Transport
+from tests.helpers import CornerSquareSegmenter
 
 SERVER = "edge-id"
 
@@ -52,21 +51,19 @@ def payload(message: Hello | InferRequest, request_id: int = 7) -> bytes:
 
 @pytest.fixture
 async def served(request):
-    endpoint = free_endpoint()
+    network = MemoryNetwork()
     config = {"rate_limit_per_s": 1.0, "rate_limit_burst": 4.0, **getattr(request, "param", {})}
     server = SegmentationServer(
-        ServerConfig(server_id=SERVER, zenoh=ZenohSettings.for_server(endpoint), **config),
-        CornerSquareSegmenter(),
+        ServerConfig(server_id=SERVER, **config), CornerSquareSegmenter(), connector=network.open
     )
     await server.start()
-    client = await AsyncZenoh.open(ZenohSettings.for_client(endpoint))
-    await asyncio.sleep(0.3)
+    client = await network.open()
     yield server, client
     await client.close()
     await server.close()
 
 
-async def ask(client: AsyncZenoh, key: str, data: bytes):
+async def ask(client: Transport, key: str, data: bytes):
     return decode_reply(await client.request(key, data, timeout_s=3))
 
 

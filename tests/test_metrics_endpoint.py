@@ -18,7 +18,7 @@ from edgeis.server.config import ServerConfig
 from edgeis.server.daemon import build_parser, config_from_args
 from edgeis.server.metrics import CONTENT_TYPE, MetricsEndpoint, ServerMetrics
 from edgeis.server.service import SegmentationServer
-from edgeis.transport import AsyncZenoh, ZenohSettings
+from edgeis.transport import MemoryNetwork, ZenohSettings
 from tests.helpers import CornerSquareSegmenter, free_endpoint
 
 SAMPLE = re.compile(r'^[a-zA-Z_:][a-zA-Z0-9_:]*(\{([a-zA-Z_]+="([^"\\]|\\.)*",?)*\})? \S+$')
@@ -95,14 +95,12 @@ async def test_endpoint_answers_get_only_and_survives_hostile_scrapers():
 
 
 async def test_server_metrics_count_requests_batches_and_latency():
-    endpoint = free_endpoint()
-    zenoh = ZenohSettings.for_server(endpoint)
-    config = ServerConfig(server_id="edge-m", zenoh=zenoh, metrics_port=0)
+    network = MemoryNetwork()
+    config = ServerConfig(server_id="edge-m", metrics_port=0)
     async with (
-        SegmentationServer(config, CornerSquareSegmenter()) as server,
-        await AsyncZenoh.open(ZenohSettings.for_client(endpoint)) as client,
+        SegmentationServer(config, CornerSquareSegmenter(), connector=network.open) as server,
+        await network.open() as client,
     ):
-        await asyncio.sleep(0.2)
         stub = EdgeStub(client, timeout_s=5)
         hello = Hello(client_id="d", fx=1, fy=1, cx=0, cy=0, width=32, height=24, fps=30)
         await stub.hello("edge-m", hello)

@@ -99,8 +99,8 @@ async def test_a_server_opens_sources_in_its_opener_thread_with_few_waiting(monk
     from edgeis.protocol import InferRequest
     from edgeis.server.config import ServerConfig
     from edgeis.server.service import SegmentationServer
-    from edgeis.transport import AsyncZenoh, ZenohSettings
-    from tests.helpers import free_endpoint, greet
+    from edgeis.transport import MemoryNetwork
+    from tests.helpers import greet
 
     threads: list[str] = []
 
@@ -110,18 +110,17 @@ async def test_a_server_opens_sources_in_its_opener_thread_with_few_waiting(monk
         return open_source(ref)
 
     monkeypatch.setattr(oracle_module, "open_source", open_slowly)
-    endpoint = free_endpoint()
+    network = MemoryNetwork()
     oracle = OracleSegmenter(class_names=("background", "box"), open_on_segment=False)
     config = ServerConfig(
-        server_id="edge-o", zenoh=ZenohSettings.for_server(endpoint), rate_limit_per_s=None,
-        allowed_source_refs=("synthetic:",), max_inflight_per_client=32,
+        server_id="edge-o", rate_limit_per_s=None, allowed_source_refs=("synthetic:",),
+        max_inflight_per_client=32,
     )  # fmt: skip
     image = StillEncoder(codec="png").encode(open_source(FAST).frame(0).image)
     async with (
-        SegmentationServer(config, oracle),
-        await AsyncZenoh.open(ZenohSettings.for_client(endpoint)) as client,
+        SegmentationServer(config, oracle, connector=network.open),
+        await network.open() as client,
     ):
-        await asyncio.sleep(0.3)
         await greet(client, "edge-o", "cam")
         stub = EdgeStub(client, timeout_s=10)
 
@@ -147,16 +146,13 @@ async def test_a_server_whose_oracle_may_open_nothing_says_so_at_start(caplog):
 
     from edgeis.server.config import ServerConfig
     from edgeis.server.service import SegmentationServer
-    from edgeis.transport import ZenohSettings
-    from tests.helpers import free_endpoint
+    from edgeis.transport import MemoryNetwork
 
     caplog.set_level(logging.WARNING, logger="edgeis.server.service")
     oracle = OracleSegmenter(class_names=("background", "box"), open_on_segment=False)
     for allowed, warned in (((), True), (("synthetic:",), False)):
-        config = ServerConfig(
-            zenoh=ZenohSettings.for_server(free_endpoint()), allowed_source_refs=allowed
-        )
-        async with SegmentationServer(config, oracle):
+        config = ServerConfig(allowed_source_refs=allowed)
+        async with SegmentationServer(config, oracle, connector=MemoryNetwork().open):
             pass
         said = [r for r in caplog.records if "allowed_source_refs" in r.getMessage()]
         assert bool(said) == warned, allowed

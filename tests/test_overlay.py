@@ -111,13 +111,12 @@ def test_an_unwritable_video_path_is_an_os_error_at_close(tmp_path):
 async def test_a_device_run_writes_an_mp4_of_its_length(tmp_path):
     from edgeis.client.config import ClientConfig
     from edgeis.client.device import DeviceClient
-    from edgeis.transport import ZenohSettings
-    from tests.helpers import free_endpoint
+    from edgeis.transport import MemoryNetwork
     from tests.test_client import SquareScene
 
-    config = ClientConfig(client_id="dev-v", zenoh=ZenohSettings.for_client(free_endpoint()),
-                          server_wait_s=0.0, video_out=tmp_path / "run.mp4")  # fmt: skip
-    report = await DeviceClient(config, source=SquareScene()).run(2.0)
+    config = ClientConfig(client_id="dev-v", server_wait_s=0.0, video_out=tmp_path / "run.mp4")
+    device = DeviceClient(config, source=SquareScene(), connector=MemoryNetwork().open)
+    report = await device.run(2.0)
     times, duration, codec, _ = _decode(tmp_path / "run.mp4")
     assert codec == "h264" and 0 < len(times) <= report.frames
     assert times == sorted(times) and times[-1] <= 2.0

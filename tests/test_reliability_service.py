@@ -1,8 +1,10 @@
-"""Server admission and overload behaviour over real zenoh, with a slow stand-in model.
+"""Server admission and overload behaviour, with a slow stand-in model.
 
 A slow model must not let work pile up: the request queue, the pending queries and each client's
 rate are bounded, requests whose deadline passed are dropped before the model runs them, a
 request that crashes the worker fails alone, and a client killed mid-request disturbs nobody.
+Devices and server share in-memory transport sessions, except where the test is about zenoh
+(a message over its size limit, a client process killed on its link): real zenoh on loopback.
 """
 
 from __future__ import annotations
@@ -26,7 +28,13 @@ from edgeis.protocol import InferRequest, StatusCode
 from edgeis.server.config import ServerConfig
 from edgeis.server.segmenters import Detection
 from edgeis.server.service import SegmentationServer
-from edgeis.transport import AsyncZenoh, RequestTimeout, TransportError, ZenohSettings
+from edgeis.transport import (
+    AsyncZenoh,
+    MemoryNetwork,
+    RequestTimeout,
+    TransportError,
+    ZenohSettings,
+)
 from tests.helpers import free_endpoint, greet
 
 SERVER = "edge-rel"
@@ -73,15 +81,23 @@ def request(frame_id: int, client_id: str = "dev-1", source_ref: str = "") -> In
 
 
 @contextlib.asynccontextmanager
-async def running(segmenter, **config):
+async def running(segmenter, *, real_zenoh: bool = False, **config):
+    """(server, client, endpoint) of a server of ``segmenter``: in-memory sessions, or zenoh
+    sessions on a loopback ``endpoint``."""
     endpoint = free_endpoint()
-    server = SegmentationServer(
-        ServerConfig(server_id=SERVER, zenoh=ZenohSettings.for_server(endpoint), **config),
-        segmenter,
-    )
-    await server.start()
-    client = await AsyncZenoh.open(ZenohSettings.for_client(endpoint))
-    await asyncio.sleep(0.2)
+    settings = ZenohSettings.for_server(endpoint)
+    if real_zenoh:
+        server = SegmentationServer(ServerConfig(server_id=SERVER, zenoh=settings, **config),
+                                    segmenter)  # fmt: skip
+        await server.start()
+        client = await AsyncZenoh.open(ZenohSettings.for_client(endpoint))
+        await asyncio.sleep(0.2)  # the server's queryables reach the client
+    else:
+        network = MemoryNetwork()
+        server = SegmentationServer(ServerConfig(server_id=SERVER, zenoh=settings, **config),
+                                    segmenter, connector=network.open)  # fmt: skip
+        await server.start()
+        client = await network.open()
     await greet(client, SERVER, *GREETED)
     try:
         yield server, client, endpoint
@@ -205,7 +221,11 @@ async def test_a_request_that_crashes_the_worker_fails_alone():
 
 
 async def test_an_oversized_message_is_dropped_by_zenoh_and_the_server_goes_on():
-    async with running(SlowSegmenter(0.0), max_request_bytes=64 * 1024) as (_, client, _):
+    async with running(SlowSegmenter(0.0), real_zenoh=True, max_request_bytes=64 * 1024) as (
+        _,
+        client,
+        _,
+    ):
         stub = EdgeStub(client, timeout_s=3)
         key = f"edgeis/v1/srv/{SERVER}/edgeis.Segmentation/Infer"
         with pytest.raises((RequestTimeout, TransportError)):
@@ -240,7 +260,7 @@ KILLED_CLIENT = textwrap.dedent(
 
 async def test_a_client_killed_mid_request_disturbs_neither_the_server_nor_others(caplog):
     segmenter = SlowSegmenter(delay_s=0.4)
-    async with running(segmenter, max_batch=1) as (server, client, endpoint):
+    async with running(segmenter, real_zenoh=True, max_batch=1) as (server, client, endpoint):
         stub = EdgeStub(client, timeout_s=5)
         doomed = subprocess.Popen(
             [sys.executable, "-c", KILLED_CLIENT, endpoint],

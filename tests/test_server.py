@@ -1,4 +1,5 @@
-"""The segmentation service over real zenoh, with a counting segmenter in place of a model."""
+"""The segmentation service over in-memory transport sessions, with a counting segmenter in place
+of a model."""
 
 from __future__ import annotations
 
@@ -29,8 +30,8 @@ from edgeis.protocol import (
 from edgeis.server.config import ServerConfig
 from edgeis.server.segmenters import Detection, SegmenterError
 from edgeis.server.service import SegmentationServer
-from edgeis.transport import AsyncZenoh, RequestTimeout, ZenohSettings
-from tests.helpers import free_endpoint, greet
+from edgeis.transport import MemoryNetwork, RequestTimeout, Transport
+from tests.helpers import greet
 
 SERVER = "edge-test"
 
@@ -72,16 +73,14 @@ def frame_request(frame_id: int, source_ref: str = "") -> InferRequest:
 
 
 async def start(segmenter, **config):
-    endpoint = free_endpoint()
+    network = MemoryNetwork()
     server = SegmentationServer(
-        ServerConfig(
-            server_id=SERVER, zenoh=ZenohSettings.for_server(endpoint), stats_period_s=0.1, **config
-        ),
+        ServerConfig(server_id=SERVER, stats_period_s=0.1, **config),
         segmenter,
+        connector=network.open,
     )
     await server.start()
-    client = await AsyncZenoh.open(ZenohSettings.for_client(endpoint))
-    await asyncio.sleep(0.2)
+    client = await network.open()
     await greet(client, SERVER, "dev-1")
     return server, client
 
@@ -156,7 +155,7 @@ def server_replies(server: SegmentationServer, status: StatusCode) -> int:
     return server.replies_by_status[status]
 
 
-async def raw(client: AsyncZenoh, payload: bytes):
+async def raw(client: Transport, payload: bytes):
     key = server_query_key(SERVER, SERVICE_SEGMENTATION, METHOD_INFER)
     return decode_reply(await client.request(key, payload, timeout_s=3))
 

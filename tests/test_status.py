@@ -77,15 +77,15 @@ async def test_a_running_server_logs_its_status(caplog):
     from edgeis.server.config import ServerConfig
     from edgeis.server.service import SegmentationServer
     from edgeis.server.status import log_status
-    from edgeis.transport import AsyncZenoh
-    from tests.helpers import CornerSquareSegmenter, free_endpoint
+    from edgeis.transport import MemoryNetwork
+    from tests.helpers import CornerSquareSegmenter
 
-    endpoint = free_endpoint()
-    config = ServerConfig(server_id="edge-s", zenoh=ZenohSettings.for_server(endpoint))
+    network = MemoryNetwork()
+    config = ServerConfig(server_id="edge-s")
     caplog.set_level(logging.INFO, logger="edgeis.status")
     async with (
-        SegmentationServer(config, CornerSquareSegmenter()) as server,
-        await AsyncZenoh.open(ZenohSettings.for_client(endpoint)) as client,
+        SegmentationServer(config, CornerSquareSegmenter(), connector=network.open) as server,
+        await network.open() as client,
     ):
         ticker = asyncio.create_task(log_status(server, 0.5))
         await asyncio.sleep(0.2)
