@@ -20,11 +20,11 @@ def test_perturbed_priors_follow_the_truth() -> None:
     imap[0:2, 0:2] = 3  # too small to be a prior
     truth = GroundTruth(instance_map=imap, classes={1: 1, 2: 3, 3: 2})
     priors = perturbed_priors(truth, PriorNoise(unknown=0.0), np.random.default_rng(0))
-    assert priors.classes.tolist() == [1, 3]
+    assert priors["labels"].tolist() == [1, 3]
     exact = np.array([[20, 10, 60, 50], [70, 60, 110, 90]], np.float32)
-    assert np.abs(priors.boxes.numpy() - exact).max() < 12
+    assert np.abs(priors["boxes"].numpy() - exact).max() < 12
     unknown = perturbed_priors(truth, PriorNoise(unknown=1.0), np.random.default_rng(0))
-    assert unknown.classes.tolist() == [0, 0]
+    assert unknown["labels"].tolist() == [0, 0]
 
 
 def test_agreement_matches_within_class() -> None:

@@ -93,18 +93,19 @@ def test_accelerated_segmenter_uses_each_tasks_priors(checkpoint) -> None:
     given: list = []
     forward = model.forward
 
-    def recording(images, targets=None, priors=None, **kwargs):
-        given.append(priors)
-        return forward(images, targets, priors=priors, **kwargs)
+    def recording(images, targets=None):
+        given.append(targets)
+        return forward(images, targets)
 
-    model.forward = recording  # what the model is handed, per image
+    model.forward = recording  # what the model is handed, per image, where targets go
     results = segmenter.segment(tasks)
     assert len(results) == 3
     for detections in results:
         assert all(d.mask.shape == (120, 160) for d in detections)
     (priors,) = given
     known, new, none = priors
-    assert known.boxes.tolist() == [[10.0, 10.0, 50.0, 60.0]] and known.classes.tolist() == [1]
-    assert new.boxes.tolist() == [[80.0, 20.0, 150.0, 90.0]]
-    assert int(new.classes[0]) != 1  # a new-content box has no known class
-    assert none is None  # no priors: the full-frame search
+    assert known["boxes"].tolist() == [[10.0, 10.0, 50.0, 60.0]]
+    assert known["labels"].tolist() == [1]
+    assert new["boxes"].tolist() == [[80.0, 20.0, 150.0, 90.0]]
+    assert int(new["labels"][0]) != 1  # a new-content box has no known class
+    assert len(none["boxes"]) == 0  # no priors: the full-frame search

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torchvision.models.detection.generalized_rcnn import GeneralizedRCNN
 
 from edgeis.datasets import Frame, GroundTruth, open_source
 from edgeis.scoring import (
@@ -41,15 +42,11 @@ from edgeis.scoring import (
     agreement,
     match_instances,
 )
-from edgeis.server.models.accelerated import (
-    VANILLA,
-    AcceleratedMaskRCNN,
-    AccelerationConfig,
-    StageTimes,
-)
+from edgeis.server.models.accelerated import VANILLA, AccelerationConfig, accelerate
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below, outputs_to_predictions
-from edgeis.server.models.priors import ImagePriors
+from edgeis.server.models.priors import Priors, prior_targets
+from edgeis.server.models.stage_timing import StageTimer
 from edgeis.server.segmenters.maskrcnn import (
     ARCHITECTURES,
     build_maskrcnn,
@@ -70,6 +67,7 @@ VARIANTS = (
     ("+pruning", AccelerationConfig(anchors=True, pruning=True, backbone=False)),
     ("+backbone", AccelerationConfig(anchors=True, pruning=True, backbone=True)),
 )
+ACCELERATED = "+pruning"  # the variant the server runs, and the batching test times
 BATCH_SIZES = (1, 2, 4, 8)
 
 
@@ -84,9 +82,7 @@ class PriorNoise:
     seed: int = 0
 
 
-def perturbed_priors(
-    truth: GroundTruth, noise: PriorNoise, rng: np.random.Generator
-) -> ImagePriors:
+def perturbed_priors(truth: GroundTruth, noise: PriorNoise, rng: np.random.Generator) -> Priors:
     """Priors of one frame from its ground truth, perturbed as in the module docstring."""
     known, unknown = [], []
     h, w = truth.shape
@@ -107,7 +103,7 @@ def perturbed_priors(
             unknown.append(box)
         else:
             known.append((int(truth.classes[k]), box))
-    return ImagePriors.build(known, unknown)
+    return prior_targets(known, unknown)
 
 
 def load_model(
@@ -140,34 +136,37 @@ def load_model(
 
 
 def run_variants(
-    model: AcceleratedMaskRCNN,
+    models: dict[str, GeneralizedRCNN],
     frames: list[Frame],
-    priors: list[ImagePriors],
+    priors: list[Priors],
     repeats: int = 1,
 ) -> list[dict[str, float | str]]:
-    """Per variant: medians of rpn/heads/total ms, mean RoIs, IoU vs vanilla and vs ground truth.
+    """Per variant (``models``, keyed by the names of VARIANTS): medians of rpn/heads/total ms,
+    mean RoIs, IoU vs vanilla and vs ground truth.
 
     The variants are interleaved: each frame is run by every variant (in an order that rotates
     from frame to frame) ``repeats`` times before the next frame, so load on the machine hits all
     variants alike. Accuracy is taken from the first repeat."""
     images = [image_tensor(f.image) for f in frames]
-    for _, config in VARIANTS:  # warm-up
-        model.infer(images[:1], priors[:1], StageTimes(), config)
-    times = {
-        name: {"rpn": [], "heads": [], "total": [], "rois": [], "cells": []} for name, _ in VARIANTS
-    }
-    vs_vanilla: dict[str, list[float]] = {name: [] for name, _ in VARIANTS}
-    vs_vanilla_true: dict[str, list[float]] = {name: [] for name, _ in VARIANTS}
-    vs_gt = {name: MetricAccumulator() for name, _ in VARIANTS}
+    names = [name for name, _ in VARIANTS]
+    timer = StageTimer()
+    for name in names:
+        timer.attach(models[name])
+        run_variant(models[name], name, images[:1], priors[:1])  # warm-up
+    times = {name: {"rpn": [], "heads": [], "total": [], "rois": [], "cells": []} for name in names}
+    vs_vanilla: dict[str, list[float]] = {name: [] for name in names}
+    vs_vanilla_true: dict[str, list[float]] = {name: [] for name in names}
+    vs_gt = {name: MetricAccumulator() for name in names}
     for index, (frame, image, prior) in enumerate(zip(frames, images, priors, strict=True)):
         outputs: dict[str, list[Prediction]] = {}
         for repeat in range(repeats):
-            shift = (index + repeat) % len(VARIANTS)
-            for name, config in VARIANTS[shift:] + VARIANTS[:shift]:
-                stage = StageTimes()
+            shift = (index + repeat) % len(names)
+            for name in names[shift:] + names[:shift]:
+                timer.take()
                 start = time.perf_counter()
-                output = model.infer([image], [None if config is VANILLA else prior], stage, config)
+                output = run_variant(models[name], name, [image], [prior])
                 elapsed = (time.perf_counter() - start) * 1000.0
+                stage = timer.take()
                 for key, value in (
                     ("rpn", stage.rpn_ms),
                     ("heads", stage.heads_ms),
@@ -181,12 +180,13 @@ def run_variants(
                         output[0], score_threshold=SCORE_THRESHOLD
                     )
         true = true_detections(outputs["vanilla"], frame.truth)
-        for name, _ in VARIANTS:
+        for name in names:
             per_detection = agreement(outputs["vanilla"], outputs[name])
             vs_vanilla[name] += per_detection
             vs_vanilla_true[name] += [per_detection[i] for i in true]
             if frame.truth is not None:
                 vs_gt[name].add(match_instances(outputs[name], frame.truth))
+    timer.detach()
     return [
         {
             "name": name,
@@ -203,8 +203,15 @@ def run_variants(
             ),
             "iou_vs_gt": vs_gt[name].mean_iou if vs_gt[name].count else float("nan"),
         }
-        for name, _ in VARIANTS
+        for name in names
     ]
+
+
+def run_variant(
+    model: GeneralizedRCNN, name: str, images: list[torch.Tensor], priors: list[Priors]
+) -> list[dict[str, torch.Tensor]]:
+    """``model``'s outputs for ``images``; the vanilla variant is given no priors."""
+    return model(images) if name == "vanilla" else model(images, priors)
 
 
 def true_detections(detections: list[Prediction], truth: GroundTruth | None) -> list[int]:
@@ -217,10 +224,9 @@ def true_detections(detections: list[Prediction], truth: GroundTruth | None) -> 
 
 
 def run_batching(
-    model: AcceleratedMaskRCNN,
+    model: GeneralizedRCNN,
     frames: list[Frame],
-    priors: list[ImagePriors],
-    config: AccelerationConfig,
+    priors: list[Priors],
     rounds: int = 3,
 ) -> list[dict[str, float | int]]:
     """Frames per second over the first 8 frames (cycled) served in batches of 1, 2, 4, 8: each
@@ -228,17 +234,12 @@ def run_batching(
     images = [image_tensor(frames[i % len(frames)].image) for i in range(max(BATCH_SIZES))]
     chosen = [priors[i % len(priors)] for i in range(max(BATCH_SIZES))]
     seconds: dict[int, list[float]] = {batch: [] for batch in BATCH_SIZES}
-    model.infer(images[:2], chosen[:2], StageTimes(), config)  # warm-up
+    model(images[:2], chosen[:2])  # warm-up
     for _ in range(rounds):
         for batch in BATCH_SIZES:
             start = time.perf_counter()
             for first in range(0, len(images), batch):
-                model.infer(
-                    images[first : first + batch],
-                    chosen[first : first + batch],
-                    StageTimes(),
-                    config,
-                )
+                model(images[first : first + batch], chosen[first : first + batch])
             seconds[batch].append(time.perf_counter() - start)
     return [
         {"batch": batch, "frames_per_s": len(images) / statistics.median(seconds[batch])}
@@ -246,26 +247,25 @@ def run_batching(
     ]
 
 
-def served_model(
+def served_models(
     weights: str,
     device: torch.device,
     *,
     min_size: int | None = None,
     max_size: int | None = None,
     backbone_bf16: bool = False,
-) -> tuple[AcceleratedMaskRCNN, str]:
-    """``load_model``'s model as the server runs it: detections under the server's score
-    threshold dropped early, the accelerated parts in place, eval mode on ``device``, in the
-    serving memory layout (``backbone_bf16``: its backbone in bfloat16). Returns (model,
-    weights name)."""
+) -> tuple[dict[str, GeneralizedRCNN], str]:
+    """``load_model``'s model as the server runs it, one per variant of VARIANTS (by name),
+    all sharing its weights: detections under the server's score threshold dropped early, eval
+    mode on ``device``, in the serving memory layout (``backbone_bf16``: its backbone in
+    bfloat16), the variant's accelerated parts in place. Returns (models, weights name)."""
     model, name = load_model(weights, min_size=min_size, max_size=max_size)
     drop_scores_below(model, SCORE_THRESHOLD)
-    accelerated = AcceleratedMaskRCNN.from_model(model.eval(), VARIANTS[2][1]).to(device).eval()
-    serving_layout(accelerated, device, backbone_bf16=backbone_bf16)
-    return accelerated, name
+    model = serving_layout(model.to(device).eval(), device, backbone_bf16=backbone_bf16)
+    return {variant: accelerate(model, config).eval() for variant, config in VARIANTS}, name
 
 
-def bench_frames(spec: str, count: int, noise: PriorNoise) -> tuple[list[Frame], list[ImagePriors]]:
+def bench_frames(spec: str, count: int, noise: PriorNoise) -> tuple[list[Frame], list[Priors]]:
     """``count`` frames evenly spread over source ``spec`` and their priors, perturbed from the
     ground truth by ``noise`` (its seed seeds the perturbation); ValueError for frames without
     ground truth."""
@@ -283,7 +283,7 @@ def bench_edge(args: argparse.Namespace) -> int:
     """Run the benchmark, print the table and ratios, write the JSON; 0 on success."""
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
-    accelerated, name = served_model(
+    models, name = served_models(
         args.weights,
         device,
         min_size=args.min_size,
@@ -293,8 +293,8 @@ def bench_edge(args: argparse.Namespace) -> int:
     noise = replace(PriorNoise(), seed=args.noise_seed)
     frames, priors = bench_frames(args.source, args.frames, noise)
     with torch.inference_mode():
-        variants = run_variants(accelerated, frames, priors, args.repeats)
-        batching = run_batching(accelerated, frames, priors, VARIANTS[2][1], args.batch_rounds)
+        variants = run_variants(models, frames, priors, args.repeats)
+        batching = run_batching(models[ACCELERATED], frames, priors, args.batch_rounds)
     cpu = platform.processor() or platform.machine()
     description = (
         f"{torch.cuda.get_device_name(device)}"

@@ -20,8 +20,10 @@ import time
 
 import numpy as np
 import torch
+from torchvision.models.detection.generalized_rcnn import GeneralizedRCNN
 
 from edgeis.bench.edge import (
+    ACCELERATED,
     SCORE_THRESHOLD,
     VARIANTS,
     PriorNoise,
@@ -30,12 +32,12 @@ from edgeis.bench.edge import (
 )
 from edgeis.bench.timing import median_ms
 from edgeis.datasets import open_source
-from edgeis.server.models.accelerated import VANILLA, AcceleratedMaskRCNN, StageTimes
+from edgeis.server.models.accelerated import accelerate
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below
 from edgeis.server.segmenters.maskrcnn import serving_layout
 
-ACCELERATED = VARIANTS[2][1]  # anchor placement + RoI pruning
+SERVED = dict(VARIANTS)[ACCELERATED]  # anchor placement + RoI pruning
 
 
 def permuted_view(image_bgr: np.ndarray) -> torch.Tensor:
@@ -62,8 +64,8 @@ def bench_models(source: str, frames: int, weights: str, repeats: int) -> dict[s
     drop_scores_below(base, SCORE_THRESHOLD)
     cpu = torch.device("cpu")
 
-    def copied() -> AcceleratedMaskRCNN:
-        return AcceleratedMaskRCNN.from_model(copy.deepcopy(base), ACCELERATED).eval()
+    def copied() -> GeneralizedRCNN:
+        return accelerate(copy.deepcopy(base), SERVED).eval()
 
     models = {
         "stock": copied(),
@@ -76,14 +78,16 @@ def bench_models(source: str, frames: int, weights: str, repeats: int) -> dict[s
     runs = [(layout, variant) for layout in models for variant in ("vanilla", "accelerated")]
     times: dict[tuple[str, str], list[float]] = {run: [] for run in runs}
     for model in models.values():  # warm-up
-        model.infer(images[:1], [None], StageTimes(), VANILLA)
+        model(images[:1])
     for repeat in range(repeats):
         for index, (image, prior) in enumerate(zip(images, priors, strict=True)):
             shift = (index + repeat) % len(runs)
             for layout, variant in runs[shift:] + runs[:shift]:
-                config, given = (VANILLA, None) if variant == "vanilla" else (ACCELERATED, prior)
                 start = time.perf_counter()
-                models[layout].infer([image], [given], StageTimes(), config)
+                if variant == "vanilla":
+                    models[layout]([image])
+                else:
+                    models[layout]([image], [prior])
                 times[(layout, variant)].append((time.perf_counter() - start) * 1e3)
     return {f"{layout} {variant}": statistics.median(v) for (layout, variant), v in times.items()}
 

@@ -13,9 +13,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import torch
 
-from edgeis.bench.edge import PriorNoise, bench_frames, served_model
+from edgeis.bench.edge import ACCELERATED, PriorNoise, bench_frames, served_models
 from edgeis.bench.timing import median_ms
-from edgeis.server.models.accelerated import StageTimes
 from edgeis.server.models.inputs import image_tensor
 
 FRAMES = 8
@@ -27,13 +26,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--weights", default="default")
     parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args(argv)
-    model, _ = served_model(args.weights, torch.device("cpu"))
+    models, _ = served_models(args.weights, torch.device("cpu"))
+    model = models[ACCELERATED]
     frames, priors = bench_frames(args.source, FRAMES, PriorNoise())
     images = [image_tensor(f.image) for f in frames]
 
     def infer(first: int, last: int, stride: int = 1) -> None:
         picked = range(first, last, stride)
-        model.infer([images[i] for i in picked], [priors[i] for i in picked], StageTimes())
+        model([images[i] for i in picked], [priors[i] for i in picked])
 
     def singles() -> None:
         for i in range(FRAMES):

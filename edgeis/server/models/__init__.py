@@ -1,9 +1,11 @@
 """Mask R-CNN models: the compact architecture and the contour-instructed accelerated parts.
 
-Modules: ``compact`` (the bundled default's architecture), ``priors`` (per-image prior regions),
-``windows`` (regions -> feature-map windows), ``anchor_placement`` (IV-A: an RPN that runs only on
-windows), ``roi_pruning`` (IV-B: RoIHeads that prune proposals by prior region), ``accelerated``
-(Mask R-CNN with those two parts replaced, plus optional backbone restriction), ``outputs``
-(thresholding one output), ``inputs`` (camera frames as input tensors), ``resize`` (the input
-resize's bounds and scaling).
+Modules: ``compact`` (the bundled default's architecture), ``priors`` (a frame's prior regions as
+the per-image dicts torchvision takes for targets), ``windows`` (regions -> feature-map windows),
+``anchor_placement`` (IV-A: an RPN that runs only on windows), ``fast_nms`` (Fast NMS, which IV-B
+applies to new content), ``roi_pruning`` (IV-B: RoIHeads that prune proposals by prior region),
+``backbone_crop`` (beyond the paper: the backbone on the crop around the regions),
+``accelerated`` (``accelerate``: Mask R-CNN with those parts replaced), ``stage_timing`` (stage
+times by forward hooks, attached by whoever reads them), ``outputs`` (thresholding one output),
+``inputs`` (camera frames as input tensors), ``resize`` (the input resize's bounds and scaling).
 """

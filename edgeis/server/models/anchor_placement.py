@@ -1,18 +1,20 @@
 """Dynamic anchor placement (paper IV-A): an RPN that runs its head and places anchors only in
 feature windows around the prior and new-content regions.
 
-``PriorGuidedRPN`` is torchvision's ``RegionProposalNetwork`` with one entry point added,
-``propose(images, features, regions)``: per image, each region (padded a little: the prior box
-is the device's estimate, and a proposal comes from an anchor centred in its object) is mapped
-onto every FPN level; the union of the regions' cells is tiled by disjoint windows; the head's
-3x3 conv runs unpadded on each window cut with a one-cell halo (so window cells get the values
-the full map would give), the 1x1 predictors run once on all window cells, anchors are generated
-for those cells only, and the stock selection (per-level top-n, NMS, top-n) picks proposals
-(with ``scale_budget``, its top-n budgets scaled by the share of cells evaluated). A level
-whose windows cover most of it is evaluated whole; an image with no regions, or whose windows
-cover more than ``fallback_coverage`` of all cells, is evaluated as the stock RPN evaluates it
-(dense convs on the whole maps) with the stock budgets. In training, or when no image has
-regions, ``forward`` is the stock RPN.
+``PriorGuidedRPN`` is torchvision's ``RegionProposalNetwork`` called as torchvision calls it,
+``rpn(images, features, targets)``; in eval mode ``targets`` are the images' priors
+(``edgeis.server.models.priors``, resized with the images). Per image, each region (padded a
+little: the prior box is the device's estimate, and a proposal comes from an anchor centred in its
+object) is mapped onto every FPN level; the union of the regions' cells is tiled by disjoint
+windows; the head's 3x3 conv runs unpadded on each window cut with a one-cell halo (so window cells
+get the values the full map would give), the 1x1 predictors run once on all window cells, anchors
+are generated for those cells only, and the stock selection (per-level top-n, NMS, top-n) picks
+proposals (with ``scale_budget``, its top-n budgets scaled by the share of cells evaluated). A
+level whose windows cover most of it is evaluated whole; an image with no regions, or whose
+windows cover more than ``fallback_coverage`` of all cells, is evaluated as the stock RPN
+evaluates it (dense convs on the whole maps) with the stock budgets. In training, or when no
+image has a prior box, it is the stock RPN. Proposals come out as the stock RPN gives them: each
+image's best first (highest objectness), which RoI pruning relies on.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from torchvision.models.detection.image_list import ImageList
 from torchvision.models.detection.rpn import RegionProposalNetwork, concat_box_prediction_layers
 from torchvision.ops import boxes as box_ops
 
-from edgeis.server.models.priors import ImagePriors, padded_boxes
+from edgeis.server.models.priors import Priors, check_priors, has_priors, padded_boxes
 from edgeis.server.models.windows import Window, box_windows, window_area
 
 
@@ -48,15 +50,6 @@ class AnchorPlacementConfig:
     level_fallback: float = 0.9
     fallback_coverage: float = 0.6
     scale_budget: bool = False
-
-
-@dataclass(frozen=True)
-class Proposals:
-    """Per image: boxes (P, 4) resized-image px, objectness probabilities (P,), cells evaluated."""
-
-    boxes: list[Tensor]
-    scores: list[Tensor]
-    cells: list[int]
 
 
 def _halo(head: nn.Module) -> int:
@@ -98,18 +91,17 @@ class PriorGuidedRPN(RegionProposalNetwork):
 
     def windows_for(
         self,
-        regions: ImagePriors | None,
+        regions: Tensor,
         image_size: tuple[int, int],
         grids: list[tuple[int, int]],
         strides: list[tuple[int, int]],
-        placement: AnchorPlacementConfig | None = None,
     ) -> list[list[Window]] | None:
-        """Per level, the windows to evaluate for one image; None = the whole map.
-        ``placement`` overrides the RPN's own settings."""
-        if regions is None or len(regions) == 0:
+        """Per level, the windows to evaluate for one image's region boxes (R, 4) (resized-image
+        px); None = the whole maps, as the stock RPN evaluates them."""
+        if len(regions) == 0:
             return None
-        cfg = placement or self.placement
-        boxes = padded_boxes(regions.boxes, cfg.pad_fraction, cfg.pad_min_px)
+        cfg = self.placement
+        boxes = padded_boxes(regions, cfg.pad_fraction, cfg.pad_min_px)
         h, w = image_size
         boxes = torch.stack(
             [
@@ -134,6 +126,33 @@ class PriorGuidedRPN(RegionProposalNetwork):
         if sum(window_area(w) for w in per_level) > cfg.fallback_coverage * total:
             return None
         return per_level
+
+    def image_windows(
+        self, images: ImageList, features: dict[str, Tensor], priors: list[Priors]
+    ) -> list[list[list[Window]] | None]:
+        """``windows_for`` of every image of a batch (its priors resized with it)."""
+        grids, strides = _grids_and_strides(images, features)
+        return [
+            self.windows_for(p["boxes"], size, grids, strides)
+            for p, size in zip(priors, images.image_sizes, strict=True)
+        ]
+
+    def evaluated_cells(
+        self,
+        images: ImageList,
+        features: dict[str, Tensor],
+        targets: list[Priors] | None = None,
+    ) -> list[int]:
+        """Per image, the feature-map cells ``forward`` evaluates the head on for these
+        arguments (all cells of the maps when it runs as the stock RPN)."""
+        grids, _ = _grids_and_strides(images, features)
+        total = sum(g[0] * g[1] for g in grids)
+        if self.training or not has_priors(targets):
+            return [total] * len(images.image_sizes)
+        return [
+            total if w is None else sum(window_area(level) for level in w)
+            for w in self.image_windows(images, features, targets)
+        ]
 
     def _tower(self, feature: Tensor, window: Window, halo: int) -> Tensor:
         """The head's conv tower on one window of a (C, H, W) map -> (C, h * w), cells row-major.
@@ -212,10 +231,11 @@ class PriorGuidedRPN(RegionProposalNetwork):
         counts: list[int],
         image_size: tuple[int, int],
         share: float,
-    ) -> tuple[Tensor, Tensor]:
+    ) -> Tensor:
         """The stock ``filter_proposals`` for one image (per-level top-n, clip, small and low
         boxes out, per-level NMS, top-n), with both top-n budgets times ``share`` (the share of
-        anchors placed; 1.0 gives exactly the stock selection). boxes (P, 4), logits (P,)."""
+        anchors placed; 1.0 gives exactly the stock selection). boxes (P, 4), logits (P,); returns
+        the kept boxes, best first."""
         pre_n = max(1, round(self.pre_nms_top_n() * share))
         post_n = max(1, round(self.post_nms_top_n() * share))
         chosen, levels, offset = [], [], 0
@@ -233,26 +253,27 @@ class PriorGuidedRPN(RegionProposalNetwork):
         keep = torch.where(scores >= self.score_thresh)[0]
         boxes, scores, level_of = boxes[keep], scores[keep], level_of[keep]
         keep = box_ops.batched_nms(boxes, scores, level_of, self.nms_thresh)[:post_n]
-        return boxes[keep], scores[keep]
+        return boxes[keep]
 
-    def propose(
+    def forward(  # type: ignore[override]
         self,
         images: ImageList,
         features: dict[str, Tensor],
-        regions: list[ImagePriors | None],
-        placement: AnchorPlacementConfig | None = None,
-    ) -> Proposals:
-        """Proposals of every image, evaluating only its regions' windows (inference only).
-        ``placement`` overrides the RPN's own settings."""
-        cfg = placement or self.placement
+        targets: list[Priors] | None = None,
+    ) -> tuple[list[Tensor], dict[str, Tensor]]:
+        """torchvision's contract: (per image, proposals (P, 4) resized-image px best first;
+        losses). In eval mode with priors, only their windows are evaluated (no losses)."""
+        if self.training or not has_priors(targets):
+            return super().forward(images, features, targets)
+        assert targets is not None
+        check_priors(targets, len(images.image_sizes))
         maps = list(features.values())
-        grids = [(int(m.shape[-2]), int(m.shape[-1])) for m in maps]
-        size = images.tensors.shape[-2:]
-        strides = [(int(size[0] // g[0]), int(size[1] // g[1])) for g in grids]
+        grids, strides = _grids_and_strides(images, features)
         total_cells = sum(g[0] * g[1] for g in grids)
-        out_boxes, out_scores, cells = [], [], []
-        for i, image_size in enumerate(images.image_sizes):
-            windows = self.windows_for(regions[i], image_size, grids, strides, cfg)
+        proposals = []
+        for i, (image_size, windows) in enumerate(
+            zip(images.image_sizes, self.image_windows(images, features, targets), strict=True)
+        ):
             if windows is None:
                 logits, deltas, anchors, counts = self._whole_map_outputs(images, maps, i)
                 evaluated = total_cells
@@ -261,10 +282,16 @@ class PriorGuidedRPN(RegionProposalNetwork):
                     [m[i] for m in maps], windows, strides
                 )
                 evaluated = sum(window_area(w) for w in windows)
-            cells.append(evaluated)
-            share = evaluated / total_cells if cfg.scale_budget else 1.0
-            proposals = self.box_coder.decode_single(deltas, anchors)
-            boxes, scores = self._select(proposals, logits, counts, image_size, share)
-            out_boxes.append(boxes)
-            out_scores.append(scores)
-        return Proposals(out_boxes, out_scores, cells)
+            share = evaluated / total_cells if self.placement.scale_budget else 1.0
+            boxes = self.box_coder.decode_single(deltas, anchors)
+            proposals.append(self._select(boxes, logits, counts, image_size, share))
+        return proposals, {}
+
+
+def _grids_and_strides(
+    images: ImageList, features: dict[str, Tensor]
+) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """Per level, (H, W) cells of the maps and (sy, sx) px of the batch per cell."""
+    grids = [(int(m.shape[-2]), int(m.shape[-1])) for m in features.values()]
+    size = images.tensors.shape[-2:]
+    return grids, [(int(size[0] // g[0]), int(size[1] // g[1])) for g in grids]

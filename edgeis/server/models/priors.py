@@ -1,71 +1,74 @@
-"""What the device tells the model about a frame: prior object boxes with classes, new content.
+"""What the device tells the model about a frame, in the form torchvision takes targets.
 
-``ImagePriors`` holds one frame's regions in that frame's pixels: known objects (class > 0, from
-the device's transferred masks) and new-content boxes (class 0, "unknown"). The model rescales them
-to its resized input.
+A frame's priors are one dict, ``{"boxes": (R, 4) float32 x0 y0 x1 y1 frame pixels, "labels":
+(R,) int64}``: known objects (label > 0, the class of the device's transferred mask) and
+new-content boxes (label ``UNKNOWN_CLASS``, torchvision's background label: content the device
+has not seen labelled). A batch passes one dict per image alongside the images, as torchvision
+passes targets (``model(images, priors)`` in eval mode), so the model's transform scales them to
+its resized input with the images. An image with no boxes is searched whole, as by the stock
+model.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import torch
+from torch import Tensor
 
-from edgeis.server.segmenters.base import Box, SegmentationTask
+from edgeis.protocol import Box
 
 UNKNOWN_CLASS = 0
+# torchvision refuses target boxes without area; a prior narrower than this marks no region.
+MIN_PRIOR_PX = 1.0
+
+Priors = dict[str, Tensor]
 
 
-@dataclass(frozen=True)
-class ImagePriors:
-    """boxes: (R, 4) float32 x0 y0 x1 y1, frame pixels; classes: (R,) int64, 0 = new content."""
+def prior_targets(
+    known: Sequence[tuple[int, Box]],
+    new_content: Sequence[Box] = (),
+    device: torch.device | None = None,
+) -> Priors:
+    """One image's priors from (class id, box) pairs of known objects and boxes of new content
+    (frame pixels), on ``device`` (the images'); boxes under ``MIN_PRIOR_PX`` on a side are
+    left out."""
+    pairs = [(int(c), box) for c, box in known] + [(UNKNOWN_CLASS, box) for box in new_content]
+    kept = [
+        (c, box)
+        for c, box in pairs
+        if box[2] - box[0] >= MIN_PRIOR_PX and box[3] - box[1] >= MIN_PRIOR_PX
+    ]
+    boxes = torch.tensor([list(box) for _, box in kept], dtype=torch.float32).reshape(-1, 4)
+    labels = torch.tensor([c for c, _ in kept], dtype=torch.int64)
+    return {"boxes": boxes.to(device), "labels": labels.to(device)}
 
-    boxes: torch.Tensor
-    classes: torch.Tensor
 
-    def __post_init__(self) -> None:
-        if self.boxes.ndim != 2 or self.boxes.shape[1] != 4:
-            raise ValueError(f"prior boxes must be (R, 4), got {tuple(self.boxes.shape)}")
-        if self.classes.shape != (self.boxes.shape[0],):
+def has_priors(priors: Sequence[Priors] | None) -> bool:
+    """Whether any image of a batch has a prior box (otherwise the stock model runs)."""
+    return priors is not None and any(len(p["boxes"]) for p in priors)
+
+
+def check_priors(priors: Sequence[Priors], images: int) -> None:
+    """ValueError unless ``priors`` is one well-formed dict per image of a batch of ``images``."""
+    if len(priors) != images:
+        raise ValueError(f"{images} images but {len(priors)} prior sets")
+    for index, p in enumerate(priors):
+        boxes, labels = p.get("boxes"), p.get("labels")
+        if boxes is None or labels is None:
+            raise ValueError(f"priors of image {index} need 'boxes' and 'labels', got {sorted(p)}")
+        if boxes.ndim != 2 or boxes.shape[1] != 4:
             raise ValueError(
-                f"prior classes must be ({self.boxes.shape[0]},), got {tuple(self.classes.shape)}"
+                f"prior boxes of image {index} must be (R, 4), got {tuple(boxes.shape)}"
+            )
+        if labels.shape != (boxes.shape[0],):
+            raise ValueError(
+                f"prior labels of image {index} must be ({boxes.shape[0]},),"
+                f" got {tuple(labels.shape)}"
             )
 
-    @classmethod
-    def build(
-        cls, known: Sequence[tuple[int, Box]], new_content: Sequence[Box] = ()
-    ) -> ImagePriors:
-        """From (class id, box) pairs of known objects and boxes of new content."""
-        boxes = [list(box) for _, box in known] + [list(box) for box in new_content]
-        classes = [int(c) for c, _ in known] + [UNKNOWN_CLASS] * len(new_content)
-        return cls(
-            torch.tensor(boxes, dtype=torch.float32).reshape(-1, 4),
-            torch.tensor(classes, dtype=torch.int64),
-        )
 
-    @classmethod
-    def from_task(cls, task: SegmentationTask) -> ImagePriors | None:
-        """A task's priors and new-content boxes; None when it has neither (full-frame search)."""
-        if not task.priors and not task.new_content_boxes:
-            return None
-        return cls.build([(p.class_id, p.box) for p in task.priors], task.new_content_boxes)
-
-    def __len__(self) -> int:
-        return int(self.boxes.shape[0])
-
-    def scaled(self, sx: float, sy: float, device: torch.device) -> ImagePriors:
-        """The same regions with x scaled by ``sx`` and y by ``sy``, on ``device``."""
-        scale = torch.tensor([sx, sy, sx, sy], dtype=torch.float32)
-        return ImagePriors((self.boxes * scale).to(device), self.classes.to(device))
-
-    def shifted(self, dx: float, dy: float) -> ImagePriors:
-        """The same regions moved by (-dx, -dy): coordinates in a crop whose origin is (dx, dy)."""
-        offset = torch.tensor([dx, dy, dx, dy], dtype=self.boxes.dtype, device=self.boxes.device)
-        return ImagePriors(self.boxes - offset, self.classes)
-
-
-def padded_boxes(boxes: torch.Tensor, fraction: float, minimum: float) -> torch.Tensor:
+def padded_boxes(boxes: Tensor, fraction: float, minimum: float) -> Tensor:
     """(R, 4) boxes grown on every side by max(``minimum``, ``fraction`` x the longer side), px."""
     size = torch.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1])
     pad = torch.clamp(size * fraction, min=minimum)[:, None]

@@ -1,5 +1,10 @@
 """RoI pruning (paper IV-B): RoIHeads that keep only the proposals worth a box and a mask.
 
+``PriorGuidedRoIHeads`` is torchvision's ``RoIHeads`` called as torchvision calls it,
+``roi_heads(features, proposals, image_shapes, targets)``; in eval mode ``targets`` are the
+images' priors (``edgeis.server.models.priors``, resized with the images), and each image's
+proposals are pruned by them before the stock box and mask heads run on the survivors.
+
 Proposals are grouped by the region their centre falls in (padded like the anchor windows; the
 region with the highest IoU wins when several contain it). In the region of a known object, the
 proposals that overlap the prior box by at least ``known_min_iou`` survive, those overlapping it
@@ -7,10 +12,9 @@ most first, at most ``known_top_k``. (The paper's rule, keep the Pareto front of
 object's class c and IoU with the prior box, needs the box classifier's score on c; the RPN is
 class-agnostic and ranking by its objectness drops the proposal that vanilla's box head would
 have picked: on the bundled model's scenes that rule kept 0.79 mean mask IoU against vanilla.)
-Proposals of new-content regions, or of no region, go through Fast NMS (YOLACT: one IoU matrix,
-upper triangle, a box is dropped when any higher-scored box overlaps it more than the threshold),
-then the ``unknown_top_k`` best. Only the survivors reach the box and mask heads, which are
-torchvision's, unchanged.
+Proposals of new-content regions, or of no region, go through Fast NMS (``fast_nms``), then the
+``unknown_top_k`` best. The proposals' objectness is their order: torchvision's RPN, and
+``PriorGuidedRPN``, give each image's proposals best first.
 """
 
 from __future__ import annotations
@@ -22,7 +26,14 @@ from torch import Tensor
 from torchvision.models.detection.roi_heads import RoIHeads
 from torchvision.ops import box_iou
 
-from edgeis.server.models.priors import UNKNOWN_CLASS, ImagePriors, padded_boxes
+from edgeis.server.models.fast_nms import fast_nms_ranked
+from edgeis.server.models.priors import (
+    UNKNOWN_CLASS,
+    Priors,
+    check_priors,
+    has_priors,
+    padded_boxes,
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -30,9 +41,8 @@ class RoIPruningConfig:
     """pad_fraction / pad_min_px: region padding for grouping (px, as the anchor windows).
     known_min_iou: a known object's proposals overlapping its prior box less are pruned.
     known_top_k: most survivors per known object (highest IoU with the prior box first).
-    fast_nms_iou: Fast NMS
-    threshold for unknown proposals. unknown_top_k: most survivors from unknown regions per
-    image."""
+    fast_nms_iou: Fast NMS threshold for unknown proposals. unknown_top_k: most survivors from
+    unknown regions per image."""
 
     pad_fraction: float = 0.05
     pad_min_px: float = 4.0
@@ -42,18 +52,12 @@ class RoIPruningConfig:
     unknown_top_k: int = 64
 
 
-def fast_nms(boxes: Tensor, scores: Tensor, iou_threshold: float) -> Tensor:
-    """Indices (descending score) of the boxes no higher-scored box overlaps above the threshold."""
-    order = scores.argsort(descending=True)
-    iou = box_iou(boxes[order], boxes[order]).triu_(diagonal=1)
-    return order[iou.max(dim=0).values <= iou_threshold] if len(order) else order
-
-
-def group_by_region(boxes: Tensor, regions: ImagePriors, config: RoIPruningConfig) -> Tensor:
-    """(P,) int64: the region index of each proposal (P, 4), -1 when its centre is in none."""
+def group_by_region(boxes: Tensor, regions: Tensor, config: RoIPruningConfig) -> Tensor:
+    """(P,) int64: the region (of ``regions`` (R, 4)) of each proposal (P, 4), -1 when its centre
+    is in none."""
     if len(regions) == 0 or len(boxes) == 0:
         return torch.full((len(boxes),), -1, dtype=torch.int64, device=boxes.device)
-    areas = padded_boxes(regions.boxes, config.pad_fraction, config.pad_min_px)
+    areas = padded_boxes(regions, config.pad_fraction, config.pad_min_px)
     cx = (boxes[:, 0] + boxes[:, 2]) / 2
     cy = (boxes[:, 1] + boxes[:, 3]) / 2
     inside = (
@@ -63,47 +67,41 @@ def group_by_region(boxes: Tensor, regions: ImagePriors, config: RoIPruningConfi
         & (cy[:, None] <= areas[None, :, 3])
     )
     iou = torch.where(
-        inside, box_iou(boxes, regions.boxes), torch.full_like(inside, -1.0, dtype=boxes.dtype)
+        inside, box_iou(boxes, regions), torch.full_like(inside, -1.0, dtype=boxes.dtype)
     )
     best_iou, best = iou.max(dim=1)
     return torch.where(best_iou >= 0, best, torch.full_like(best, -1))
 
 
-def prune_proposals(
-    boxes: Tensor, scores: Tensor, regions: ImagePriors, config: RoIPruningConfig
-) -> Tensor:
-    """Indices of the proposals (P, 4) with objectness (P,) that survive pruning, by score."""
+def prune_proposals(boxes: Tensor, priors: Priors, config: RoIPruningConfig) -> Tensor:
+    """Indices, ascending, of the proposals (P, 4), given best first, that survive pruning by
+    one image's ``priors``."""
+    regions, labels = priors["boxes"], priors["labels"]
     group = group_by_region(boxes, regions, config)
     kept = []
     unknown = group < 0
     for r in range(len(regions)):
         members = torch.nonzero(group == r).flatten()
-        if int(regions.classes[r]) == UNKNOWN_CLASS:
+        if int(labels[r]) == UNKNOWN_CLASS:
             unknown[members] = True
             continue
         if len(members) == 0:
             continue
-        ious = box_iou(boxes[members], regions.boxes[r : r + 1])[:, 0]
+        ious = box_iou(boxes[members], regions[r : r + 1])[:, 0]
         close = torch.nonzero(ious >= config.known_min_iou).flatten()
         close = close[ious[close].argsort(descending=True)][: config.known_top_k]
         kept.append(members[close])
     members = torch.nonzero(unknown).flatten()
     if len(members):
-        kept.append(
-            members[
-                fast_nms(boxes[members], scores[members], config.fast_nms_iou)[
-                    : config.unknown_top_k
-                ]
-            ]
-        )
+        survivors = fast_nms_ranked(boxes[members], config.fast_nms_iou)
+        kept.append(members[survivors[: config.unknown_top_k]])
     if not kept:
         return torch.zeros(0, dtype=torch.int64, device=boxes.device)
-    keep = torch.cat(kept)
-    return keep[scores[keep].argsort(descending=True)]
+    return torch.cat(kept).sort().values
 
 
 class PriorGuidedRoIHeads(RoIHeads):
-    """torchvision RoIHeads whose inference first prunes each image's proposals by its regions."""
+    """torchvision RoIHeads whose inference first prunes each image's proposals by its priors."""
 
     def __init__(self, *args, pruning: RoIPruningConfig | None = None, **kwargs) -> None:
         super().__init__(*args, **kwargs)
@@ -132,19 +130,24 @@ class PriorGuidedRoIHeads(RoIHeads):
         guided.train(heads.training)
         return guided
 
-    def prune(
+    def forward(  # type: ignore[override]
         self,
+        features: dict[str, Tensor],
         proposals: list[Tensor],
-        scores: list[Tensor],
-        regions: list[ImagePriors | None],
-        pruning: RoIPruningConfig | None = None,
-    ) -> list[Tensor]:
-        """Each image's surviving proposals; an image without regions keeps all of its own.
-        ``pruning`` overrides the heads' own settings."""
-        config = pruning or self.pruning
-        return [
+        image_shapes: list[tuple[int, int]],
+        targets: list[Priors] | None = None,
+    ) -> tuple[list[dict[str, Tensor]], dict[str, Tensor]]:
+        """torchvision's contract: (per image, detections; losses). In eval mode with priors,
+        the box and mask heads see only each image's surviving proposals (all of an image's
+        own when it has no prior box)."""
+        if self.training or not has_priors(targets):
+            return super().forward(features, proposals, image_shapes, targets)
+        assert targets is not None
+        check_priors(targets, len(proposals))
+        pruned = [
             boxes
-            if image_regions is None
-            else boxes[prune_proposals(boxes, s, image_regions, config)]
-            for boxes, s, image_regions in zip(proposals, scores, regions, strict=True)
+            if len(priors["boxes"]) == 0
+            else boxes[prune_proposals(boxes, priors, self.pruning)]
+            for boxes, priors in zip(proposals, targets, strict=True)
         ]
+        return super().forward(features, pruned, image_shapes)

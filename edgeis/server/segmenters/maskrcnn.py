@@ -18,19 +18,18 @@ from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch
 from torch.fx.experimental.optimization import fuse
 from torchvision.models.detection import MaskRCNN_ResNet50_FPN_Weights, maskrcnn_resnet50_fpn
 
+from edgeis.server.models.accelerated import accelerate
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below, threshold_output
+from edgeis.server.models.priors import Priors, prior_targets
 from edgeis.server.segmenters.base import Detection, SegmentationTask
-
-if TYPE_CHECKING:
-    from edgeis.server.models.priors import ImagePriors
 
 CHECKPOINT_FORMAT = "edgeis-maskrcnn/1"
 ARCHITECTURES = ("resnet50-fpn", "compact-fpn")
@@ -234,9 +233,7 @@ class MaskRCNNSegmenter:
             torch.float16 if config.half and self._device.type == "cuda" else torch.float32
         )
         if config.accelerate:
-            from edgeis.server.models.accelerated import AcceleratedMaskRCNN, AccelerationConfig
-
-            model = AcceleratedMaskRCNN.from_model(model, AccelerationConfig())
+            model = accelerate(model)
         self._model = serving_layout(
             model.to(self._device, self._dtype).eval(),
             self._device,
@@ -250,25 +247,28 @@ class MaskRCNNSegmenter:
         return self._model
 
     def segment(self, tasks: Sequence[SegmentationTask]) -> list[list[Detection]]:
-        priors = None
-        if self._config.accelerate:
-            from edgeis.server.models.priors import ImagePriors
-
-            priors = [ImagePriors.from_task(task) for task in tasks]
+        priors = [self.priors(task) for task in tasks] if self._config.accelerate else None
         outputs = self.raw_outputs([task.image for task in tasks], priors)
         return [self._detections(output) for output in outputs]
 
+    def priors(self, task: SegmentationTask) -> Priors:
+        """The model's priors for ``task``: its transferred objects' classes and boxes and its
+        new-content boxes, on the model's device (no boxes: the whole frame is searched)."""
+        return prior_targets(
+            [(p.class_id, p.box) for p in task.priors], task.new_content_boxes, self._device
+        )
+
     @torch.inference_mode()
     def raw_outputs(
-        self, images: Sequence[np.ndarray], priors: Sequence[ImagePriors | None] | None = None
+        self, images: Sequence[np.ndarray], priors: Sequence[Priors] | None = None
     ) -> list[dict[str, torch.Tensor]]:
         """torchvision's output dicts for (H, W, 3) uint8 BGR ``images``: every detection the
         model keeps (those scoring at least the configured threshold: ``drop_scores_below``),
-        before the mask threshold (``priors``: one per image, used by the accelerated model
+        before the mask threshold (``priors``: one dict per image, used by the accelerated model
         only)."""
         tensors = [image_tensor(image, self._device, self._dtype) for image in images]
         if self._config.accelerate and priors is not None:
-            return self._model(tensors, priors=priors)
+            return self._model(tensors, list(priors))
         return self._model(tensors)
 
     def _detections(self, output: dict[str, torch.Tensor]) -> list[Detection]:
