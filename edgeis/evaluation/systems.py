@@ -9,6 +9,8 @@ contour-instructed acceleration (CIIA). What each approximates:
 * ``edgeduet``: KCF box tracker, send when idle, whole-frame JPEG (EdgeDuet's tile offloading
   of small objects is not implemented: an approximation).
 * ``best-effort``: send every frame when idle, motion-vector tracking (the paper's baseline).
+* ``edgeis-old-default``: VO mask transfer, send every frame when idle, region-quality tiles,
+  the full model time: the reference the default system (``edgeis``) is measured against.
 * ablations: ``edgeis-no-mamt`` (motion vectors instead of VO), ``edgeis-no-ciia`` (the full
   model time), ``edgeis-no-cfrs`` (whole-frame JPEG); ``edgeis-2d``: the VO tracker carrying
   every object in 2D (``--tracker edgeis-2d``).
@@ -56,6 +58,8 @@ SYSTEMS: dict[str, SystemSpec] = {
     for s in (
         SystemSpec(name="edgeis", tracker="edgeis", policy="keyframe", codec="jpeg-tiles",
                    accelerated=True),
+        SystemSpec(name="edgeis-old-default", tracker="edgeis", policy="best-effort",
+                   codec="jpeg-tiles", accelerated=False),
         SystemSpec(name="eaar", tracker="eaar", policy="best-effort", codec="jpeg",
                    accelerated=False),
         SystemSpec(name="edgeduet", tracker="edgeduet", policy="best-effort", codec="jpeg",
