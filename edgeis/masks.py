@@ -7,6 +7,8 @@ bounds foreground, pixels on the ring included; a ring with positive signed area
 borders) traces the foreground pixels around a hole, and the pixels strictly inside it are
 background. Rings are painted largest first, so an island inside a hole survives.
 ``mask_to_rings`` followed by ``rings_to_mask`` reproduces the mask exactly with ``epsilon_px=0``.
+``mask_to_wire`` is the one conversion of a mask into what a reply instance or a request prior
+carries: its box and its rings fitted to the protocol's limits.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
+
+from edgeis.protocol.limits import MAX_RING_POINTS, MAX_RINGS
 
 
 def mask_to_rings(
@@ -102,3 +106,20 @@ def fit_rings(rings: Sequence[np.ndarray], *, max_rings: int, max_points: int) -
         ring = ring.astype(np.int32)
         fitted.append(_degenerate_to_ring(ring) if len(ring) < 3 else ring)
     return fitted
+
+
+def mask_to_wire(
+    mask: np.ndarray, epsilon_px: float
+) -> tuple[tuple[float, float, float, float], tuple[np.ndarray, ...]] | None:
+    """The box and rings an (H, W) bool mask travels as (a reply ``Instance``, a request
+    ``Prior``): ``mask_box``, and ``mask_to_rings`` at ``epsilon_px`` fitted by ``fit_rings`` to
+    ``MAX_RINGS`` rings of ``MAX_RING_POINTS`` points; None for an empty mask."""
+    box = mask_box(mask)
+    if box is None:
+        return None
+    rings = fit_rings(
+        mask_to_rings(mask, epsilon_px=epsilon_px), max_rings=MAX_RINGS, max_points=MAX_RING_POINTS
+    )
+    if not rings:
+        return None
+    return box, tuple(rings)

@@ -8,7 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from edgeis.masks import fit_rings, is_hole, mask_box, mask_to_rings, rings_to_mask
+from edgeis.masks import fit_rings, is_hole, mask_box, mask_to_rings, mask_to_wire, rings_to_mask
+from edgeis.protocol import Instance
+from edgeis.protocol.limits import MAX_RING_POINTS, MAX_RINGS
 
 
 def test_hole_and_island_survive_the_round_trip():
@@ -84,3 +86,16 @@ def test_fit_rings_never_thins_a_ring_below_three_points():
     assert fitted and all(len(r) == 3 and r.dtype == np.int32 for r in fitted)
     with pytest.raises(ValueError, match="max_points"):
         fit_rings(rings, max_rings=4, max_points=2)
+
+
+def test_mask_to_wire_fits_the_protocol_limits_and_is_none_when_empty():
+    assert mask_to_wire(np.zeros((20, 20), bool), 1.0) is None
+    rng = np.random.default_rng(2)
+    speckle = cv2.GaussianBlur(rng.random((400, 400)), (0, 0), 0.8) > 0.5
+    assert len(mask_to_rings(speckle)) > MAX_RINGS  # more than a reply may carry
+    wire = mask_to_wire(speckle, 0.0)
+    assert wire is not None
+    box, rings = wire
+    assert box == mask_box(speckle)
+    assert len(rings) == MAX_RINGS and all(3 <= len(r) <= MAX_RING_POINTS for r in rings)
+    Instance(class_id=1, score=0.9, box=box, rings=rings)  # the protocol accepts it as built

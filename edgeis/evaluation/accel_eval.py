@@ -34,14 +34,14 @@ from edgeis.client.config import ClientConfig
 from edgeis.client.pipeline import DevicePipeline, FixedCost
 from edgeis.datasets import FrameSource, GroundTruth, open_source
 from edgeis.masks import rings_to_mask
-from edgeis.protocol import InferReply, InferRequest, ServerTimings
+from edgeis.protocol import InferReply, InferRequest
 from edgeis.scoring import (
     DEFAULT_MIN_VISIBLE_PX,
     Prediction,
     agreement,
     match_instances,
 )
-from edgeis.server.inference import BatchInference, InferenceResult
+from edgeis.server.inference import BatchInference, InferenceResult, infer_reply
 from edgeis.server.search import REASONS, FullSearchConfig, FullSearchPolicy
 from edgeis.server.segmenters import Segmenter
 
@@ -191,14 +191,7 @@ def _one(inference: BatchInference, request: InferRequest) -> InferenceResult:
 
 
 def _reply(request: InferRequest, result: InferenceResult) -> InferReply:
-    timings = ServerTimings(
-        queued_ms=0.0, decode_ms=result.decode_ms, model_ms=result.model_ms,
-        encode_ms=result.encode_ms, batch_size=1,
-    )  # fmt: skip
-    return InferReply(
-        frame_id=request.frame_id, server_id="accel-eval", instances=result.instances,
-        timings=timings,
-    )  # fmt: skip
+    return infer_reply(request, result, server_id="accel-eval")
 
 
 def build_segmenters(args: argparse.Namespace) -> tuple[Segmenter, Segmenter]:

@@ -16,9 +16,10 @@ import numpy as np
 
 from edgeis.encoding.decoders import decode_image
 from edgeis.encoding.errors import CodecError
-from edgeis.masks import fit_rings, mask_box, mask_to_rings
-from edgeis.protocol import InferRequest, Instance, StatusCode
-from edgeis.protocol.limits import MAX_INSTANCES, MAX_RING_POINTS, MAX_RINGS
+from edgeis.masks import mask_to_wire
+from edgeis.protocol import InferReply, InferRequest, Instance, ServerTimings, StatusCode
+from edgeis.protocol.limits import MAX_INSTANCES
+from edgeis.server.isolation import run_isolated
 from edgeis.server.search import FullSearchPolicy
 from edgeis.server.segmenters import Detection, SegmentationTask, Segmenter, SegmenterError
 
@@ -57,6 +58,30 @@ class InferenceResult:
     model_ms: float
     encode_ms: float
     full_search: str | None = None
+
+
+def infer_reply(
+    request: InferRequest,
+    result: InferenceResult,
+    *,
+    server_id: str,
+    queued_ms: float = 0.0,
+    batch_size: int = 1,
+) -> InferReply:
+    """The reply to ``request`` served as ``result`` by ``server_id``, after ``queued_ms`` in the
+    queue, in a batch of ``batch_size``: what the live server and the simulated edge send."""
+    return InferReply(
+        frame_id=request.frame_id,
+        server_id=server_id,
+        instances=result.instances,
+        timings=ServerTimings(
+            queued_ms=queued_ms,
+            decode_ms=result.decode_ms,
+            model_ms=result.model_ms,
+            encode_ms=result.encode_ms,
+            batch_size=batch_size,
+        ),
+    )
 
 
 class BatchInference:
@@ -132,28 +157,18 @@ class BatchInference:
     ) -> dict[int, list[Detection] | RequestFailed]:
         if not tasks:
             return {}
-        try:
-            results = self._segmenter.segment(list(tasks.values()))
-            return dict(zip(tasks, results, strict=True))
-        except SegmenterError:
-            # Some task is bad; run them one by one so only that request fails.
-            return {index: self._segment_one(task) for index, task in tasks.items()}
-
-    def _segment_one(self, task: SegmentationTask) -> list[Detection] | RequestFailed:
-        try:
-            return self._segmenter.segment([task])[0]
-        except SegmenterError as error:
-            return RequestFailed(StatusCode.INVALID_ARGUMENT, str(error))
+        # A bad task fails the segmenter's batch; then each runs alone, so only that one fails.
+        results = run_isolated(
+            self._segmenter.segment,
+            list(tasks.values()),
+            errors=SegmenterError,
+            failed_alone=lambda _, error: RequestFailed(StatusCode.INVALID_ARGUMENT, str(error)),
+        )
+        return dict(zip(tasks, results, strict=True))
 
     def _instance(self, detection: Detection) -> Instance | None:
-        box = mask_box(detection.mask)
-        rings = fit_rings(
-            mask_to_rings(detection.mask, epsilon_px=self._epsilon),
-            max_rings=MAX_RINGS,
-            max_points=MAX_RING_POINTS,
-        )
-        if box is None or not rings:
+        wire = mask_to_wire(detection.mask, self._epsilon)
+        if wire is None:
             return None
-        return Instance(
-            class_id=detection.class_id, score=detection.score, box=box, rings=tuple(rings)
-        )
+        box, rings = wire
+        return Instance(class_id=detection.class_id, score=detection.score, box=box, rings=rings)

@@ -44,7 +44,6 @@ from edgeis.protocol import (
     InferReply,
     InferRequest,
     ProtocolError,
-    ServerTimings,
     Stats,
     StatusCode,
     client_queryable_key,
@@ -61,7 +60,13 @@ from edgeis.protocol import (
 from edgeis.server.admission import Admission, Reason, refusal
 from edgeis.server.batcher import Batcher, DeadlineExceeded, QueueFull
 from edgeis.server.config import ServerConfig
-from edgeis.server.inference import BatchInference, DecodedRequest, InferenceResult, RequestFailed
+from edgeis.server.inference import (
+    BatchInference,
+    DecodedRequest,
+    InferenceResult,
+    RequestFailed,
+    infer_reply,
+)
 from edgeis.server.intake import FrameIntake
 from edgeis.server.metrics import MetricsEndpoint, ServerMetrics
 from edgeis.server.search import FullSearchPolicy
@@ -372,17 +377,12 @@ class SegmentationServer:
             result, info = await self.batcher.submit(decoded, timeout_s=remaining_s)
         self.metrics.queued.observe(info.queued_ms / 1e3)
         self._model_ms.append(result.model_ms)
-        return InferReply(
-            frame_id=request.frame_id,
+        return infer_reply(
+            request,
+            result,
             server_id=self.config.server_id,
-            instances=result.instances,
-            timings=ServerTimings(
-                queued_ms=info.queued_ms,
-                decode_ms=result.decode_ms,
-                model_ms=result.model_ms,
-                encode_ms=result.encode_ms,
-                batch_size=info.batch_size,
-            ),
+            queued_ms=info.queued_ms,
+            batch_size=info.batch_size,
         )
 
     def _prune_clients(self) -> None:

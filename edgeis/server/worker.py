@@ -14,6 +14,7 @@ from edgeis.server.inference import (
     RequestFailed,
     request_of,
 )
+from edgeis.server.isolation import run_isolated
 from edgeis.server.metrics import ServerMetrics
 
 log = logging.getLogger(__name__)
@@ -35,25 +36,28 @@ class WorkerBatch:
         self, requests: Sequence[InferRequest | DecodedRequest]
     ) -> list[InferenceResult | RequestFailed]:
         started = time.perf_counter()
-        try:
-            return self._run(requests)
-        except Exception as error:  # isolate below; a request that fails alone is logged there
+
+        def batch_failed(error: Exception) -> None:
             log.warning(
                 "a batch of %d failed (%s: %s); running its requests one by one",
                 len(requests), type(error).__name__, error,
             )  # fmt: skip
-            return [self._alone(request) for request in requests]
+
+        try:
+            return run_isolated(
+                self._run,
+                requests,
+                errors=Exception,  # whatever escapes: the request that fails alone is logged
+                failed_alone=_failed_alone,
+                batch_failed=batch_failed,
+            )
         finally:
             self._metrics.batch_size.observe(len(requests))
             self._metrics.model.observe(time.perf_counter() - started)
 
-    def _alone(self, item: InferRequest | DecodedRequest) -> InferenceResult | RequestFailed:
-        try:
-            (outcome,) = self._run([item])
-        except Exception:  # this request's own failure, answered to it alone (the log says what)
-            request = request_of(item)
-            log.exception(
-                "frame %d of %s failed in the worker", request.frame_id, request.client_id
-            )
-            return RequestFailed(StatusCode.INTERNAL, "request: failed inside the server")
-        return outcome
+
+def _failed_alone(item: InferRequest | DecodedRequest, _: Exception) -> RequestFailed:
+    """A request's own failure, answered to it alone (the log says what)."""
+    request = request_of(item)
+    log.exception("frame %d of %s failed in the worker", request.frame_id, request.client_id)
+    return RequestFailed(StatusCode.INTERNAL, "request: failed inside the server")

@@ -5,16 +5,16 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 from edgeis.datasets import GroundTruth
 from edgeis.evaluation.field.clock import SERVER
 from edgeis.evaluation.field.device import ENVELOPE_REQUEST_ID, FieldDevice, Pending
-from edgeis.protocol import InferReply, InferRequest, ServerTimings, StatusCode, encode_reply
+from edgeis.protocol import InferRequest, StatusCode, encode_reply
 from edgeis.server.config import SegmenterConfig, ServerConfig
 from edgeis.server.imageguard import ImageHeaderError, check_image_header
-from edgeis.server.inference import BatchInference, InferenceResult, RequestFailed
+from edgeis.server.inference import BatchInference, InferenceResult, RequestFailed, infer_reply
 from edgeis.server.ratelimit import RateLimiter
 from edgeis.server.scheduling import BatchScheduler, QueueFull, Ticket
 from edgeis.server.segmenters import Detection, SegmentationTask, SegmenterError
@@ -203,11 +203,10 @@ class FieldEdge:
             if isinstance(outcome, RequestFailed):
                 self._refuse(device, pending, outcome.status, outcome.detail)
                 continue
-            reply = InferReply(
-                frame_id=request.frame_id, server_id=self.server_id, instances=outcome.instances,
-                timings=ServerTimings(queued_ms=(started - ticket.enqueued) * 1e3,
-                                      decode_ms=outcome.decode_ms, model_ms=model_ms,
-                                      encode_ms=outcome.encode_ms, batch_size=len(live)),
+            reply = infer_reply(
+                request, replace(outcome, model_ms=model_ms),
+                server_id=self.server_id, queued_ms=(started - ticket.enqueued) * 1e3,
+                batch_size=len(live),
             )  # fmt: skip
             size = len(encode_reply(request_id=ENVELOPE_REQUEST_ID, status=StatusCode.OK,
                                     message=reply))  # fmt: skip
