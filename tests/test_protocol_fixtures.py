@@ -7,6 +7,7 @@ field, another number encoding) fails this test instead of silently breaking old
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +71,8 @@ HELLO_REPLY = HelloReply(
     max_image_width=1920,
     max_image_height=1080,
     codecs=("jpeg", "png"),
+    batch_source="measured",
+    accelerated=True,
 )
 REGION_LAYOUT = RegionLayout(tile_size=32, tiles=[[0, 1], [2, 3]])
 IMAGE_PAYLOAD = ImagePayload(
@@ -114,6 +117,9 @@ STATS = Stats(
     mean_batch_size=1.625,
     model_ms_p50=31.5,
     clients=2,
+    max_batch=1,
+    batch_source="measured",
+    accelerated=True,
 )
 INFER_REQUEST_ID = 2**40 + 5
 
@@ -234,9 +240,32 @@ def test_stored_bytes_spell_out_the_documented_wire_form() -> None:
     }
 
 
+def test_bytes_of_the_revision_before_the_batch_fields_still_decode_to_the_defaults() -> None:
+    """A server of the earlier revision sent HelloReply and Stats without batch_source,
+    accelerated and max_batch: a client of this revision reads them with the defaults, and the
+    bytes of this revision carry the new fields under new keys only (what an older peer, which
+    ignores unknown keys, skips)."""
+    older = decode_message(stored("hello_reply_older.bin"), HelloReply)
+    assert older == dataclasses.replace(HELLO_REPLY, batch_source="configured", accelerated=False)
+    older_stats = decode_stats(stored("stats_older.bin"))
+    assert older_stats == dataclasses.replace(
+        STATS, max_batch=0, batch_source="", accelerated=False
+    )
+    new_keys = set(msgpack.unpackb(stored("hello_reply.bin"))) - set(
+        msgpack.unpackb(stored("hello_reply_older.bin"))
+    )
+    assert new_keys == {"bsrc", "accel"}
+    stats_keys = set(msgpack.unpackb(stored("stats.bin"))["b"]) - set(
+        msgpack.unpackb(stored("stats_older.bin"))["b"]
+    )
+    assert stats_keys == {"mb", "bsrc", "accel"}
+
+
 def test_every_stored_file_is_checked() -> None:
     names = {path.name for path in FIXTURES.glob("*.bin")}
     checked = set(MESSAGE_FIXTURES) | {
+        "hello_reply_older.bin",
+        "stats_older.bin",
         "stats.bin",
         "request_hello.bin",
         "request_infer.bin",

@@ -92,6 +92,15 @@ class IntRange(Kind):
         return number
 
 
+class Flag(Kind):
+    """A bool (msgpack true / false)."""
+
+    def normalize(self, value: Any) -> bool:
+        if not isinstance(value, bool | np.bool_):
+            raise FieldError(f"expected a bool, got {type_name(value)}")
+        return bool(value)
+
+
 class FloatRange(Kind):
     """A finite float in ``[lo, hi]``, or ``(lo, hi]`` with ``lo_open``; ``hi`` may be inf."""
 

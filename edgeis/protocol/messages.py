@@ -19,6 +19,7 @@ import numpy as np
 from .fields import (
     Blob,
     FieldError,
+    Flag,
     FloatRange,
     IntRange,
     MessageOf,
@@ -81,6 +82,10 @@ class HelloReply(Message):
 
     max_request_bytes: largest encoded request it accepts; max_batch: most requests per model call;
     max_image_width/height: pixels; codecs: image codec names it decodes.
+    batch_source: how max_batch was set: "measured" (timed on the server's hardware at start),
+    "cached" (timed there before) or "configured"; accelerated: whether the model uses the
+    requests' priors (contour-instructed inference). Both came in a later revision: an older
+    server's reply decodes with the defaults.
     """
 
     server_id: Annotated[str, Wire("sid", Name())]
@@ -93,6 +98,8 @@ class HelloReply(Message):
     max_image_width: Annotated[int, Wire("max_w", _SIDE)]
     max_image_height: Annotated[int, Wire("max_h", _SIDE)]
     codecs: Annotated[tuple[str, ...], Wire("codecs", _TOKENS)]
+    batch_source: Annotated[str, Wire("bsrc", Token())] = "configured"
+    accelerated: Annotated[bool, Wire("accel", Flag())] = False
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -226,6 +233,8 @@ class Stats(Message):
     """What a server publishes about its load (``*_total`` count since start; time_s its clock, s).
 
     model_ms_p50: median model time over a recent window, ms, 0.0 before the first model call.
+    max_batch: its batch limit (0: not said; an older server), batch_source: how it was set and
+    accelerated: whether its model uses priors, as in HelloReply.
     """
 
     server_id: Annotated[str, Wire("sid", Name())]
@@ -239,3 +248,6 @@ class Stats(Message):
     mean_batch_size: Annotated[float, Wire("mbs", FloatRange(0.0, float(MAX_BATCH)))]
     model_ms_p50: Annotated[float, Wire("p50", _MS)]
     clients: Annotated[int, Wire("cli", _COUNT)]
+    max_batch: Annotated[int, Wire("mb", IntRange(0, MAX_BATCH))] = 0
+    batch_source: Annotated[str, Wire("bsrc", Text(0, MAX_TEXT_CHARS))] = ""
+    accelerated: Annotated[bool, Wire("accel", Flag())] = False

@@ -26,8 +26,9 @@ class SegmenterConfig:
     weights: Mask R-CNN checkpoint path; None = the model bundled with the package
     (``edgeis/server/weights/compact-fpn.pt``). arch: Mask R-CNN architecture (None = the one the
     checkpoint names). device: torch device. half: fp16 on CUDA. backbone_bf16: the backbone in
-    bfloat16, the rest in full precision (for hardware with bfloat16 arithmetic: CPUs with AMX
-    or AVX512-BF16, recent GPUs; exclusive with half). score_threshold: detections
+    bfloat16, the rest in full precision; None: where the hardware has bfloat16 arithmetic
+    (CPUs with AMX or AVX512-BF16, CUDA compute 8.0+; ``edgeis.server.hardware``), and not with
+    half. score_threshold: detections
     below it are dropped. min_size / max_size: the model's internal resize of a frame's short /
     long side (pixels; None = the checkpoint's). accelerate: use the devices' priors (paper IV).
     torch_threads: CPU threads of the model process (None = torch's default, every core).
@@ -42,7 +43,7 @@ class SegmenterConfig:
     arch: str | None = None
     device: str = "cpu"
     half: bool = False
-    backbone_bf16: bool = False
+    backbone_bf16: bool | None = None
     score_threshold: float = 0.5
     min_size: int | None = None
     max_size: int | None = None
@@ -101,6 +102,10 @@ class ServerConfig:
     no request may name a source, so the oracle serves nothing. A prefix is a path for folder,
     video, davis and kitti sources: a ref with ".." is refused. metrics_host / metrics_port:
     Prometheus endpoint (port None: off, 0: a free port).
+    calibrate_batch: with a model to serve, time it at start-up in batches of 1, 2, 4, ...
+    up to max_batch and serve with the fastest (``edgeis.server.hardware``); off: max_batch as
+    set (for tests: no start-up measurement). calibration_file: where the measurements are
+    cached, keyed by model, device and threads (None: $XDG_CACHE_HOME/edgeis/...).
     full_search_every / full_search_min_coverage: with an accelerated segmenter, at least every
     K-th request of a client searches the whole frame (0: only when asked or for coverage), and
     so does one whose regions cover less than that share of the frame (``edgeis.server.search``).
@@ -134,6 +139,8 @@ class ServerConfig:
     allowed_source_refs: tuple[str, ...] = ()
     metrics_host: str = "127.0.0.1"
     metrics_port: int | None = None
+    calibrate_batch: bool = True
+    calibration_file: Path | None = None
     full_search_every: int = FullSearchConfig().every
     full_search_min_coverage: float = FullSearchConfig().min_coverage
 
@@ -219,6 +226,8 @@ def server_config_from_mapping(data: Mapping[str, Any]) -> ServerConfig:
         top["rate_limit_per_s"] = None
     if top.get("decode_pixels_per_s") == 0:  # as rate_limit_per_s: 0 turns the budget off
         top["decode_pixels_per_s"] = None
+    if "calibration_file" in top:
+        top["calibration_file"] = Path(top["calibration_file"])
     if "allowed_source_refs" in top:
         top["allowed_source_refs"] = tuple(top["allowed_source_refs"])
     return ServerConfig(**top)

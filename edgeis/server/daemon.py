@@ -31,6 +31,7 @@ from edgeis.runtime import (
 )
 from edgeis.server.arenas import limit_malloc_arenas
 from edgeis.server.config import SEGMENTERS, SegmenterConfig, ServerConfig, load_server_config
+from edgeis.server.hardware import pick_batch
 from edgeis.server.segmenters import build_segmenter
 from edgeis.server.service import SegmentationServer
 from edgeis.server.status import STATUS_PERIOD_S, log_status
@@ -67,8 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--backbone-bf16",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="run the backbone in bfloat16 (for CPUs with AMX / AVX512-BF16, recent GPUs; "
-        "default: off)",
+        help="run the backbone in bfloat16 (default: where the hardware has bfloat16 "
+        "arithmetic: CPUs with AMX / AVX512-BF16, CUDA compute 8.0+)",
     )
     parser.add_argument(
         "--min-size", type=int, help="model resize, short side px (default: the checkpoint's)"
@@ -93,6 +94,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--max-batch", type=int, metavar="N",
         help=f"most requests per model call {default_text(S, 'max_batch')}",
+    )  # fmt: skip
+    parser.add_argument(
+        "--calibrate-batch", action=argparse.BooleanOptionalAction, default=None,
+        help="time the model at start-up and serve with the fastest batch size up to "
+        "--max-batch (default: on; off: --max-batch as given)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--calibration-file", type=Path, metavar="PATH",
+        help="where batch measurements are cached (default: $XDG_CACHE_HOME/edgeis/)",
     )  # fmt: skip
     parser.add_argument(
         "--max-wait-ms", type=float, metavar="MS",
@@ -151,6 +161,8 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
         for name, value in {
             "server_id": args.server_id,
             "max_batch": args.max_batch,
+            "calibrate_batch": args.calibrate_batch,
+            "calibration_file": args.calibration_file,
             "max_wait_ms": args.max_wait_ms,
             "queue_capacity": args.queue_capacity,
             "metrics_port": args.metrics_port,
@@ -174,9 +186,12 @@ async def serve(config: ServerConfig, *, status_period_s: float | None = STATUS_
     """Run the server until SIGINT or SIGTERM, logging a status line every
     ``status_period_s`` (None: never)."""
     segmenter = await asyncio.to_thread(build_segmenter, config.segmenter)
+    choice = await asyncio.to_thread(pick_batch, segmenter, config)
+    log.info("server %s: %s", config.server_id, choice.describe())
+    config = dataclasses.replace(config, max_batch=choice.batch)
     stop = asyncio.Event()
     stop_on_signals(stop)
-    async with SegmentationServer(config, segmenter) as server:
+    async with SegmentationServer(config, segmenter, batch_source=choice.source) as server:
         ticker = None
         if status_period_s is not None:
             ticker = asyncio.create_task(log_status(server, status_period_s), name="status")

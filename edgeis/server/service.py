@@ -60,6 +60,7 @@ from edgeis.protocol import (
 from edgeis.server.admission import Admission, Reason, refusal
 from edgeis.server.batcher import Batcher, DeadlineExceeded, QueueFull
 from edgeis.server.config import ServerConfig
+from edgeis.server.hardware import CONFIGURED
 from edgeis.server.inference import (
     BatchInference,
     DecodedRequest,
@@ -92,11 +93,18 @@ class SegmentationServer:
     """
 
     def __init__(
-        self, config: ServerConfig, segmenter: Segmenter, *, connector: Connector = AsyncZenoh.open
+        self,
+        config: ServerConfig,
+        segmenter: Segmenter,
+        *,
+        connector: Connector = AsyncZenoh.open,
+        batch_source: str = CONFIGURED,
     ) -> None:
         self.config = config
         self._connector = connector
         self.segmenter = segmenter
+        self.batch_source = batch_source  # how config.max_batch was set (edgeis.server.hardware)
+        self.accelerated = config.segmenter.accelerate and segmenter.name == "maskrcnn"
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="segmenter")
         self.metrics = ServerMetrics(
             queue_depth=lambda: self.batcher.queue_depth,
@@ -109,11 +117,7 @@ class SegmentationServer:
                 BatchInference(
                     segmenter,
                     contour_epsilon_px=config.contour_epsilon_px,
-                    full_search=(
-                        FullSearchPolicy(config.full_search)
-                        if config.segmenter.accelerate
-                        else None
-                    ),
+                    full_search=FullSearchPolicy(config.full_search) if self.accelerated else None,
                 ),
                 self.metrics,
             ),
@@ -196,10 +200,12 @@ class SegmentationServer:
         alive = server_liveliness_key(server_id)
         self._withdraw_liveliness = self._transport.declare_liveliness(alive)
         log.info(
-            "server %s serving %s (max_batch=%d, queue=%d) on %s",
+            "server %s serving %s%s (max_batch=%d %s, queue=%d) on %s",
             server_id,
             self.segmenter.name,
+            ", accelerated" if self.accelerated else "",
             self.config.max_batch,
+            self.batch_source,
             self.config.queue_capacity,
             ",".join(self.config.zenoh.listen or ()) or "(no listen endpoint set here)",
         )
@@ -256,6 +262,9 @@ class SegmentationServer:
             mean_batch_size=counters.mean_batch_size,
             model_ms_p50=statistics.median(self._model_ms) if self._model_ms else 0.0,
             clients=self._active_clients(),
+            max_batch=self.config.max_batch,
+            batch_source=self.batch_source,
+            accelerated=self.accelerated,
         )
 
     def _active_clients(self) -> int:
@@ -365,6 +374,8 @@ class SegmentationServer:
             max_image_width=self.config.max_image_width,
             max_image_height=self.config.max_image_height,
             codecs=decodable_codecs(),
+            batch_source=self.batch_source,
+            accelerated=self.accelerated,
         )
 
     async def _infer(self, request: InferRequest, identity: str, deadline: float) -> InferReply:

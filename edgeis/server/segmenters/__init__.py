@@ -20,6 +20,7 @@ def build_segmenter(config: SegmenterConfig) -> Segmenter:
 
     if config.torch_threads is not None:  # process-wide: one model per server process
         torch.set_num_threads(config.torch_threads)
+    from edgeis.server.hardware import native_bfloat16
     from edgeis.server.segmenters.maskrcnn import (
         MaskRCNNConfig,
         MaskRCNNSegmenter,
@@ -32,7 +33,11 @@ def build_segmenter(config: SegmenterConfig) -> Segmenter:
             arch=config.arch,
             device=config.device,
             half=config.half,
-            backbone_bf16=config.backbone_bf16,
+            backbone_bf16=(
+                config.backbone_bf16
+                if config.backbone_bf16 is not None
+                else not config.half and native_bfloat16(config.device)
+            ),
             score_threshold=config.score_threshold,
             min_size=config.min_size,
             max_size=config.max_size,
