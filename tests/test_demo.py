@@ -69,6 +69,7 @@ async def test_daemon_announces_itself_and_stops_cleanly_on_sigterm():
             endpoint,
             "--log-level",
             "warning",
+            "--no-calibrate-batch",  # announcing and stopping, not the start-up measurement
         ],
     )
     try:
