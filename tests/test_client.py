@@ -15,7 +15,7 @@ from edgeis.camera import CameraIntrinsics
 from edgeis.client.config import ClientConfig
 from edgeis.client.device import DeviceClient
 from edgeis.client.interfaces import TrackedMask
-from edgeis.client.policy import BestEffortPolicy
+from edgeis.client.keyframes import BestEffortPolicy
 from edgeis.client.trackers.hold import HoldLastMask
 from edgeis.datasets import Frame, GroundTruth
 from edgeis.server.config import SegmenterConfig, ServerConfig

@@ -10,14 +10,15 @@ import pytest
 from edgeis.client.config import client_config_from_mapping
 from edgeis.client.interfaces import TrackedMask, TrackerSignals
 from edgeis.client.keyframes import (
+    BestEffortPolicy,
     KeyframeConfig,
     KeyframePolicy,
     KeyframeSignals,
     ObjectSignal,
+    build_policy,
     frame_signals,
     mask_motion,
 )
-from edgeis.client.policy import BestEffortPolicy, build_policy
 from edgeis.client.trackers.hold import HoldLastMask
 
 QUIET = KeyframeConfig(refresh_s=0.0)

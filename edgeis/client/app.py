@@ -29,7 +29,7 @@ import zenoh
 
 from edgeis.client.config import ENCODER_NAMES, ClientConfig, load_client_config
 from edgeis.client.device import DeviceClient
-from edgeis.client.policy import POLICIES
+from edgeis.client.keyframes import POLICIES
 from edgeis.client.report import ClientReport
 from edgeis.client.status import STATUS_PERIOD_S, endpoint_text, log_status, summary_table
 from edgeis.client.trackers import TRACKERS

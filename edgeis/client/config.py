@@ -7,8 +7,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from edgeis.client.keyframes import KeyframeConfig
-from edgeis.client.policy import POLICIES
+from edgeis.client.keyframes import POLICIES, KeyframeConfig
 from edgeis.configfile import load_config
 from edgeis.encoding.config import EncodingConfig
 from edgeis.protocol import validate_name

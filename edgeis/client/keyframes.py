@@ -1,6 +1,11 @@
-"""The keyframe policy (paper V): when the device sends a frame to the edge.
+"""When the device sends a frame to the edge (paper V): the offload policies and their signals.
 
-A frame is sent when any rule fires, and never while ``max_in_flight`` requests are out:
+Two policies, by name (``POLICIES``, ``build_policy``), neither ever with more than
+``max_in_flight`` requests out:
+
+``best-effort`` (``BestEffortPolicy``) sends the newest frame whenever a request slot is free.
+
+``keyframe`` (``KeyframePolicy``) sends a frame when any rule fires:
 
 * ``initial``: the device has no edge result yet;
 * ``new-content``: the share of the frame's features on content no edge result labelled
@@ -13,9 +18,11 @@ A frame is sent when any rule fires, and never while ``max_in_flight`` requests 
 * ``refresh``: ``refresh_s`` seconds since the last frame sent (periodic refresh).
 
 The signals come from the tracker's ``signals()`` (``TrackerSignals``; the ``edgeis`` VO
-tracker reports them). A tracker that reports None offers no new-content share, no confidence
-and no static objects: then only ``initial``, ``object-motion`` (from the masks it shows) and
-``refresh`` can fire. Every object is taken as dynamic unless the tracker says it is static.
+tracker reports them) and the masks it shows (``frame_signals``). A tracker that reports None
+offers no new-content share, no confidence and no static objects: then only ``initial``,
+``object-motion`` (from the masks it shows) and ``refresh`` can fire. Every object is taken as
+dynamic unless the tracker says it is static. The region partition of a sent frame reads the
+same signals (``edgeis.client.pipeline``).
 """
 
 from __future__ import annotations
@@ -23,12 +30,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from edgeis.client.interfaces import MaskTracker, TrackedMask
 from edgeis.client.slots import RequestSlots
+
+POLICIES: tuple[str, ...] = ("best-effort", "keyframe")
 
 MOTION_MIN_SIZE_PX = 32
 
@@ -203,3 +212,41 @@ class KeyframePolicy(RequestSlots):
             return False
         self._last_sent = frame_index
         return True
+
+
+class OffloadPolicy(Protocol):
+    """Decides per frame; ``sent`` and ``finished`` keep its count of requests in flight."""
+
+    name: str
+    in_flight: int
+
+    def should_send(self, frame_index: int, signals: KeyframeSignals | None = None) -> bool: ...
+
+    def sent(self) -> None: ...
+
+    def finished(self) -> None: ...
+
+
+class BestEffortPolicy(RequestSlots):
+    """Send the newest frame whenever fewer than ``max_in_flight`` requests are outstanding."""
+
+    name = "best-effort"
+    reason = "best-effort"
+
+    def __init__(self, max_in_flight: int = 1) -> None:
+        super().__init__(max_in_flight)
+
+    def should_send(self, frame_index: int, signals: KeyframeSignals | None = None) -> bool:
+        """Whether to offload frame ``frame_index`` now (``signals`` are ignored)."""
+        return self.slot_free
+
+
+def build_policy(
+    name: str, *, max_in_flight: int, fps: float, keyframe: KeyframeConfig | None = None
+) -> OffloadPolicy:
+    """The policy called ``name`` (one of POLICIES)."""
+    if name == "best-effort":
+        return BestEffortPolicy(max_in_flight=max_in_flight)
+    if name == "keyframe":
+        return KeyframePolicy(keyframe or KeyframeConfig(), fps=fps, max_in_flight=max_in_flight)
+    raise ValueError(f"unknown policy {name!r}; known: {POLICIES}")

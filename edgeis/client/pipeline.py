@@ -43,9 +43,8 @@ from edgeis.camera import CameraIntrinsics
 from edgeis.client.config import ClientConfig
 from edgeis.client.identity import InstanceIdentity
 from edgeis.client.interfaces import MaskTracker, TrackedMask
-from edgeis.client.keyframes import KeyframeSignals, frame_signals
+from edgeis.client.keyframes import KeyframeSignals, OffloadPolicy, build_policy, frame_signals
 from edgeis.client.on_device import OnDeviceModel
-from edgeis.client.policy import OffloadPolicy, build_policy
 from edgeis.client.report import ClientRecorder
 from edgeis.client.trackers import build_tracker
 from edgeis.datasets import Frame
@@ -230,8 +229,9 @@ class DevicePipeline:
             fps=fps,
             source_ref=source_ref,
             tracker=tracker,
-            policy=build_policy(config.policy, max_in_flight=config.max_in_flight, fps=fps,
-                                keyframe=config.keyframe),  # fmt: skip
+            policy=build_policy(
+                config.policy, max_in_flight=config.max_in_flight, fps=fps, keyframe=config.keyframe
+            ),
             encoder=build_encoder(config.codec, config.encoding, quality=config.jpeg_quality),
             encoding=config.encoding,
             cost=cost,
@@ -375,9 +375,13 @@ class DevicePipeline:
         )
         masks = [
             TrackedMask(
-                instance_id=instance_id, class_id=class_id, score=score, mask=mask,
-                source_frame=frame.index, method="edge",
-            )  # fmt: skip
+                instance_id=instance_id,
+                class_id=class_id,
+                score=score,
+                mask=mask,
+                source_frame=frame.index,
+                method="edge",
+            )
             for instance_id, (class_id, score, mask) in zip(ids, found, strict=True)
         ]
         self.tracker.update(frame.index, frame.image, masks)
