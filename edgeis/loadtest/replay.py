@@ -244,10 +244,14 @@ async def run_replay_stage(
     with a session ``connector`` opens."""
     devices = [
         ReplayDevice(
-            client_id=f"replay-{n}", network=networks[n], seed=first_seed + n,
-            stream=streams[n % len(streams)], router=router, request_timeout_s=request_timeout_s,
+            client_id=f"replay-{n}",
+            network=networks[n],
+            seed=first_seed + n,
+            stream=streams[n % len(streams)],
+            router=router,
+            request_timeout_s=request_timeout_s,
             connector=connector,
-        )  # fmt: skip
+        )
         for n in range(clients)
     ]
     ready = asyncio.Barrier(clients)  # the clock starts once every device has greeted

@@ -4,7 +4,7 @@
                     [--mix wifi-5ghz:5,lte:3] [--seconds 20] [--servers 1] --json replay.json
 
 The site (a zenoh router and ``--servers`` real ``edgeis-server`` processes) is the live load
-test's (``edgeis.loadtest.command.site``); the devices are ``edgeis.loadtest.replay``'s thin
+test's (``edgeis.loadtest.site``); the devices are ``edgeis.loadtest.replay``'s thin
 replayers. The JSON: ``{"stages": [{"clients", "requests", "status_counts", "latency_ms_p50",
 "latency_ms_p95", "latency_ms_p99", "offered_per_s", "answered_per_s", "fairness_answered",
 "devices", "servers"}], "knee", "config"}``.
@@ -21,13 +21,13 @@ import time
 from pathlib import Path
 
 from edgeis.client.recording import STREAM_SUFFIX, RequestStream, StreamError, read_stream
-from edgeis.loadtest.command import (
+from edgeis.loadtest.replay import ReplayStage, replay_knee, run_replay_stage, warm_up
+from edgeis.loadtest.site import (
     SERVER_START_TIMEOUT_S,
     LoadTestConfig,
     server_ids,
     site,
 )
-from edgeis.loadtest.replay import ReplayStage, replay_knee, run_replay_stage, warm_up
 from edgeis.loadtest.watch import StatsWatcher
 from edgeis.netem.mix import assign_networks
 

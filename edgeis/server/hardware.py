@@ -174,7 +174,7 @@ def pick_batch(segmenter: Segmenter, config: ServerConfig) -> BatchChoice:
     import torch
 
     from edgeis.datasets import open_source
-    from edgeis.server.segmenters import SegmentationTask
+    from edgeis.server.segmenters.base import SegmentationTask
     from edgeis.server.segmenters.maskrcnn import default_weights_path
 
     sizes = batch_candidates(config.max_batch)
