@@ -1,5 +1,5 @@
-"""The package's import graph: no module imports itself through others, and no package imports
-one above it.
+"""The package's structure: no module imports itself through others, no package imports one
+above it, and every package's index (its ``__init__`` docstring) names each of its modules.
 
 The graph is read from the source (``ast``), so lazy imports inside functions count like
 module-level ones; imports under ``if TYPE_CHECKING:`` are for annotations only and do not.
@@ -183,3 +183,15 @@ def test_no_package_imports_one_above_it():
         if target != "edgeis" and LAYERS[top(target)] > LAYERS[top(module)]
     )
     assert upward == []
+
+
+def test_every_package_index_names_each_of_its_modules():
+    unnamed = []
+    for init in sorted(ROOT.rglob("__init__.py")):
+        index = ast.get_docstring(ast.parse(init.read_text())) or ""
+        folder = init.parent
+        members = {p.stem for p in folder.glob("*.py")} - {"__init__", "__main__"}
+        members |= {p.parent.name for p in folder.glob("*/__init__.py")}
+        where = folder.relative_to(ROOT.parent)
+        unnamed += [f"{where}: {m}" for m in sorted(members) if f"``{m}``" not in index]
+    assert unnamed == []

@@ -1,7 +1,11 @@
 """Frame sources: synthetic scenes with full ground truth, DAVIS, KITTI, image folders, videos.
 
-``open_source(spec)`` opens any of them; see ``edgeis.datasets.spec`` for the spec strings and
-``edgeis.datasets.base`` for the frame and ground-truth conventions.
+``open_source(spec)`` opens any of them. Modules: ``base`` (the frame and ground-truth
+conventions, ``FrameSource``), ``spec`` (the spec strings), ``synthetic`` (seeded rendered
+scenes), ``davis`` (DAVIS-2016 clips and masks), ``kitti`` (KITTI odometry images and poses),
+``folder`` (an image folder), ``video`` (a video file), ``files`` (listing and reading images,
+shared by the file-backed sources), ``preload`` (first frames held in memory) and ``recent``
+(the last frames kept for two readers).
 """
 
 from edgeis.datasets.base import Frame, FrameSource, GroundTruth

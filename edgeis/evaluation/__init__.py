@@ -6,7 +6,8 @@ edge on a virtual clock), ``field`` (many devices sharing edge servers on one vi
 ``runs`` (one system on one source, and the JSON row of its runs), ``eval_command``
 (``edgeis eval``), ``paper`` (the paper's experiment set), ``transfer_eval`` and
 ``transfer_bound`` (``edgeis transfer-eval``: mask transfer between edge results),
-``pose_eval`` (VO pose accuracy), ``plots`` (the paper's figures from the JSON) and ``progress``
-(a text progress bar). Scoring itself (IoU, matching, accumulated metrics) is
-``edgeis.scoring``, shared with the device.
+``pose_eval`` (VO pose accuracy), ``accel_eval`` (``edgeis accel-eval``: contour-instructed
+inference on full sequences against the stock model), ``plots`` (the paper's figures from the
+JSON) and ``progress`` (a text progress bar). Scoring itself (IoU, matching, accumulated
+metrics) is ``edgeis.scoring``, shared with the device.
 """

@@ -1,5 +1,10 @@
 """Network emulation for the client-server path, in the application (no kernel netem).
 
+Modules: ``link`` (a direction's seeded delivery schedule, and its player on the real clock),
+``profiles`` (the named WiFi and LTE profiles and their sources), ``traces`` (delivery traces
+from real captures), ``loss`` (Bernoulli and Gilbert-Elliott loss), ``proxy`` (the shaping TCP
+proxy), ``mix`` (which link each device of a load test gets).
+
 Design: a shaping TCP proxy
 ---------------------------
 :class:`ShapingProxy` sits between the zenoh endpoints: the client's zenoh session connects

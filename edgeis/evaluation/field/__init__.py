@@ -1,9 +1,12 @@
 """The field simulation: many devices sharing edge servers on one virtual clock.
 
-* ``engine``: devices (``DevicePipeline`` + seeded links) and edge servers (the live server's
-  admission and ``BatchScheduler``) on a ``VirtualClock``; ``edgeis.evaluation.sim`` is its
+* ``engine``: devices and edge servers on a ``VirtualClock``; ``edgeis.evaluation.sim`` is its
   one-device case.
+* ``clock``: the virtual time (an event queue) and each device's two seeded link directions.
+* ``device``: a simulated device (its ``DevicePipeline``, link and bookkeeping).
+* ``edge``: a simulated edge server (the live server's admission and ``BatchScheduler``).
 * ``costs``: the edge's model time per batch (a named profile or a ``bench edge`` JSON).
 * ``report``: the per-device, per-server and overall figures of a run, fairness, the knee.
+* ``plots``: its figures (matplotlib).
 * ``command``: ``edgeis field``.
 """

@@ -1,4 +1,9 @@
-"""Segmenters the server can run, chosen by name."""
+"""Segmenters the server can run, chosen by name.
+
+Modules: ``base`` (the interface the batcher calls, once per batch), ``maskrcnn`` (Mask R-CNN
+from a checkpoint, accelerated by the devices' priors when asked), ``oracle`` (ground truth as
+the "model run on every frame" of the evaluation).
+"""
 
 from edgeis.server.config import SegmenterConfig
 from edgeis.server.segmenters.base import Detection, SegmentationTask, Segmenter, SegmenterError
