@@ -19,8 +19,8 @@ from edgeis.client.vo.odometry import TrackingParams, VisualOdometry
 from edgeis.client.vo.pinhole import PinholeCamera
 from edgeis.client.vo.pose import solve_pose, to_matrix
 from edgeis.datasets import SyntheticSource, open_source
-from edgeis.scoring import iou
 from edgeis.evaluation.transfer_eval import edge_masks
+from edgeis.scoring import iou
 
 K_SMALL = CameraIntrinsics(fx=500.0, fy=500.0, cx=320.0, cy=240.0, width=640, height=480)
 
@@ -206,17 +206,18 @@ def test_flow_across_a_gap_is_pre_aligned_by_the_shared_tracks() -> None:
     tracker = VoMaskTracker(CameraIntrinsics.guess(320, 240))
     old = _frame_record(10, inside, gray)
     now = _frame_record(18, inside + shift, gray)
-    moved_gray, moved = tracker._align_across_gap(old, now, mask, None)
+    assert tracker._flow is not None
+    moved_gray, moved = tracker._flow.align_across_gap(old, now, mask, None)
     expected = np.zeros_like(mask)
     expected[68:148, 132:212] = True
     assert iou(moved >= 0.5, expected) > 0.97
     assert np.array_equal(moved_gray[100:120, 150:170], gray[112:132, 118:138])
     next_frame = _frame_record(11, inside + shift, gray)
-    _, unmoved = tracker._align_across_gap(old, next_frame, mask, None)
+    _, unmoved = tracker._flow.align_across_gap(old, next_frame, mask, None)
     assert np.array_equal(unmoved, mask)
     far = inside + 200.0
     late = _frame_record(18, far + shift, gray)
-    _, unmoved = tracker._align_across_gap(_frame_record(10, far, gray), late, mask, None)
+    _, unmoved = tracker._flow.align_across_gap(_frame_record(10, far, gray), late, mask, None)
     assert np.array_equal(unmoved, mask)
 
 
@@ -247,11 +248,11 @@ def test_an_object_without_tracks_is_flowed_through_the_frames_of_a_gap() -> Non
     (old, mask), (now, expected) = frames[0], frames[6]
     assert tracker._flow is not None
     tracker._flow.new_frame()
-    gray, soft = tracker._align_across_gap(old, now, mask, 32)
+    gray, soft = tracker._flow.align_across_gap(old, now, mask, 32)
     assert np.array_equal(gray, frames[5][0].gray)  # the last frame before ``now``
-    carried = tracker._flow.warp(gray, now.gray, soft, 32) >= 0.5
+    carried = tracker._flow.warp.warp(gray, now.gray, soft, 32) >= 0.5
     tracker._flow.new_frame()
-    across = tracker._flow.warp(old.gray, now.gray, mask, 32) >= 0.5
+    across = tracker._flow.warp.warp(old.gray, now.gray, mask, 32) >= 0.5
     assert iou(carried, expected) > 0.4 and iou(across, expected) < 0.1
 
 
@@ -301,7 +302,7 @@ def test_textureless_object_uses_the_fallback() -> None:
     )
     for i in range(1, len(flat)):
         shown = tracker.predict(i, flat[i])
-    assert tracker.confidence[9].method != "vo"
+    assert tracker.support[9].method != "vo"
     assert shown[0].method != "vo"
 
 
@@ -363,7 +364,7 @@ def test_mask_cut_by_the_border_is_extended_as_it_comes_into_view() -> None:
 
 def test_degenerate_feature_sets_give_no_wild_warp() -> None:
     """Eight features on a thin line: a similarity, never a homography that blows the mask up."""
-    from edgeis.client.transfer.sparse import fit_homography
+    from edgeis.client.transfer.homography import fit_homography
 
     mask = np.zeros((200, 200), bool)
     mask[90:100, 20:180] = True
@@ -378,7 +379,7 @@ def test_degenerate_feature_sets_give_no_wild_warp() -> None:
 def test_mask_warp_is_the_full_image_warp() -> None:
     """warp_mask warps only where the mask lands; the result is the full-image warp's, also for
     a mask cut by the border (which goes on beyond it) and for one moved out of view."""
-    from edgeis.client.transfer.sparse import warp_mask
+    from edgeis.client.transfer.homography import warp_mask
 
     rng = np.random.default_rng(3)
     boxes = [(300, 200, 80, 60), (0, 150, 90, 100), (560, 0, 80, 70), (250, 380, 100, 100)]
@@ -470,17 +471,17 @@ def test_an_object_no_homography_fitted_is_not_fitted_again_until_the_next_resul
     """On medium seed 1 the VO never starts (a planar floor), so every object takes the 2D
     path: a homography of its tracks, else flow. One that failed the homography keeps failing
     (fewer tracks, more deformation), so it is flowed without another fit until a new result."""
-    import edgeis.client.transfer.tracker as mask_tracker
+    import edgeis.client.transfer.homography as homography
 
     fitted: list[list[bool]] = []
-    real_fit = mask_tracker.fit_homography
+    real_fit = homography.fit_homography
 
     def spy(*args, **kwargs):
         H = real_fit(*args, **kwargs)
         fitted[-1].append(H is not None)
         return H
 
-    monkeypatch.setattr(mask_tracker, "fit_homography", spy)
+    monkeypatch.setattr(homography, "fit_homography", spy)
     source = open_source("synthetic:medium:seed=1")
     tracker = VoMaskTracker(source.intrinsics)
     methods = []
@@ -507,7 +508,7 @@ def test_the_half_resolution_flow_budget_goes_to_the_smallest_objects_first(
     on the small masks (a quarter-resolution flow blurs those most), whatever their order in
     the edge result."""
     import edgeis.client.flow_warp as flow
-    import edgeis.client.transfer.tracker as mask_tracker
+    import edgeis.client.transfer.homography as homography
 
     boxes: list[list[tuple[int, bool]]] = []  # per frame: (box px, given half resolution)
     scales: list[int] = []
@@ -524,11 +525,11 @@ def test_the_half_resolution_flow_budget_goes_to_the_smallest_objects_first(
 
     monkeypatch.setattr(flow, "_dis", spy_dis)
     monkeypatch.setattr(flow.RoiFlowWarp, "_flow", spy_flow)
-    monkeypatch.setattr(mask_tracker, "fit_homography", lambda *a, **k: None)  # all flowed
+    monkeypatch.setattr(homography, "fit_homography", lambda *a, **k: None)  # all flowed
     source = open_source("synthetic:medium:seed=1")
     tracker = VoMaskTracker(source.intrinsics)
     assert tracker._flow is not None
-    tracker._flow.fine_area_px = 20_000
+    tracker._flow.warp.fine_area_px = 20_000
     frame = source.frame(0)
     tracker.predict(0, frame.image)
     largest_first = sorted(edge_masks(frame.truth, 0), key=lambda m: -int(m.mask.sum()))

@@ -15,7 +15,7 @@ import dataclasses
 from edgeis.bench.timing import median_ms
 from edgeis.client.config import ClientConfig
 from edgeis.client.device import DeviceClient
-from edgeis.client.interfaces import TrackedMask
+from edgeis.client.interfaces import TrackedMask, TransferMethod
 
 
 def main() -> None:
@@ -36,7 +36,7 @@ def main() -> None:
     assert truth is not None, "the benchmark needs a source with ground truth"
     shown = [
         TrackedMask(instance_id=i, class_id=c, score=1.0, mask=truth.mask(i),
-                    source_frame=captured.frame.index, method="truth")
+                    source_frame=captured.frame.index, method=TransferMethod.TRUTH)
         for i, c in truth.classes.items() if truth.mask(i).any()
     ]  # fmt: skip
     captured = dataclasses.replace(captured, shown=shown)

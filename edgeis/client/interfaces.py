@@ -11,9 +11,28 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Protocol
 
 import numpy as np
+
+
+class TransferMethod(StrEnum):
+    """What produced a shown mask; its value is the name traces, reports and overlays print."""
+
+    EDGE = "edge"  # the edge's mask on its own frame
+    TRUTH = "truth"  # a ground-truth mask standing in for the edge's (benchmarks)
+    HOLD = "hold"  # the source mask unchanged
+    VO = "vo"  # the source contour through 3D by the camera's motion (a static object)
+    VO_OBJECT = "vo-object"  # the source contour through 3D by the object's own rigid motion
+    HOMOGRAPHY = "homography"  # a homography of the object's tracked features
+    SHIFT = "shift"  # the median shift of the object's tracked features
+    FLOW = "flow"  # dense optical flow
+    MOTION_VECTORS = "motion-vectors"  # block motion vectors (the ``eaar`` baseline)
+    KCF = "kcf"  # a KCF box (the ``edgeduet`` baseline)
+    REFERENCE = "reference"  # chained full-frame DIS, the transfer yardstick
+    BOUND = "bound"  # the ground-truth bound of transfer (last edge frame)
+    BOUND_ALL = "bound-all"  # the ground-truth bound of transfer (every edge frame)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -22,7 +41,8 @@ class TrackedMask:
 
     instance_id: the device's id for the object (stable across frames); class_id: model class;
     score: the edge's confidence; mask: (H, W) bool; source_frame: index of the frame whose edge
-    result this mask derives from; method: what produced it (e.g. "edge", "hold").
+    result this mask derives from; method: what produced it (a ``TransferMethod`` or its value;
+    any other string is refused).
     """
 
     instance_id: int
@@ -30,7 +50,11 @@ class TrackedMask:
     score: float
     mask: np.ndarray
     source_frame: int
-    method: str
+    method: TransferMethod
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.method, TransferMethod):
+            object.__setattr__(self, "method", TransferMethod(self.method))
 
 
 def _no_points() -> np.ndarray:

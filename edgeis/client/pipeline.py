@@ -42,7 +42,7 @@ import numpy as np
 from edgeis.camera import CameraIntrinsics
 from edgeis.client.config import ClientConfig
 from edgeis.client.identity import InstanceIdentity
-from edgeis.client.interfaces import MaskTracker, TrackedMask
+from edgeis.client.interfaces import MaskTracker, TrackedMask, TransferMethod
 from edgeis.client.keyframes import KeyframeSignals, OffloadPolicy, build_policy, frame_signals
 from edgeis.client.on_device import OnDeviceModel
 from edgeis.client.report import ClientRecorder
@@ -380,7 +380,7 @@ class DevicePipeline:
                 score=score,
                 mask=mask,
                 source_frame=frame.index,
-                method="edge",
+                method=TransferMethod.EDGE,
             )
             for instance_id, (class_id, score, mask) in zip(ids, found, strict=True)
         ]

@@ -33,7 +33,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from edgeis.client.interfaces import TrackedMask, TrackerSignals
+from edgeis.client.interfaces import TrackedMask, TrackerSignals, TransferMethod
 from edgeis.datasets import FrameSource, GroundTruth
 
 BOUND_NAME = "bound"
@@ -44,6 +44,7 @@ class SeenBound:
     """``MaskTracker`` interface over ``source``'s ground truth (see the module docstring)."""
 
     name = BOUND_NAME
+    method = TransferMethod.BOUND
     remembers_all = False  # only the last edge frame (SeenAnyBound: every one so far)
 
     def __init__(self, source: FrameSource) -> None:
@@ -92,7 +93,7 @@ class SeenBound:
             out.append(
                 TrackedMask(
                     instance_id=instance_id, class_id=class_id, score=1.0, mask=mask,
-                    source_frame=source_frame, method=self.name,
+                    source_frame=source_frame, method=self.method,
                 )
             )  # fmt: skip
         return out
@@ -146,6 +147,7 @@ class SeenAnyBound(SeenBound):
     """``bound-all``: each object where any edge frame so far saw it (the module docstring)."""
 
     name = BOUND_ALL_NAME
+    method = TransferMethod.BOUND_ALL
     remembers_all = True
 
 

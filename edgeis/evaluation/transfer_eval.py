@@ -23,18 +23,18 @@ from pathlib import Path
 import numpy as np
 
 from edgeis.camera import CameraIntrinsics
-from edgeis.client.interfaces import MaskTracker, TrackedMask
+from edgeis.client.interfaces import MaskTracker, TrackedMask, TransferMethod
 from edgeis.client.trackers import TRACKERS, build_tracker
 from edgeis.client.trackers.flow import ChainedDisReference
 from edgeis.datasets import FrameSource, GroundTruth, open_source
+from edgeis.evaluation.pose_eval import PoseResult, evaluate_poses
+from edgeis.evaluation.transfer_bound import BOUND_ALL_NAME, BOUND_NAME, BOUNDS
 from edgeis.scoring import (
     DEFAULT_MIN_VISIBLE_PX,
     MetricAccumulator,
     Prediction,
     match_instances,
 )
-from edgeis.evaluation.pose_eval import PoseResult, evaluate_poses
-from edgeis.evaluation.transfer_bound import BOUND_ALL_NAME, BOUND_NAME, BOUNDS
 
 SWEEP_MAX_INTERVAL = 30
 REFERENCE_NAME = "reference"
@@ -67,7 +67,7 @@ def edge_masks(truth: GroundTruth, frame_index: int) -> list[TrackedMask]:
             score=1.0,
             mask=truth.mask(k),
             source_frame=frame_index,
-            method="edge",
+            method=TransferMethod.EDGE,
         )
         for k in truth.visible_ids(DEFAULT_MIN_VISIBLE_PX)
     ]

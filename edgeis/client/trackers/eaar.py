@@ -13,6 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from edgeis.client.interfaces import TransferMethod
 from edgeis.client.trackers.replay import ObjectState, ReplayTracker, shift_scale_mask
 
 BLOCK_PX = 16  # full-resolution block side, as H.264 macroblocks
@@ -57,7 +58,7 @@ class MotionVectorTracker(ReplayTracker):
     """Shifts each mask by the median block motion vector of its region, frame to frame."""
 
     name = "eaar"
-    method = "motion-vectors"
+    method = TransferMethod.MOTION_VECTORS
 
     def __init__(self) -> None:
         super().__init__()

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edgeis.client.interfaces import TrackedMask
+from edgeis.client.interfaces import TrackedMask, TransferMethod
 from edgeis.client.trackers.kcf import KcfTracker
 from edgeis.client.trackers.replay import ObjectState, ReplayTracker, shift_scale_mask
 
@@ -33,7 +33,7 @@ class KcfBoxTracker(ReplayTracker):
     """One KCF per object; the edge mask follows the box (translation and scale only)."""
 
     name = "edgeduet"
-    method = "kcf"
+    method = TransferMethod.KCF
 
     def _start(self, gray: np.ndarray, source: TrackedMask, mask: np.ndarray) -> ObjectState:
         box = mask_box(mask)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from edgeis.client.interfaces import TransferMethod
 from edgeis.client.trackers.replay import ObjectState, ReplayTracker
 
 DIS_PRESETS = {
@@ -57,7 +58,7 @@ class FlowTracker(ReplayTracker):
     object boundaries)."""
 
     name = "flow"
-    method = "flow"
+    method = TransferMethod.FLOW
 
     def __init__(self, preset: str = "medium") -> None:
         super().__init__()
@@ -77,7 +78,7 @@ class ChainedDisReference(FlowTracker):
     ``flow`` and the other trackers become."""
 
     name = "reference"
-    method = "reference"
+    method = TransferMethod.REFERENCE
 
     def __init__(self) -> None:
         super().__init__("medium")

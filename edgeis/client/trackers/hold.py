@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from edgeis.client.interfaces import TrackedMask, TrackerSignals
+from edgeis.client.interfaces import TrackedMask, TrackerSignals, TransferMethod
 
 
 class HoldLastMask:
@@ -35,7 +35,7 @@ class HoldLastMask:
                 score=m.score,
                 mask=m.mask,
                 source_frame=m.source_frame,
-                method="hold",
+                method=TransferMethod.HOLD,
             )
             for m in self._masks
         ]

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from edgeis.client.flow_warp import to_gray
-from edgeis.client.interfaces import TrackedMask, TrackerSignals
+from edgeis.client.interfaces import TrackedMask, TrackerSignals, TransferMethod
 
 HISTORY_FRAMES = 90  # frame indices: 3 s at 30 fps, longer than any useful edge round trip
 
@@ -42,7 +42,7 @@ class ReplayTracker:
     """
 
     name = "replay"
-    method = "replay"
+    method: TransferMethod  # what a subclass names its masks
 
     def __init__(self, history: int = HISTORY_FRAMES) -> None:
         self._grays: dict[int, np.ndarray] = {}

@@ -32,16 +32,24 @@ class ProjectedMask:
     visible: float
 
 
+def k_nearest(points: np.ndarray, k: int, queries: np.ndarray | None = None) -> np.ndarray:
+    """(Q, k) indices into (P, 2) ``points`` of the k nearest to each of (Q, 2) ``queries``
+    (pixels; a row's order is arbitrary), 1 <= k <= P. Without ``queries``: the k nearest other
+    points of each point (Q = P, k < P)."""
+    p = points.astype(np.float64)
+    q = p if queries is None else queries.astype(np.float64)
+    # |q - p|^2 = |q|^2 + |p|^2 - 2 q.p: one matrix product instead of a (Q, P, 2) array.
+    d2 = (q * q).sum(1)[:, None] + (p * p).sum(1)[None, :] - 2.0 * (q @ p.T)
+    if queries is None:
+        np.fill_diagonal(d2, np.inf)
+    return np.argpartition(d2, k - 1, axis=1)[:, :k]
+
+
 def contour_depths(
     contour_xy: np.ndarray, feature_xy: np.ndarray, feature_depth: np.ndarray
 ) -> np.ndarray:
     """(C,) mean depth of the k nearest of (F, 2) features for each of (C, 2) contour pixels."""
-    c = contour_xy.astype(np.float64)
-    f = feature_xy.astype(np.float64)
-    # |c - f|^2 = |c|^2 + |f|^2 - 2 c.f: one matrix product instead of a (C, F, 2) array.
-    d2 = (c * c).sum(1)[:, None] + (f * f).sum(1)[None, :] - 2.0 * (c @ f.T)
-    k = min(NEAREST_FEATURES, len(feature_xy))
-    nearest = np.argpartition(d2, k - 1, axis=1)[:, :k]
+    nearest = k_nearest(feature_xy, min(NEAREST_FEATURES, len(feature_xy)), contour_xy)
     return feature_depth[nearest].mean(1)
 
 

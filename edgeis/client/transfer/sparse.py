@@ -1,107 +1,61 @@
-"""2D fallback transfer: a homography (or a shift) of the object's own tracked features.
+"""The last resort of the 2D transfer: a homography (or a shift) of the object's own tracked
+features with loose thresholds, else the mask held.
 
-Used where the VO cannot carry an object through 3D: too few in-mask points with depth, the
-camera not localised, or an object whose points do not move with the background (moving or
-non-rigid objects).
+Used for an object no other strategy carried: the VO could not carry it through 3D, its tracks
+fit no close homography, and no dense flow is at hand.
 """
 
 from __future__ import annotations
 
-import cv2
+from dataclasses import dataclass
+
 import numpy as np
 
-from edgeis.client.transfer.labels import padded_box
-
-MIN_HOMOGRAPHY_MATCHES = 8
-MIN_HOMOGRAPHY_INLIERS = 6
-MIN_FULL_HOMOGRAPHY = 20
-# A model >= 60 % of the matches fit is found by 64 samples with odds 0.9998 (0.6 ** 4 per try).
-RANSAC_ITERATIONS = 64
-MAX_AREA_CHANGE = 1.6
-RANSAC_PX = 3.0
-# cv2.RANSAC, not the 3-5x faster cv2.USAC_FAST: USAC finds more inliers, so more deforming
-# objects pass the rigid test of the mask tracker (DAVIS camel 0.902 -> 0.883, cows 0.895 -> 0.879
-# with it, mean 0.804 -> 0.801; a stricter 0.95 inlier share did not win that back).
-HOMOGRAPHY_METHOD = cv2.RANSAC
-MIN_INLIER_SHARE = 0.6  # below this the features do not move as one rigid plane
+from edgeis.client.interfaces import TransferMethod
+from edgeis.client.transfer.homography import fit_homography, warp_mask
+from edgeis.client.transfer.strategy import Carried, ObjectSupport, ObjectView
 
 
-def fit_homography(
-    src_xy: np.ndarray, dst_xy: np.ndarray, *, share: float = MIN_INLIER_SHARE,
-    threshold_px: float = RANSAC_PX,
-) -> np.ndarray | None:  # fmt: skip
-    """(3, 3) pixel transform taking (N, 2) ``src_xy`` to ``dst_xy`` when ``share`` of them fit
-    it within ``threshold_px``; None otherwise (too few, or not one rigid plane).
+@dataclass(frozen=True)
+class PlaneMotion:
+    """A 2D motion of an object's tracks: H, the (3, 3) pixel transform (None: the mask is
+    held), and the method it stands for."""
 
-    A full homography needs MIN_FULL_HOMOGRAPHY matches (with fewer, often bunched on a thin
-    object, its perspective terms extrapolate wildly); from MIN_HOMOGRAPHY_MATCHES a similarity
-    (shift, rotation, scale) is fitted instead. Transforms that scale the area by more than
-    MAX_AREA_CHANGE are refused.
-    """
-    n = len(src_xy)
-    if n < MIN_HOMOGRAPHY_MATCHES:
-        return None
-    src = src_xy.astype(np.float32).reshape(-1, 2)
-    dst = dst_xy.astype(np.float32).reshape(-1, 2)
-    if n >= MIN_FULL_HOMOGRAPHY:
-        H, inliers = cv2.findHomography(
-            src, dst, HOMOGRAPHY_METHOD, threshold_px, maxIters=RANSAC_ITERATIONS
-        )
-    else:
-        A, inliers = cv2.estimateAffinePartial2D(
-            src, dst, method=cv2.RANSAC, ransacReprojThreshold=threshold_px,
-            maxIters=RANSAC_ITERATIONS,
-        )  # fmt: skip
-        H = None if A is None else np.vstack([A, [0.0, 0.0, 1.0]])
-    count = 0 if inliers is None else int(inliers.sum())
-    if H is None or count < max(MIN_HOMOGRAPHY_INLIERS, share * n):
-        return None
-    area = abs(np.linalg.det(H[:2, :2]))
-    if not 1.0 / MAX_AREA_CHANGE <= area <= MAX_AREA_CHANGE or np.abs(H[2, :2]).max() > 2e-3:
-        return None
-    return H
+    H: np.ndarray | None
+    method: TransferMethod
 
 
-def warp_mask(mask: np.ndarray, H: np.ndarray) -> np.ndarray:
-    """(H, W) bool ``mask`` mapped by the (3, 3) pixel homography ``H``; pixels that come from
-    beyond the image border take the border's value (the object goes on past the border)."""
-    h, w = mask.shape
-    out = np.zeros((h, w), bool)
-    box = padded_box(mask, 0)
-    if box is None:
-        return out
-    x0, y0, x1, y1 = box
-    if x0 == 0 or y0 == 0 or x1 == w or y1 == h:
-        # Cut by the border: what comes from beyond it repeats the border, anywhere in view.
-        x0, y0, x1, y1 = 0, 0, w, h
-    else:
-        # Otherwise the mask lands inside the image of its bounding box (a quadrilateral, as
-        # fit_homography refuses strong perspective): only that part is warped.
-        corners = np.array([[x0, y0], [x1, y0], [x0, y1], [x1, y1]], np.float64)
-        moved = cv2.perspectiveTransform(corners.reshape(-1, 1, 2), H).reshape(-1, 2)
-        x0, y0 = np.clip(np.floor(moved.min(0)).astype(int) - 1, 0, [w, h])
-        x1, y1 = np.clip(np.ceil(moved.max(0)).astype(int) + 2, 0, [w, h])
-        if x1 <= x0 or y1 <= y0:
-            return out
-    shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
-    out[y0:y1, x0:x1] = cv2.warpPerspective(
-        mask.astype(np.uint8), shift @ H, (int(x1 - x0), int(y1 - y0)), flags=cv2.INTER_NEAREST,
-        borderMode=cv2.BORDER_REPLICATE,
-    ).astype(bool)  # fmt: skip
-    return out
-
-
-def transfer_2d(mask: np.ndarray, src_xy: np.ndarray, dst_xy: np.ndarray) -> tuple[np.ndarray, str]:
-    """(H, W) bool ``mask`` carried by matched (N, 2) feature pixels, and the method used.
-
-    "homography" with >= 8 matches of which 60 % fit one model, "shift" (median translation) with at
-    least one match, else "hold" (the mask unchanged).
-    """
+def fit_2d(src_xy: np.ndarray, dst_xy: np.ndarray) -> PlaneMotion:
+    """The motion of matched (N, 2) feature pixels: "homography" with >= 8 matches of which 60 %
+    fit one model, "shift" (median translation) with at least one match, else "hold"."""
     H = fit_homography(src_xy, dst_xy)
     if H is not None:
-        return warp_mask(mask, H), "homography"
+        return PlaneMotion(H, TransferMethod.HOMOGRAPHY)
     if len(src_xy):
         dx, dy = np.median(dst_xy - src_xy, axis=0)
         shift = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
-        return warp_mask(mask, shift), "shift"
-    return mask, "hold"
+        return PlaneMotion(shift, TransferMethod.SHIFT)
+    return PlaneMotion(None, TransferMethod.HOLD)
+
+
+def transfer_2d(
+    mask: np.ndarray, src_xy: np.ndarray, dst_xy: np.ndarray
+) -> tuple[np.ndarray, TransferMethod]:
+    """(H, W) bool ``mask`` carried by matched (N, 2) feature pixels (``fit_2d``), and the
+    method used."""
+    motion = fit_2d(src_xy, dst_xy)
+    return (mask if motion.H is None else warp_mask(mask, motion.H)), motion.method
+
+
+class SparseTransfer:
+    """The fallback strategy: ``fit_2d`` on the object's tracks; it carries every object."""
+
+    def fit(self, view: ObjectView) -> PlaneMotion:
+        return fit_2d(view.fit_src_xy, view.fit_dst_xy)
+
+    def draw(self, view: ObjectView, motion: PlaneMotion) -> Carried:
+        mask = view.obj.mask if motion.H is None else warp_mask(view.obj.mask, motion.H)
+        return Carried(
+            mask=mask, method=motion.method,
+            support=ObjectSupport(points=len(view.src_i), method=motion.method),
+        )  # fmt: skip

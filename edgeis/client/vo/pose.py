@@ -1,4 +1,5 @@
-"""Camera pose from 2D-3D matches: PnP RANSAC, then robust reprojection refinement (Eq. 4).
+"""Camera pose from 2D-3D matches: PnP RANSAC, then robust reprojection refinement (Eq. 4);
+a moving object's own rigid motion the same way (``solve_object_pose``, Eq. 6).
 
 Refinement minimises the Huber-weighted reprojection error over the 6 pose parameters by
 Gauss-Newton on a left-multiplied se(3) update (iteratively re-weighted least squares).
@@ -114,3 +115,30 @@ def solve_pose(
     inliers = err < threshold_px
     rms = float(np.sqrt(np.mean(err[inliers] ** 2))) if inliers.any() else float("inf")
     return PoseResult(T_cw=T, inliers=inliers, rms_px=rms)
+
+
+MIN_OBJECT_PNP_POINTS = 8  # a moving object's own PnP needs this many points to be trusted
+OBJECT_PNP_ITERATIONS = 30  # >= 90 % inliers wanted: 30 samples of 4 find them (odds 0.9999)
+
+
+def solve_object_pose(
+    points: np.ndarray, uv: np.ndarray, K: np.ndarray, *, camera_motion: np.ndarray,
+    threshold_px: float, min_inlier_share: float,
+) -> PoseResult | None:  # fmt: skip
+    """A moving object's own rigid motion (paper Eq. 6): PnP on its (N, 3) points in the source
+    camera and the (N, 2) pixels they are tracked at now, seeded by ``camera_motion`` (the
+    (4, 4) source camera -> current camera motion of the background).
+
+    ``T_cw`` of the result maps the source camera to the current one for the object. None with
+    fewer than MIN_OBJECT_PNP_POINTS points, or when under ``min_inlier_share`` of them fit one
+    motion within ``threshold_px`` (no rigid body seen from here).
+    """
+    if len(points) < MIN_OBJECT_PNP_POINTS:
+        return None
+    result = solve_pose(
+        points, uv, K, prior=camera_motion, threshold_px=threshold_px,
+        min_inliers=MIN_OBJECT_PNP_POINTS, iterations=OBJECT_PNP_ITERATIONS,
+    )  # fmt: skip
+    if result is None or result.inliers.mean() < min_inlier_share:
+        return None
+    return result
