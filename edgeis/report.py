@@ -235,12 +235,24 @@ def field_section(doc: Document) -> str:
     )
     return (
         intro
-        + _table(("system", "mean IoU", "1 device", "shared / alone", "mask age p50 ms",
-                  "results/s", "fairness (results)", "lowest device / mean", "MB up"),
-                 rows)  # fmt: skip
+        + _table(
+            (
+                "system",
+                "mean IoU",
+                "1 device",
+                "shared / alone",
+                "mask age p50 ms",
+                "results/s",
+                "fairness (results)",
+                "lowest device / mean",
+                "MB up",
+            ),
+            rows,
+        )
         + "\n\n"
-        + _table(("system", "server", "utilisation", "queue p95", "batch sizes", "refusals"),
-                 servers)  # fmt: skip
+        + _table(
+            ("system", "server", "utilisation", "queue p95", "batch sizes", "refusals"), servers
+        )
     )
 
 
@@ -258,8 +270,19 @@ def replay_section(doc: Document) -> str:
             f"{_number(knee['offered_per_s'], 1)} requests/s." if knee
             else "No stage doubled the first stage's p95 latency.")  # fmt: skip
     return (
-        _table(("devices", "offered /s", "answered /s", "statuses", "p50 ms", "p95 ms",
-                "p99 ms", "fairness"), rows)  # fmt: skip
+        _table(
+            (
+                "devices",
+                "offered /s",
+                "answered /s",
+                "statuses",
+                "p50 ms",
+                "p95 ms",
+                "p99 ms",
+                "fairness",
+            ),
+            rows,
+        )
         + f"\n\n{note}"
     )
 
@@ -412,7 +435,9 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
         elif title == "Field deployment":
             single = doc["single_device"]
             config = doc["config"]
-            servers = "one edge server" if config["servers"] == 1 else f"{config['servers']} servers"
+            servers = (
+                "one edge server" if config["servers"] == 1 else f"{config['servers']} servers"
+            )
             text = (f"{config['devices']} devices on {servers} (order {config['server']['order']}, "
                     f"pacing {config.get('pacing', 0):g}): mean IoU ") + ", ".join(
                 f"{r['name']} {_number(r['mean_iou'], 3)} ({_number(single.get(r['name']), 3)}"

@@ -9,9 +9,9 @@ import pytest
 
 from edgeis.client.discovery import choose_server
 from edgeis.client.report import ClientReport
-from edgeis.netem.mix import assign_networks, parse_mix
 from edgeis.loadtest.report import StageResult, device_row, network_round_trip_ms
 from edgeis.loadtest.watch import StatsLog
+from edgeis.netem.mix import assign_networks, parse_mix
 from edgeis.protocol import Stats
 
 

@@ -13,11 +13,11 @@ import pytest
 from edgeis.cli import main
 from edgeis.client.report import ClientRecorder, VirtualSampler
 from edgeis.evaluation.edge_profiles import resolve_edge_profile
-from edgeis.scoring import FrameScore
 from edgeis.evaluation.paper import PaperPlan, experiments, run_key, run_paper, unique_runs
 from edgeis.evaluation.plots import read_plot_data
 from edgeis.evaluation.progress import Progress, format_duration
 from edgeis.evaluation.sim import DeviceTiming
+from edgeis.scoring import FrameScore
 
 FIGURES = (
     "fig09_iou_cdf", "fig10_networks", "fig11_latency_accuracy", "fig12_camera_speed",

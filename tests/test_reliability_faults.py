@@ -97,7 +97,9 @@ def device_config(endpoint: str, client_id: str, **changes) -> ClientConfig:
 
 @pytest.fixture
 def server(tmp_path):
-    process = ServerProcess(free_endpoint(), tmp_path / "server.log", "--allow-source", "synthetic:")
+    process = ServerProcess(
+        free_endpoint(), tmp_path / "server.log", "--allow-source", "synthetic:"
+    )
     process.start().wait_ready()
     yield process
     process.stop()

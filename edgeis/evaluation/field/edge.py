@@ -116,7 +116,7 @@ class FieldEdge:
                 rate_per_s=spec.rate_limit_per_s,
                 burst=spec.rate_limit_burst,
                 clock=lambda: world.clock.now,
-            )  # fmt: skip
+            )
         )
         self.oracle = TruthOracle(SegmenterConfig().oracle_class_names)
         self.inference = BatchInference(self.oracle, contour_epsilon_px=1.0)
