@@ -3,9 +3,11 @@ and meaning, so the reference cannot drift from the code.
 
     python -m edgeis.configdoc > docs/configuration.md
 
-The meaning of a key is read from its dataclass's docstring, whose fields are described as
-``name: what it is.`` (or ``a / b: what they are.``, ``a + b: what they are together.``); the
-unit from the key's suffix (``_ms``, ``_s``, ``_px``, ``_bytes``, ``_per_s``).
+A key's meaning, unit, bounds, default and flag come from its field's declaration
+(``edgeis.configspec.setting``) and the flags derived from it (``edgeis.configflags``). A
+dataclass that declares its fields plainly (the zenoh session's) has its meanings read from its
+docstring, whose fields are described as ``name: what it is.`` (or ``a / b: what they are.``,
+``a + b: what they are together.``), and its units from the keys' suffixes.
 ``tests/test_configdoc.py`` fails when the committed file differs from what this prints.
 """
 
@@ -20,7 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from edgeis.client.config import ClientConfig
-from edgeis.configfile import _optional_inner, describe_type
+from edgeis.configfile import _optional_inner, describe_type, sub_table
+from edgeis.configflags import Flag, walk
+from edgeis.configspec import bounds_text, default_of, spec_of, unit, unit_of
 from edgeis.server.config import ServerConfig
 
 FILES: tuple[tuple[str, str, type], ...] = (
@@ -29,18 +33,9 @@ FILES: tuple[tuple[str, str, type], ...] = (
 )
 """The two TOML files: a title, how the file is passed, and the dataclass of its top level."""
 
-_UNITS = (("_per_s", "1/s"), ("_ms", "ms"), ("_s", "s"), ("_px", "px"), ("_bytes", "bytes"))
 _GROUP = re.compile(r"(?<![\w.`])([a-z][a-z0-9_]*(?: [/+] [a-z][a-z0-9_]*)*):(?=\s)")
-_SPECIAL_DEFAULTS: dict[tuple[type, str], str] = {
-    # what an unset value means where the dataclass's own default is a stand-in
-    (ClientConfig, "zenoh"): "a peer connecting to tcp/127.0.0.1:7447",
-    (ServerConfig, "zenoh"): "a peer listening on tcp/127.0.0.1:7447",
-}
 
-
-def unit_of(name: str) -> str:
-    """The unit a key's name states by its suffix ("" when it states none)."""
-    return next((unit for suffix, unit in _UNITS if name.endswith(suffix)), "")
+__all__ = ["field_meanings", "render", "unit_of"]
 
 
 def field_meanings(cls: type) -> dict[str, str]:
@@ -74,16 +69,22 @@ def _toml_value(value: Any) -> str:
     return repr(value)
 
 
-def _default(cls: type, f: dataclasses.Field[Any]) -> str:
-    special = _SPECIAL_DEFAULTS.get((cls, f.name))
-    if special is not None:
-        return special
-    if f.default is not dataclasses.MISSING:
-        value = f.default
-    elif f.default_factory is not dataclasses.MISSING:
-        value = f.default_factory()
-    else:
+_REQUIRED = object()
+
+
+def _class_default(f: dataclasses.Field[Any]) -> Any:
+    try:
+        return default_of(f)
+    except KeyError:
+        return _REQUIRED
+
+
+def _default(f: dataclasses.Field[Any], value: Any) -> str:
+    if value is _REQUIRED:
         return "required"
+    spec = spec_of(f)
+    if spec is not None and spec.default_words is not None:
+        return spec.default_words
     if dataclasses.is_dataclass(value):
         return "its table's defaults"
     return _toml_value(value)
@@ -93,30 +94,48 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def tables(cls: type, where: str) -> Iterator[str]:
-    """Markdown sections of ``cls``'s table (``where``: "[segmenter]", "" for the top level)
+def _kind(f: dataclasses.Field[Any], hint: Any, sub: str) -> str:
+    """The key's type in words, with the choices and bounds it declares."""
+    if dataclasses.is_dataclass(_optional_inner(hint)):
+        return f"table `{sub}`"
+    spec = spec_of(f)
+    if spec is not None and spec.choices is not None:
+        return "one of " + ", ".join(repr(c) for c in spec.choices)
+    kind = describe_type(hint, note_optional=True)
+    if spec is not None and bounds_text(spec):
+        kind += f", {bounds_text(spec)}"
+    return kind
+
+
+def tables(cls: type, where: str, base: Any, options: dict[str, str], path: str = ""
+           ) -> Iterator[str]:  # fmt: skip
+    """Markdown sections of ``cls``'s table (``where``: "[segmenter]", "" for the top level;
+    ``base``: the instance whose values are the defaults; ``options``: dotted path -> flag)
     and, after it, of every sub-table a field of it holds."""
     hints = typing.get_type_hints(cls)
     meanings = field_meanings(cls)
     heading = where or "top level"
     lines = [f"### `{heading}`" if where else f"### {heading}", "",
-             "| key | type | default | unit | meaning |", "|---|---|---|---|---|"]  # fmt: skip
+             "| key | type | default | unit | flag | meaning |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
     nested = []
     for f in dataclasses.fields(cls):
+        dotted = f"{path}.{f.name}" if path else f.name
         inner = _optional_inner(hints[f.name])
-        sub = f"[{where.strip('[]')}.{f.name}]" if where else f"[{f.name}]"
-        kind = f"table `{sub}`" if dataclasses.is_dataclass(inner) else describe_type(
-            hints[f.name], note_optional=True
-        )  # fmt: skip
+        sub = sub_table(where, f.name)
+        value = getattr(base, f.name) if base is not None else _class_default(f)
         if dataclasses.is_dataclass(inner):
-            nested.append((inner, sub))
-        row = (f.name, kind, _default(cls, f), unit_of(f.name), meanings[f.name])
-        lines.append("| " + " | ".join(_cell(c) if c else "" for c in (
-            f"`{row[0]}`", row[1], f"`{row[2]}`" if row[2] else "", row[3], row[4]
-        )) + " |")  # fmt: skip
+            nested.append((inner, sub, value, dotted))
+        spec = spec_of(f)
+        meaning = spec.help if spec is not None else meanings[f.name]
+        in_unit = unit(f) if not dataclasses.is_dataclass(inner) else ""
+        option = options.get(dotted, "")
+        row = (f"`{f.name}`", _kind(f, hints[f.name], sub), f"`{_default(f, value)}`", in_unit,
+               f"`{option}`" if option else "", meaning)  # fmt: skip
+        lines.append("| " + " | ".join(_cell(c) for c in row) + " |")
     yield "\n".join(lines)
-    for inner, sub in nested:
-        yield from tables(inner, sub)
+    for inner, sub, value, dotted in nested:
+        yield from tables(inner, sub, value, options, dotted)
 
 
 def render() -> str:
@@ -126,16 +145,20 @@ def render() -> str:
         "",
         "Generated by `python -m edgeis.configdoc` from the config dataclasses; "
         "`tests/test_configdoc.py` fails when this file is stale. Both programs read one TOML "
-        "file (`--config`), and command-line flags override it. Every key is optional; a key "
-        "the program does not know, or a value of the wrong type, is refused with the file, "
-        "the key and the type it should have. TOML has no null: leave a key out for `unset`.",
+        "file (`--config`), and command-line flags override it: each key's flag is listed "
+        "beside it (the zenoh session's flags are `--mode`, `--connect`, `--listen`, "
+        "`--multicast-scouting` and `--zenoh-config`). Every key is optional; a key the "
+        "program does not know, a value of the wrong type, or one outside the bounds listed, "
+        "is refused with the file, the key and what it should be, in the same words as for "
+        "its flag. TOML has no null: leave a key out for `unset`.",
         "",
         "Checked examples: `deploy/server.toml`, `deploy/client.toml`, "
         "`deploy/site-two-servers/`, `deploy/secure/`.",
     ]
     for title, usage, cls in FILES:
         parts += ["", f"## {title}: `{usage}`", ""]
-        parts += ["\n\n".join(tables(cls, ""))]
+        options = {i.path: i.option for i in walk(cls) if isinstance(i, Flag)}
+        parts += ["\n\n".join(tables(cls, "", cls(), options))]
     return "\n".join(parts) + "\n"
 
 
@@ -146,4 +169,3 @@ def main() -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
-

@@ -8,8 +8,12 @@ is refused with the file, the key and the type it should have::
     deploy/server.toml: max_batch must be an integer, got 2.5 (float)
     deploy/client.toml: [encoding] tile_size must be an integer, got 'big' (string)
 
-Range checks stay in each dataclass's ``__post_init__``; their ValueError gets the file's name
-in front. ``bool`` is not accepted where a number is expected (Python counts it as an int).
+The choices and bounds a field declares (``edgeis.configspec.setting``) are checked here too,
+with the table named, in the same words as the dataclass uses for a flag's value; cross-field
+rules stay in each dataclass's ``__post_init__``, and their ValueError gets the file's name in
+front. ``bool`` is not accepted where a number is expected (Python counts it as an int). The
+values are then converted by the same hints (arrays to tuples, strings to paths, tables to
+their dataclasses), so no config needs a loader of its own.
 """
 
 from __future__ import annotations
@@ -18,9 +22,11 @@ import dataclasses
 import tomllib
 import types
 import typing
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
+
+from edgeis.configspec import problem, spec_of
 
 T = TypeVar("T")
 
@@ -114,24 +120,75 @@ def _matches(hint: Any, value: Any) -> bool:
 
 
 def check_table(cls: type, table: Mapping[str, Any], where: str = "") -> None:
-    """Refuse keys ``cls`` does not have and values of the wrong type, recursing into the
+    """Refuse keys ``cls`` does not have, values of the wrong type or outside their declared
+    choices and bounds (``edgeis.configspec``) and missing required keys, recursing into the
     sub-tables of dataclass fields; ``where`` ("[segmenter]") prefixes the key in errors."""
     hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
+    fields = {f.name: f for f in dataclasses.fields(cls)}
     prefix = f"{where} " if where else ""
-    unknown = sorted(set(table) - set(names))
+    unknown = sorted(set(table) - set(fields))
     if unknown:
-        known = ", ".join(names)
+        known = ", ".join(fields)
         raise ConfigError(f"{prefix}unknown key(s) {', '.join(unknown)}; known: {known}")
+    for name, f in fields.items():
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        if required and name not in table:
+            raise ConfigError(f"{where or 'the file'} needs {name}")
     for key, value in table.items():
         hint = hints[key]
         if not _matches(hint, value):
             got = f"{_toml_repr(value)} ({_toml_type(value)})"
             raise ConfigError(f"{prefix}{key} must be {describe_type(hint)}, got {got}")
+        spec = spec_of(fields[key])
+        unset = spec is not None and spec.zero_is_none and value == 0
+        reason = None if unset else problem(fields[key], value)
+        if reason is not None:
+            raise ConfigError(prefix + reason)
         inner = _optional_inner(hint)
         if dataclasses.is_dataclass(inner):
-            sub = f"[{where.strip('[]')}.{key}]" if where else f"[{key}]"
-            check_table(inner, value, sub)
+            check_table(inner, value, sub_table(where, key))
+
+
+def sub_table(where: str, key: str) -> str:
+    """The name of table ``key`` inside table ``where`` ("[segmenter]" + "acceleration" ->
+    "[segmenter.acceleration]"; "" is the top level)."""
+    return f"[{where.strip('[]')}.{key}]" if where else f"[{key}]"
+
+
+def _converted(hint: Any, value: Any, field: dataclasses.Field[Any] | None) -> Any:
+    """A checked TOML value as the field's type: arrays as tuples, strings as Paths, tables as
+    their dataclasses; 0 where it means unset, and "" for an optional path, as None."""
+    spec = spec_of(field) if field is not None else None
+    optional = _optional_inner(hint) is not hint
+    hint = _optional_inner(hint)
+    if spec is not None and spec.zero_is_none and value == 0:
+        return None
+    if dataclasses.is_dataclass(hint):
+        return from_table(hint, value)
+    if hint is Path:
+        return None if optional and value == "" else Path(value)
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        items = args[:1] * len(value) if len(args) == 2 and args[1] is Ellipsis else args
+        return tuple(_converted(a, v, None) for a, v in zip(items, value, strict=True))
+    if hint is float:
+        return float(value)
+    return value
+
+
+def from_table(cls: type[T], table: Mapping[str, Any]) -> T:
+    """``cls`` built from a parsed TOML table that ``check_table`` accepted."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = {k: _converted(hints[k], v, fields[k]) for k, v in table.items()}
+    return cls(**values)
+
+
+def config_from_mapping(cls: type[T], table: Mapping[str, Any]) -> T:
+    """``cls`` from a parsed TOML document, checked key by key (ConfigError, a ValueError,
+    naming the table and the key of the first bad value)."""
+    check_table(cls, table)
+    return from_table(cls, table)
 
 
 def read_toml(path: Path) -> dict[str, Any]:
@@ -145,13 +202,12 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML ({error})") from error
 
 
-def load_config(path: Path, cls: type[T], build: Callable[[Mapping[str, Any]], T]) -> T:
-    """``build(document)`` of the TOML file at ``path`` after checking it against ``cls``; every
-    error (a type, a range, an unknown key) is a ConfigError that starts with the file's name."""
+def load_config(path: Path, cls: type[T]) -> T:
+    """``cls`` from the TOML file at ``path``; every error (a type, a range, an unknown key) is a
+    ConfigError that starts with the file's name."""
     data = read_toml(path)
     try:
-        check_table(cls, data)
-        return build(data)
+        return config_from_mapping(cls, data)
     except (ValueError, TypeError) as error:
         raise ConfigError(f"{path}: {error}") from error
 
@@ -160,24 +216,3 @@ def require_file(path: Path | None, what: str) -> None:
     """ConfigError naming ``what`` (a flag, "--zenoh-config") unless ``path`` is None or a file."""
     if path is not None and not path.is_file():
         raise ConfigError(f"{what} {path}: no such file")
-
-
-def field_default(cls: type, name: str) -> Any:
-    """The default value of field ``name`` of dataclass ``cls`` (its factory's product)."""
-    for f in dataclasses.fields(cls):
-        if f.name == name:
-            if f.default is not dataclasses.MISSING:
-                return f.default
-            if f.default_factory is not dataclasses.MISSING:
-                return f.default_factory()
-            raise KeyError(f"{cls.__name__}.{name} has no default")
-    raise KeyError(f"{cls.__name__} has no field {name!r}")
-
-
-def default_text(cls: type, name: str, unit: str = "") -> str:
-    """``"(default: 4)"`` for a --help text, the default read from the dataclass (``%`` doubled
-    for argparse)."""
-    value = field_default(cls, name)
-    shown = "none" if value is None else value
-    text = f"(default: {shown}{' ' + unit if unit else ''})"
-    return text.replace("%", "%%")

@@ -30,14 +30,16 @@ def test_unknown_keys_are_named():
         server_config_from_mapping({"max_batchh": 3})
     with pytest.raises(ValueError, match="weight"):
         server_config_from_mapping({"segmenter": {"weight": "x"}})
-    with pytest.raises(ValueError, match="unknown segmenter 'maskrnn'"):
+    with pytest.raises(
+        ValueError, match=r"\[segmenter\] name must be one of 'oracle', 'maskrcnn', got 'maskrnn'"
+    ):
         server_config_from_mapping({"segmenter": {"name": "maskrnn"}})
     with pytest.raises(ValueError, match="colour"):
         client_config_from_mapping({"colour": 1})
 
 
 def test_bad_model_resize_is_named():
-    with pytest.raises(ValueError, match="min_size must be >= 64 pixels, got 10"):
+    with pytest.raises(ValueError, match=r"\[segmenter\] min_size must be >= 64, got 10"):
         server_config_from_mapping({"segmenter": {"min_size": 10}})
     with pytest.raises(ValueError, match="max_size 200 is below min_size 256"):
         server_config_from_mapping({"segmenter": {"min_size": 256, "max_size": 200}})
@@ -69,5 +71,7 @@ def test_a_value_of_the_wrong_type_is_a_clear_error_naming_the_file(tmp_path):
         load_server_config(server)
     client = tmp_path / "client.toml"
     client.write_text('[encoding]\ntile_size = "big"\n')
-    with pytest.raises(ValueError, match=r"client\.toml: \[encoding\] tile_size must be an integer"):
+    with pytest.raises(
+        ValueError, match=r"client\.toml: \[encoding\] tile_size must be an integer"
+    ):
         load_client_config(client)

@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from edgeis.client.config import ClientConfig, load_client_config
-from edgeis.configfile import ConfigError, default_text, describe_type, read_toml
+from edgeis.configfile import ConfigError, describe_type, read_toml
+from edgeis.configspec import default_text
 from edgeis.server.config import ServerConfig, load_server_config
 
 SERVER_CASES = [
@@ -78,8 +79,9 @@ def test_type_words_and_help_defaults():
     assert describe_type(float | None, note_optional=True) == "a number (optional)"
     assert describe_type(tuple[str, ...]) == "an array of strings"
     assert default_text(ServerConfig, "max_batch") == "(default: 4)"
-    assert default_text(ClientConfig, "server_wait_s", "s") == "(default: 10.0 s)"
-    assert default_text(ClientConfig, "server_id") == "(default: none)"
+    assert default_text(ClientConfig, "server_wait_s") == "(default: 10.0 s)"
+    assert default_text(ClientConfig, "png_dir") == "(default: none)"
+    assert default_text(ClientConfig, "server_id") == "(default: choose by liveliness and load)"
 
 
 def test_a_corrupt_checkpoint_is_a_value_error_naming_the_file(tmp_path):

@@ -8,11 +8,10 @@ import importlib.util
 import numpy as np
 import pytest
 
-from edgeis.client.config import ENCODER_NAMES
 from edgeis.encoding import atlas
 from edgeis.encoding.config import EncodingConfig
 from edgeis.encoding.decoders import decodable_codecs, decode_image, register_decoder
-from edgeis.encoding.encoders import ENCODERS, build_encoder
+from edgeis.encoding.encoders import build_encoder
 from edgeis.encoding.errors import CodecError
 from edgeis.encoding.partition import RegionObject, partition_tiles, tile_pixels
 from edgeis.protocol import ImagePayload, InferRequest, RegionLayout, TileClass
@@ -44,8 +43,7 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
     return 10 * np.log10(255**2 / max(mse, 1e-9))
 
 
-def test_encoder_names_agree_and_region_codecs_are_decodable():
-    assert sorted(ENCODER_NAMES) == sorted(ENCODERS)
+def test_region_codecs_are_decodable():
     for name in ("jpeg-tiles", "webp-tiles"):
         assert name in decodable_codecs()
     assert ("hevc-roi" in decodable_codecs()) == HAVE_AV

@@ -35,7 +35,7 @@ def test_server_help_shows_defaults():
         "most requests per model call (default: 4)",
         "(default: 5.0 ms)",
         "(default: 32)",
-        "(default: 60.0)",
+        "(default: 60.0 requests/s)",
         "--log-level {debug,info,warning,error}",
     ):
         assert part in text, part

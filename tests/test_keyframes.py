@@ -143,7 +143,7 @@ def test_keyframe_and_encoding_knobs_load_from_config_tables():
     assert config.encoding.tile_size == 64 and config.encoding.low == 20
     with pytest.raises(ValueError, match="refesh_s"):
         client_config_from_mapping({"keyframe": {"refesh_s": 1.0}})
-    with pytest.raises(ValueError, match="unknown codec"):
+    with pytest.raises(ValueError, match=r"codec must be one of .*, got 'gif'"):
         client_config_from_mapping({"codec": "gif"})
     with pytest.raises(ValueError, match="new_content_share"):
         KeyframeConfig(new_content_share=1.5)

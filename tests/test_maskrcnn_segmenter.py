@@ -88,3 +88,25 @@ def test_server_resize_setting_reaches_the_model(checkpoint):
     assert segmenter.model.transform.max_size == 120
     default = MaskRCNNSegmenter(MaskRCNNConfig(weights=checkpoint))
     assert default.model.transform.min_size == (128,) and default.model.transform.max_size == 160
+
+
+def test_server_acceleration_tables_reach_the_model(checkpoint):
+    """``[segmenter.acceleration]`` and its sub-tables configure the accelerated model's parts."""
+    from edgeis.server.config import server_config_from_mapping
+    from edgeis.server.segmenters import build_segmenter
+
+    config = server_config_from_mapping(
+        {
+            "segmenter": {
+                "weights": str(checkpoint),
+                "accelerate": True,
+                "acceleration": {
+                    "placement": {"pad_cells": 2},
+                    "roi_pruning": {"known_top_k": 9, "fast_nms_iou": 0.5},
+                },
+            }
+        }
+    )
+    model = build_segmenter(config.segmenter).model
+    assert model.rpn.placement.pad_cells == 2
+    assert model.roi_heads.pruning.known_top_k == 9 and model.roi_heads.pruning.fast_nms_iou == 0.5

@@ -8,12 +8,18 @@ import torch
 from torchvision.models.detection.generalized_rcnn import GeneralizedRCNN
 from torchvision.ops import box_iou
 
-from edgeis.server.models.accelerated import VANILLA, AccelerationConfig, accelerate
-from edgeis.server.models.anchor_placement import AnchorPlacementConfig, PriorGuidedRPN
+from edgeis.server.models.accelerated import accelerate
+from edgeis.server.models.anchor_placement import PriorGuidedRPN
 from edgeis.server.models.compact import build_compact_maskrcnn
 from edgeis.server.models.fast_nms import fast_nms, fast_nms_ranked
 from edgeis.server.models.priors import prior_targets
-from edgeis.server.models.roi_pruning import RoIPruningConfig, prune_proposals
+from edgeis.server.models.roi_pruning import prune_proposals
+from edgeis.server.models.settings import (
+    VANILLA,
+    AccelerationConfig,
+    AnchorPlacementConfig,
+    RoIPruningConfig,
+)
 from edgeis.server.models.stage_timing import StageTimer
 from edgeis.server.models.windows import box_windows, disjoint_windows, window_area
 

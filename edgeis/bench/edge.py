@@ -42,10 +42,11 @@ from edgeis.scoring import (
     agreement,
     match_instances,
 )
-from edgeis.server.models.accelerated import VANILLA, AccelerationConfig, accelerate
+from edgeis.server.models.accelerated import accelerate
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below, outputs_to_predictions
 from edgeis.server.models.priors import Priors, prior_targets
+from edgeis.server.models.settings import VANILLA, AccelerationConfig
 from edgeis.server.models.stage_timing import StageTimer
 from edgeis.server.segmenters.maskrcnn import (
     ARCHITECTURES,

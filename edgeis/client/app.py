@@ -27,14 +27,12 @@ from pathlib import Path
 
 import zenoh
 
-from edgeis.client.config import ENCODER_NAMES, ClientConfig, load_client_config
+from edgeis.client.config import ClientConfig, load_client_config
 from edgeis.client.device import DeviceClient
-from edgeis.client.keyframes import POLICIES
 from edgeis.client.report import ClientReport
 from edgeis.client.status import STATUS_PERIOD_S, endpoint_text, log_status, summary_table
-from edgeis.client.trackers import TRACKERS
-from edgeis.configfile import default_text, require_file
-from edgeis.netem.profiles import PROFILE_NAMES, TRACE_PREFIX
+from edgeis.configfile import require_file
+from edgeis.configflags import add_config_flags, apply_flags
 from edgeis.runtime import (
     add_watch_arguments,
     positive_float,
@@ -43,7 +41,6 @@ from edgeis.runtime import (
     show_status,
     zenoh_message,
 )
-from edgeis.server.config import SegmenterConfig
 from edgeis.transport import add_zenoh_arguments, zenoh_settings_from_args
 
 NO_SERVER_EXIT = 3
@@ -55,48 +52,14 @@ class NoServer(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    C = ClientConfig  # the defaults shown come from it
+    """The client's flags: --config, the run's own (--seconds, --json, --require-server), one per
+    ClientConfig field (``edgeis.configflags``), what it shows while it runs, and the zenoh
+    session's."""
     parser = argparse.ArgumentParser(prog="edgeis-client", description=__doc__.split("\n")[0])
     parser.add_argument("--config", type=Path, help="client TOML config (flags override it)")
-    parser.add_argument("--client-id", help=f"name of this device {default_text(C, 'client_id')}")
     parser.add_argument(
-        "--source",
-        help="synthetic:PRESET | davis:ROOT:SEQ | folder:DIR | video:PATH "
-        f"{default_text(C, 'source')}",
-    )
-    parser.add_argument(
-        "--seconds",
-        type=positive_float,
-        default=30.0,
+        "--seconds", type=positive_float, default=30.0,
         help="how long to run (s; default: %(default)s)",
-    )
-    parser.add_argument("--fps", type=positive_float, help="capture rate (default: the source's)")
-    parser.add_argument(
-        "--server-id", help="use this edge server (default: choose by liveliness and load)"
-    )
-    parser.add_argument(
-        "--tracker", choices=TRACKERS, help=f"mask tracker {default_text(C, 'tracker')}"
-    )
-    parser.add_argument(
-        "--policy", choices=POLICIES,
-        help=f"when frames are sent (knobs: [keyframe] in --config) {default_text(C, 'policy')}",
-    )  # fmt: skip
-    parser.add_argument(
-        "--codec", choices=ENCODER_NAMES,
-        help=f"frame encoder (knobs: [encoding] in --config) {default_text(C, 'codec')}",
-    )  # fmt: skip
-    parser.add_argument(
-        "--max-in-flight", type=int, metavar="K",
-        help=f"requests outstanding at most {default_text(C, 'max_in_flight')}",
-    )  # fmt: skip
-    parser.add_argument(
-        "--timeout", type=positive_float, dest="request_timeout_s", metavar="S",
-        help=f"request timeout {default_text(C, 'request_timeout_s', 's')}",
-    )  # fmt: skip
-    parser.add_argument(
-        "--server-wait", type=float, dest="server_wait_s", metavar="S",
-        help="how long to wait for an edge server at start "
-        f"{default_text(C, 'server_wait_s', 's')}",
     )  # fmt: skip
     parser.add_argument(
         "--require-server", action="store_true",
@@ -104,53 +67,12 @@ def build_parser() -> argparse.ArgumentParser:
         "locally without one)",
     )  # fmt: skip
     parser.add_argument(
-        "--network-seed",
-        type=int,
-        help=f"seed of the emulated link {default_text(C, 'network_seed')}",
-    )
-    parser.add_argument(
-        "--jpeg-quality", type=int, metavar="Q",
-        help=f"1..100, of the whole-frame still codecs {default_text(C, 'jpeg_quality')}",
-    )  # fmt: skip
-    parser.add_argument(
-        "--network", metavar="PROFILE",
-        help=f"emulated link between device and edge: {', '.join(PROFILE_NAMES)} or "
-        f"{TRACE_PREFIX}UP[,DOWN] (trace files) {default_text(C, 'network')}",
-    )  # fmt: skip
-    parser.add_argument("--video", type=Path, dest="video_out", help="write an overlay MP4")
-    parser.add_argument("--png-dir", type=Path, help="write overlay PNGs into this folder")
-    parser.add_argument(
         "--json", type=Path, metavar="PATH",
         help="write the report as JSON to PATH ('-': on stdout, instead of the table); {time} "
         "in PATH becomes the run's UTC start time (one file per run)",
     )  # fmt: skip
-    parser.add_argument(
-        "--trace", type=Path, help="write one JSON line per frame and per edge result here"
-    )
-    parser.add_argument(
-        "--record", type=Path,
-        help="write every request sent, with its send time, here (for edgeis loadtest --replay)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--on-device",
-        choices=("oracle", "maskrcnn"),
-        help="run this segmenter on the device instead of offloading (mobile-only; default: "
-        "offload)",
-    )
-    parser.add_argument(
-        "--on-device-ms", type=float, default=0.0,
-        help="--on-device oracle: modelled model time per frame (ms; default: %(default)s)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--on-device-weights", type=Path,
-        help="--on-device maskrcnn checkpoint (default: the bundled model)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--preload", action="store_true", default=None,
-        help="read the run's frames into memory before it starts (as a camera delivers them "
-        "for free; a synthetic frame otherwise costs the device ~17 ms to render; default: off)",
-    )  # fmt: skip
     add_watch_arguments(parser, log_level="warning", status_period_s=STATUS_PERIOD_S)
+    add_config_flags(parser, ClientConfig)
     add_zenoh_arguments(parser)
     return parser
 
@@ -159,35 +81,8 @@ def config_from_args(args: argparse.Namespace) -> ClientConfig:
     """The TOML config (or defaults) overridden by the flags that were given."""
     require_file(args.zenoh_config, "--zenoh-config")
     config = load_client_config(args.config) if args.config else ClientConfig()
-    names = (
-        "client_id",
-        "source",
-        "fps",
-        "server_id",
-        "tracker",
-        "policy",
-        "codec",
-        "max_in_flight",
-        "request_timeout_s",
-        "server_wait_s",
-        "jpeg_quality",
-        "network",
-        "network_seed",
-        "video_out",
-        "png_dir",
-        "preload",
-        "trace",
-        "record",
-    )
-    changes = {n: getattr(args, n) for n in names if getattr(args, n) is not None}
-    if args.on_device is not None:
-        changes["on_device"] = SegmenterConfig(
-            name=args.on_device, weights=args.on_device_weights,
-            oracle_per_image_ms=args.on_device_ms,
-        )  # fmt: skip
-    return dataclasses.replace(
-        config, zenoh=zenoh_settings_from_args(args, config.zenoh), **changes
-    )
+    config = apply_flags(config, args)
+    return dataclasses.replace(config, zenoh=zenoh_settings_from_args(args, config.zenoh))
 
 
 def run_path(path: Path, started: time.struct_time) -> Path:

@@ -29,13 +29,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
-from typing import Any, Protocol
+from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
 from edgeis.client.interfaces import MaskTracker, TrackedMask
 from edgeis.client.slots import RequestSlots
+from edgeis.configspec import check_settings, setting
 
 POLICIES: tuple[str, ...] = ("best-effort", "keyframe")
 
@@ -56,34 +57,25 @@ no confidence of their own for an object."""
 
 @dataclass(frozen=True, kw_only=True)
 class KeyframeConfig:
-    """Knobs of the keyframe policy (the ``[keyframe]`` table of the client config).
+    """Knobs of the keyframe policy (the ``[keyframe]`` table of the client config)."""
 
-    new_content_share: t, share of features on unlabelled content that triggers a send (0..1).
-    pose_change: image motion of an object since its edge mask (share of its size, >= 0) that
-        triggers a send. min_confidence: transfer confidence below which a send is triggered
-        (0..1; 0 turns the rule off). refresh_s: periodic refresh, seconds (0 turns it off).
-    """
-
-    new_content_share: float = 0.25
-    pose_change: float = 0.25
-    min_confidence: float = 0.3
-    refresh_s: float = 2.0
+    new_content_share: float = setting(
+        0.25, min=0, max=1,
+        help="t, the share of features on unlabelled content that triggers a send",
+    )  # fmt: skip
+    pose_change: float = setting(
+        0.25, min=0,
+        help="image motion of an object since its edge mask (share of its size) that triggers "
+        "a send",
+    )  # fmt: skip
+    min_confidence: float = setting(
+        0.3, min=0, max=1,
+        help="transfer confidence below which a send is triggered (0 turns the rule off)",
+    )  # fmt: skip
+    refresh_s: float = setting(2.0, min=0, help="periodic refresh (0 turns it off)")
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.new_content_share <= 1.0:
-            raise ValueError(f"new_content_share must be 0..1, got {self.new_content_share}")
-        if not 0.0 <= self.min_confidence <= 1.0:
-            raise ValueError(f"min_confidence must be 0..1, got {self.min_confidence}")
-        if self.pose_change < 0 or self.refresh_s < 0:
-            raise ValueError("pose_change and refresh_s must be >= 0")
-
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any]) -> KeyframeConfig:
-        """From a parsed TOML table; unknown keys are refused by name."""
-        unknown = set(data) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ValueError(f"unknown keys in [keyframe]: {sorted(unknown)}")
-        return cls(**dict(data))
+        check_settings(self)
 
 
 def _no_points() -> np.ndarray:

@@ -222,7 +222,7 @@ class DevicePipeline:
         """The pipeline ``config`` describes; ``tracker`` defaults to ``config.tracker`` (the
         simulation's transfer bound is built by its caller)."""
         tracker = tracker if tracker is not None else build_tracker(
-            config.tracker, intrinsics=intrinsics
+            config.tracker, intrinsics=intrinsics, vo=config.vo
         )  # fmt: skip
         return cls(
             client_id=config.client_id,

@@ -1,16 +1,21 @@
-"""Server configuration as data: a TOML file (see deploy/server.toml) overridable by flags."""
+"""Server configuration as data: a TOML file (see deploy/server.toml) overridable by flags.
+
+Each field declares its help, unit, bounds and flag once (``edgeis.configspec.setting``); the
+TOML loader, the daemon's flags and ``docs/configuration.md`` are derived from them.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from edgeis.configfile import load_config
+from edgeis.configfile import config_from_mapping, load_config
+from edgeis.configspec import check_settings, setting
 from edgeis.protocol import MAX_MESSAGE_BYTES, validate_name
 from edgeis.protocol.limits import MAX_BATCH, MAX_IMAGE_SIDE
-from edgeis.server.models.resize import MIN_RESIZE_PX
+from edgeis.server.models.settings import MaskRCNNConfig
 from edgeis.server.scheduling import ORDERS as SCHEDULING_ORDERS
 from edgeis.server.search import FullSearchConfig
 from edgeis.transport import ZenohSettings
@@ -19,173 +24,169 @@ SEGMENTERS = ("oracle", "maskrcnn")
 
 
 @dataclass(frozen=True, kw_only=True)
-class SegmenterConfig:
-    """Which segmenter serves and its options.
+class SegmenterConfig(MaskRCNNConfig):
+    """Which segmenter serves: Mask R-CNN, with the model keys of ``MaskRCNNConfig``, or the
+    oracle (ground truth of the named dataset frame) with its own."""
 
-    name: "maskrcnn" (the default) or "oracle" (ground truth of the named dataset frame).
-    weights: Mask R-CNN checkpoint path; None = the model bundled with the package
-    (``edgeis/server/weights/compact-fpn.pt``). arch: Mask R-CNN architecture (None = the one the
-    checkpoint names). device: torch device. half: fp16 on CUDA. backbone_bf16: the backbone in
-    bfloat16, the rest in full precision; None: where the hardware has bfloat16 arithmetic
-    (CPUs with AMX or AVX512-BF16, CUDA compute 8.0+; ``edgeis.server.hardware``), and not with
-    half. score_threshold: detections
-    below it are dropped. min_size / max_size: the model's internal resize of a frame's short /
-    long side (pixels; None = the checkpoint's). accelerate: use the devices' priors (paper IV).
-    torch_threads: CPU threads of the model process (None = torch's default, every core).
-    oracle_latency_ms / oracle_per_image_ms: the oracle's modelled latency per batch / per frame.
-    oracle_class_names: class names the oracle reports (those of the synthetic scenes by default).
-    oracle_cache_bytes: memory the oracle's open sources may hold (their arrays), bytes; past it
-    the least recently used ones are closed.
-    """
-
-    name: str = "maskrcnn"
-    weights: Path | None = None
-    arch: str | None = None
-    device: str = "cpu"
-    half: bool = False
-    backbone_bf16: bool | None = None
-    score_threshold: float = 0.5
-    min_size: int | None = None
-    max_size: int | None = None
-    accelerate: bool = False
-    torch_threads: int | None = None
-    oracle_latency_ms: float = 0.0
-    oracle_per_image_ms: float = 0.0
-    oracle_class_names: tuple[str, ...] = ("background", "box", "cylinder", "pipe", "tank")
-    oracle_cache_bytes: int = 512 * 1024 * 1024
-
-    def __post_init__(self) -> None:
-        if self.oracle_cache_bytes < 1:
-            raise ValueError(f"oracle_cache_bytes must be >= 1, got {self.oracle_cache_bytes}")
-        if self.name not in SEGMENTERS:
-            raise ValueError(f"unknown segmenter {self.name!r}; known: {SEGMENTERS}")
-        if self.half and self.backbone_bf16:
-            raise ValueError("half and backbone_bf16 exclude each other: choose one precision")
-        if self.torch_threads is not None and self.torch_threads < 1:
-            raise ValueError(f"torch_threads must be >= 1, got {self.torch_threads}")
-        for name in ("min_size", "max_size"):
-            value = getattr(self, name)
-            if value is not None and value < MIN_RESIZE_PX:
-                raise ValueError(f"{name} must be >= {MIN_RESIZE_PX} pixels, got {value}")
-        low, high = self.min_size, self.max_size
-        if low is not None and high is not None and high < low:
-            raise ValueError(f"max_size {self.max_size} is below min_size {self.min_size}")
+    name: str = setting(
+        "maskrcnn", choices=SEGMENTERS, flag="segmenter",
+        help="the model served: the bundled Mask R-CNN (or --weights), or the oracle",
+    )  # fmt: skip
+    backbone_bf16: bool | None = setting(
+        None, default_words="where the hardware has bfloat16 arithmetic, not with half",
+        help="the backbone in bfloat16, the rest in full precision (CPUs with AMX or "
+        "AVX512-BF16, CUDA compute 8.0+: edgeis.server.hardware; exclusive with half)",
+    )  # fmt: skip
+    torch_threads: int | None = setting(
+        None,
+        min=1,
+        default_words="torch's choice, every core",
+        help="CPU threads of the model process",
+    )
+    oracle_latency_ms: float = setting(0.0, min=0, help="the oracle's modelled latency per batch")
+    oracle_per_image_ms: float = setting(0.0, min=0, help="the oracle's modelled latency per frame")
+    oracle_class_names: tuple[str, ...] = setting(
+        ("background", "box", "cylinder", "pipe", "tank"), metavar="NAME",
+        help="class names the oracle reports (those of the synthetic scenes by default)",
+    )  # fmt: skip
+    oracle_cache_bytes: int = setting(
+        512 * 1024 * 1024, min=1,
+        help="memory the oracle's open sources may hold (their arrays); past it the least "
+        "recently used ones are closed",
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
 class ServerConfig:
-    """Edge server settings.
+    """Edge server settings."""
 
-    server_id: name in key expressions (1..64 of [A-Za-z0-9_.-]).
-    queue_capacity: requests waiting for the model beyond which RESOURCE_EXHAUSTED is returned.
-    max_batch: most requests per model call. max_wait_ms: how long the batcher waits for a batch
-    to fill after its first request. scheduling: which waiting request the model runs next,
-    "arrival" (first come, first served) or "need" (the clients whose newest result is oldest
-    first; ``edgeis.server.scheduling``). max_request_bytes: largest encoded request accepted.
-    max_image_width / max_image_height: largest frame accepted, pixels.
-    stats_period_s: how often Stats are published. contour_epsilon_px: Douglas-Peucker tolerance
-    of the contours in replies.
-    rate_limit_per_s / rate_limit_burst: requests a second each client id may make on average /
-    at once (None: no limit); over it, RESOURCE_EXHAUSTED. max_pending_queries /
-    max_pending_bytes: queries accepted but not yet answered, and their payload bytes, beyond
-    which new ones are refused at once, in zenoh's callback (bounds the server's memory under a
-    flood). max_pending_per_client: unanswered queries of one request-key identity (so one
-    flooding client cannot take every pending slot from the others). max_inflight_per_client:
-    Infers of one identity being decoded, queued for the model or run at once.
-    new_clients_per_s / new_clients_burst: Hellos a second, server-wide, from identities the
-    server does not know yet (see ``admission``).
-    decode_workers / decode_queue: images decoded at once / waiting to be (``decodepool``).
-    decode_deadline_ms: the longest one image's decode may take before it is abandoned.
-    decode_pixels_per_s / decode_pixels_burst: each identity's decode budget, pixel-scans a
-    second and at once (None: no budget; see ``imageguard``).
-    allowed_source_refs: prefixes a request's source_ref must start with; empty (the default):
-    no request may name a source, so the oracle serves nothing. A prefix is a path for folder,
-    video, davis and kitti sources: a ref with ".." is refused. metrics_host / metrics_port:
-    Prometheus endpoint (port None: off, 0: a free port).
-    calibrate_batch: with a model to serve, time it at start-up in batches of 1, 2, 4, ...
-    up to max_batch and serve with the fastest (``edgeis.server.hardware``); off: max_batch as
-    set (for tests: no start-up measurement). calibration_file: where the measurements are
-    cached, keyed by model, device and threads (None: $XDG_CACHE_HOME/edgeis/...).
-    full_search_every / full_search_min_coverage: with an accelerated segmenter, at least every
-    K-th request of a client searches the whole frame (0: only when asked or for coverage), and
-    so does one whose regions cover less than that share of the frame (``edgeis.server.search``).
-    """
-
-    server_id: str = "edge-0"
-    zenoh: ZenohSettings = field(default_factory=ZenohSettings.for_server)
-    segmenter: SegmenterConfig = field(default_factory=SegmenterConfig)
-    queue_capacity: int = 32
-    max_batch: int = 4
-    max_wait_ms: float = 5.0
-    scheduling: str = "need"
-    max_request_bytes: int = MAX_MESSAGE_BYTES
-    max_image_width: int = 1920
-    max_image_height: int = 1080
-    stats_period_s: float = 1.0
-    contour_epsilon_px: float = 1.0
-    rate_limit_per_s: float | None = 60.0
-    rate_limit_burst: float = 30.0
-    max_pending_queries: int = 1024
-    max_pending_bytes: int = 256 * 1024 * 1024
-    max_pending_per_client: int = 64
-    max_inflight_per_client: int = 8
-    new_clients_per_s: float = 20.0
-    new_clients_burst: float = 64.0
-    decode_workers: int = 2
-    decode_queue: int = 16
-    decode_deadline_ms: float = 500.0
-    decode_pixels_per_s: float | None = 1920 * 1080 * 60.0
-    decode_pixels_burst: float = 1920 * 1080 * 64.0
-    allowed_source_refs: tuple[str, ...] = ()
-    metrics_host: str = "127.0.0.1"
-    metrics_port: int | None = None
-    calibrate_batch: bool = True
-    calibration_file: Path | None = None
-    full_search_every: int = FullSearchConfig().every
-    full_search_min_coverage: float = FullSearchConfig().min_coverage
+    server_id: str = setting(
+        "edge-0", help="server name in key expressions (1..64 of [A-Za-z0-9_.-])"
+    )
+    zenoh: ZenohSettings = setting(
+        factory=ZenohSettings.for_server, flag=None,
+        default_words="a peer listening on tcp/127.0.0.1:7447",
+        help="the zenoh session (flags: --mode, --connect, --listen, --zenoh-config)",
+    )  # fmt: skip
+    segmenter: SegmenterConfig = setting(factory=SegmenterConfig, help="the segmenter served")
+    queue_capacity: int = setting(
+        32, min=1, metavar="N",
+        help="requests waiting for the model beyond which RESOURCE_EXHAUSTED is returned",
+    )  # fmt: skip
+    max_batch: int = setting(
+        4, min=1, max=MAX_BATCH, metavar="N", help="most requests per model call"
+    )
+    max_wait_ms: float = setting(
+        5.0, min=0, metavar="MS",
+        help="how long a batch waits to fill after its first request",
+    )  # fmt: skip
+    scheduling: str = setting(
+        "need", choices=SCHEDULING_ORDERS,
+        help="which waiting request the model runs next: arrival (first come, first served) or "
+        "need (the clients whose newest result is oldest first; edgeis.server.scheduling)",
+    )  # fmt: skip
+    max_request_bytes: int = setting(
+        MAX_MESSAGE_BYTES, min=1, max=MAX_MESSAGE_BYTES, help="largest encoded request accepted"
+    )
+    max_image_width: int = setting(
+        1920, min=1, max=MAX_IMAGE_SIDE, unit="px", help="widest frame accepted"
+    )
+    max_image_height: int = setting(
+        1080, min=1, max=MAX_IMAGE_SIDE, unit="px", help="tallest frame accepted"
+    )
+    stats_period_s: float = setting(1.0, above=0, help="how often Stats are published")
+    contour_epsilon_px: float = setting(
+        1.0, min=0, help="Douglas-Peucker tolerance of the contours in replies"
+    )
+    rate_limit_per_s: float | None = setting(
+        60.0, above=0, zero_is_none=True, unit="requests/s", flag="rate-limit",
+        metavar="PER_S",
+        help="requests a second each client id may make on average, 0 = no limit; over it, "
+        "RESOURCE_EXHAUSTED",
+    )  # fmt: skip
+    rate_limit_burst: float = setting(
+        30.0, min=1, unit="requests", help="requests each client id may make at once"
+    )
+    max_pending_queries: int = setting(
+        1024, min=1,
+        help="queries accepted but not yet answered beyond which new ones are refused at once, "
+        "in zenoh's callback (bounds the server's memory under a flood)",
+    )  # fmt: skip
+    max_pending_bytes: int = setting(
+        256 * 1024 * 1024, min=1,
+        help="payload bytes of those queries beyond which new ones are refused at once "
+        "(at least max_request_bytes)",
+    )  # fmt: skip
+    max_pending_per_client: int = setting(
+        64, min=1,
+        help="unanswered queries of one request-key identity (so one flooding client cannot "
+        "take every pending slot from the others)",
+    )  # fmt: skip
+    max_inflight_per_client: int = setting(
+        8, min=1, help="Infers of one identity being decoded, queued for the model or run at once"
+    )
+    new_clients_per_s: float = setting(
+        20.0, above=0, unit="Hellos/s",
+        help="Hellos a second, server-wide, from identities the server does not know yet "
+        "(edgeis.server.admission)",
+    )  # fmt: skip
+    new_clients_burst: float = setting(64.0, min=1, unit="Hellos", help="such Hellos at once")
+    decode_workers: int = setting(
+        2, min=1, help="images decoded at once (edgeis.server.decodepool)"
+    )
+    decode_queue: int = setting(16, min=0, help="images waiting to be decoded")
+    decode_deadline_ms: float = setting(
+        500.0, above=0, help="the longest one image's decode may take before it is abandoned"
+    )
+    decode_pixels_per_s: float | None = setting(
+        1920 * 1080 * 60.0, above=0, zero_is_none=True, unit="pixels/s",
+        help="each identity's decode budget, pixel-scans a second, 0 = no budget "
+        "(edgeis.server.imageguard)",
+    )  # fmt: skip
+    decode_pixels_burst: float = setting(
+        1920 * 1080 * 64.0, min=1, unit="pixels", help="each identity's decode budget at once"
+    )
+    allowed_source_refs: tuple[str, ...] = setting(
+        (), flag="allow-source", metavar="PREFIX",
+        help="prefixes a request's source_ref must start with (repeatable); none: no request "
+        "may name a source, so the oracle serves nothing. A prefix is a path for folder, "
+        "video, davis and kitti sources: a ref with '..' is refused",
+    )  # fmt: skip
+    metrics_host: str = setting("127.0.0.1", help="address of the Prometheus endpoint")
+    metrics_port: int | None = setting(
+        None, min=0, max=65535, metavar="PORT", default_words="off",
+        help="port of the Prometheus endpoint (0: a free port)",
+    )  # fmt: skip
+    calibrate_batch: bool = setting(
+        True,
+        help="with a model to serve, time it at start-up in batches of 1, 2, 4, ... up to "
+        "max_batch and serve with the fastest (edgeis.server.hardware); off: max_batch as set",
+    )
+    calibration_file: Path | None = setting(
+        None, default_words="$XDG_CACHE_HOME/edgeis/", metavar="PATH",
+        help="where the batch measurements are cached, keyed by model, device and threads",
+    )  # fmt: skip
+    full_search_every: int = setting(
+        FullSearchConfig().every, min=0,
+        help="with an accelerated segmenter, at least every K-th request of a client searches "
+        "the whole frame (0: only when asked or for coverage; 1 is refused: it would never "
+        "accelerate; edgeis.server.search)",
+    )  # fmt: skip
+    full_search_min_coverage: float = setting(
+        FullSearchConfig().min_coverage, min=0, max=1,
+        help="a request whose regions cover less than this share of the frame searches the "
+        "whole frame (0: any)",
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
+        check_settings(self)
         validate_name("server_id", self.server_id)
-        _ = self.full_search  # raises ValueError for bad full-search settings
-        if self.queue_capacity < 1:
-            raise ValueError(f"queue_capacity must be >= 1, got {self.queue_capacity}")
-        if not 1 <= self.max_batch <= MAX_BATCH:
-            raise ValueError(f"max_batch must be 1..{MAX_BATCH}, got {self.max_batch}")
-        if self.scheduling not in SCHEDULING_ORDERS:
-            raise ValueError(
-                f"scheduling must be one of {SCHEDULING_ORDERS}, got {self.scheduling!r}"
-            )
-        for name in ("max_image_width", "max_image_height"):  # both go out in HelloReply
-            if not 1 <= getattr(self, name) <= MAX_IMAGE_SIDE:
-                raise ValueError(f"{name} must be 1..{MAX_IMAGE_SIDE}, got {getattr(self, name)}")
-        if self.max_wait_ms < 0 or self.stats_period_s <= 0 or self.contour_epsilon_px < 0:
-            raise ValueError("max_wait_ms, contour_epsilon_px must be >= 0; stats_period_s > 0")
-        if not 1 <= self.max_request_bytes <= MAX_MESSAGE_BYTES:
-            raise ValueError(f"max_request_bytes must be 1..{MAX_MESSAGE_BYTES}")
-        if self.rate_limit_per_s is not None and self.rate_limit_per_s <= 0:
-            raise ValueError("rate_limit_per_s must be > 0 (or None for no limit)")
-        if self.rate_limit_burst < 1 or self.max_pending_queries < 1:
-            raise ValueError("rate_limit_burst and max_pending_queries must be >= 1")
+        if self.full_search_every == 1:
+            raise ValueError("full_search_every must be 0 (off) or >= 2 (1 would never accelerate)")
         if self.max_pending_bytes < self.max_request_bytes:
             raise ValueError("max_pending_bytes must be >= max_request_bytes")
-        if min(self.max_pending_per_client, self.max_inflight_per_client, self.decode_workers) < 1:
-            raise ValueError(
-                "max_pending_per_client, max_inflight_per_client and decode_workers must be >= 1"
-            )
-        if self.decode_queue < 0:
-            raise ValueError(f"decode_queue must be >= 0, got {self.decode_queue}")
-        if self.new_clients_per_s <= 0 or self.new_clients_burst < 1:
-            raise ValueError("new_clients_per_s must be > 0 and new_clients_burst >= 1")
-        if self.decode_deadline_ms <= 0:
-            raise ValueError(f"decode_deadline_ms must be > 0, got {self.decode_deadline_ms}")
-        if self.decode_pixels_per_s is not None and (
-            self.decode_pixels_per_s <= 0 or self.decode_pixels_burst < 1
-        ):
-            raise ValueError("decode_pixels_per_s must be > 0 and decode_pixels_burst >= 1")
         if not isinstance(self.allowed_source_refs, tuple):
             raise ValueError("allowed_source_refs must be a list of prefixes")
-        if self.metrics_port is not None and not 0 <= self.metrics_port <= 65535:
-            raise ValueError(f"metrics_port must be 0..65535, got {self.metrics_port}")
 
     @property
     def full_search(self) -> FullSearchConfig:
@@ -195,45 +196,12 @@ class ServerConfig:
         )
 
 
-def _known(cls: type, table: Mapping[str, Any], where: str) -> dict[str, Any]:
-    names = {f.name for f in fields(cls)}
-    unknown = set(table) - names
-    if unknown:
-        raise ValueError(f"unknown keys in {where}: {sorted(unknown)}; known: {sorted(names)}")
-    return dict(table)
-
-
-def segmenter_config_from_mapping(
-    table: Mapping[str, Any], where: str = "[segmenter]"
-) -> SegmenterConfig:
-    """Build a SegmenterConfig from a parsed TOML table (``where`` names it in errors)."""
-    seg = _known(SegmenterConfig, table, where)
-    if "weights" in seg:
-        seg["weights"] = Path(seg["weights"])
-    if "oracle_class_names" in seg:
-        seg["oracle_class_names"] = tuple(seg["oracle_class_names"])
-    return SegmenterConfig(**seg)
-
-
 def server_config_from_mapping(data: Mapping[str, Any]) -> ServerConfig:
-    """Build a ServerConfig from a parsed TOML document (tables [zenoh] and [segmenter])."""
-    top = _known(ServerConfig, data, "the server config")
-    if "zenoh" in top:
-        top["zenoh"] = ZenohSettings.from_mapping(top["zenoh"])
-    if "segmenter" in top:
-        top["segmenter"] = segmenter_config_from_mapping(top["segmenter"], "[segmenter]")
-    if top.get("rate_limit_per_s") == 0:  # TOML has no None: 0 turns the limit off
-        top["rate_limit_per_s"] = None
-    if top.get("decode_pixels_per_s") == 0:  # as rate_limit_per_s: 0 turns the budget off
-        top["decode_pixels_per_s"] = None
-    if "calibration_file" in top:
-        top["calibration_file"] = Path(top["calibration_file"])
-    if "allowed_source_refs" in top:
-        top["allowed_source_refs"] = tuple(top["allowed_source_refs"])
-    return ServerConfig(**top)
+    """A ServerConfig from a parsed TOML document (tables [zenoh] and [segmenter])."""
+    return config_from_mapping(ServerConfig, data)
 
 
 def load_server_config(path: Path) -> ServerConfig:
     """Read a ServerConfig from a TOML file; ConfigError (a ValueError) naming the file and the
     key for a bad one."""
-    return load_config(path, ServerConfig, server_config_from_mapping)
+    return load_config(path, ServerConfig)

@@ -17,12 +17,16 @@ from edgeis.client.trackers.edgeduet import KcfBoxTracker
 from edgeis.client.trackers.flow import FlowTracker
 from edgeis.client.trackers.hold import HoldLastMask
 from edgeis.client.transfer.tracker import VoMaskTracker
+from edgeis.client.vo.odometry import TrackingParams
 
 TRACKERS = ("hold", "flow", "eaar", "edgeduet", "edgeis", "edgeis-2d")
 
 
-def build_tracker(name: str, *, intrinsics: CameraIntrinsics) -> MaskTracker:
-    """The tracker called ``name`` (one of TRACKERS) for a camera with ``intrinsics``."""
+def build_tracker(
+    name: str, *, intrinsics: CameraIntrinsics, vo: TrackingParams | None = None
+) -> MaskTracker:
+    """The tracker called ``name`` (one of TRACKERS) for a camera with ``intrinsics``; ``vo``:
+    the visual odometry's knobs of the edgeis trackers (None: the defaults)."""
     if name == "hold":
         return HoldLastMask()
     if name == "flow":
@@ -32,7 +36,7 @@ def build_tracker(name: str, *, intrinsics: CameraIntrinsics) -> MaskTracker:
     if name == "edgeduet":
         return KcfBoxTracker()
     if name == "edgeis":
-        return VoMaskTracker(intrinsics)
+        return VoMaskTracker(intrinsics, vo)
     if name == "edgeis-2d":
-        return VoMaskTracker(intrinsics, transfer_3d=False)
+        return VoMaskTracker(intrinsics, vo, transfer_3d=False)
     raise ValueError(f"unknown tracker {name!r}; known: {TRACKERS}")

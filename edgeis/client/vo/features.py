@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from edgeis.configspec import check_settings, setting
+
 LK_SCALE = 0.5  # LK runs on the image at half resolution (``lk_image``)
 LK_WINDOW = (9, 9)  # at LK_SCALE: 18 x 18 full-resolution pixels
 LK_LEVELS = 2
@@ -25,12 +27,18 @@ LK_FORWARD_BACKWARD_PX = 1.0
 
 @dataclass(frozen=True)
 class FeatureParams:
-    """target: features kept per image; grid: (columns, rows) of buckets; fast_threshold: FAST
-    corner threshold."""
+    """How many corners the VO keeps, and where (the ``[vo.features]`` table)."""
 
-    target: int = 400
-    grid: tuple[int, int] = (10, 8)
-    fast_threshold: int = 12
+    target: int = setting(400, min=1, help="features kept per image")
+    grid: tuple[int, int] = setting(
+        (10, 8), metavar="N", help="(columns, rows) of the buckets the features are spread over"
+    )
+    fast_threshold: int = setting(12, min=1, max=255, help="FAST corner threshold")
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+        if min(self.grid) < 1:
+            raise ValueError(f"grid must be at least 1 x 1, got {self.grid}")
 
 
 class FastCornerDetector:

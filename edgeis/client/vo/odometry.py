@@ -15,7 +15,7 @@ frames it waited through.
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -33,38 +33,58 @@ from edgeis.client.vo.map import UNLABELLED, TrackMap
 from edgeis.client.vo.pinhole import PinholeCamera, transform
 from edgeis.client.vo.pose import solve_pose
 from edgeis.client.vo.timing import StageClock
+from edgeis.configspec import check_settings, setting
 
 
 @dataclass(frozen=True)
 class TrackingParams:
-    """min_spacing_px: new corners keep this far from tracked ones (pixels); init_parallax_px:
-    median track displacement that starts the map; init_residual_px: and the median distance of
-    the tracks from the best homography of the pair over which the essential matrix starts the
-    map (parallax that a rotation or a plane cannot explain); init_min_tracks: tracks shared
-    with the reference frame needed to try; init_all_tracks: also start from object tracks when
-    the background shows no parallax; init_planar: under that residual, start from the
-    homography's decomposition (a planar background: a floor, a table top; without it such a
-    scene never starts the map; a rotation fails it for want of parallax). Off by default: the
-    map it starts carries objects by contour projection, which transfers masks worse than the
-    2D path it replaces, though at less device time on planar scenes (``edgeis transfer-eval``;
-    docs/design-notes.md); on for a device that needs poses on a table top. lost_after: failed
-    frames before the map is dropped; history: how far back frames are kept, in frame indices
-    (camera frames, so a device that skips frames keeps fewer records, not older ones; pinned
-    frames and the reference are kept regardless);
-    triangulate_min_angle_deg: parallax of new points; top_up_share: new corners are detected
-    once this share of ``features.target`` is missing."""
+    """The VO loop's knobs (the ``[vo]`` table of the client config)."""
 
-    min_spacing_px: int = 8
-    top_up_share: float = 0.2
-    init_parallax_px: float = 14.0
-    init_residual_px: float = 3.0
-    init_all_tracks: bool = False
-    init_planar: bool = False
-    init_min_tracks: int = 80
-    lost_after: int = 3
-    history: int = 60
-    triangulate_min_angle_deg: float = 1.5
-    features: FeatureParams = field(default_factory=FeatureParams)
+    min_spacing_px: int = setting(8, min=0, help="new corners keep this far from tracked ones")
+    top_up_share: float = setting(
+        0.2, min=0, max=1,
+        help="new corners are detected once this share of the features' target is missing",
+    )  # fmt: skip
+    init_parallax_px: float = setting(
+        14.0, min=0, help="median track displacement that starts the map"
+    )
+    init_residual_px: float = setting(
+        3.0, min=0,
+        help="median distance of the tracks from the best homography of the pair above which "
+        "the essential matrix starts the map (with init_parallax_px: parallax that a rotation "
+        "or a plane cannot explain)",
+    )  # fmt: skip
+    init_all_tracks: bool = setting(
+        False, help="also start from object tracks when the background shows no parallax"
+    )
+    init_planar: bool = setting(
+        False,
+        help="under init_residual_px, start from the homography's decomposition (a planar "
+        "background: a floor, a table top; without it such a scene never starts the map; a "
+        "rotation fails it for want of parallax). Off by default: the map it starts carries "
+        "objects by contour projection, which transfers masks worse than the 2D path it "
+        "replaces, though at less device time on planar scenes (edgeis transfer-eval; "
+        "docs/design-notes.md); on for a device that needs poses on a table top",
+    )
+    init_min_tracks: int = setting(
+        80, min=5, help="tracks shared with the reference frame needed to try"
+    )
+    lost_after: int = setting(3, min=1, help="failed frames before the map is dropped")
+    history: int = setting(
+        60, min=1,
+        help="how far back frames are kept, in frame indices (camera frames, so a device that "
+        "skips frames keeps fewer records, not older ones; pinned frames and the reference are "
+        "kept regardless)",
+    )  # fmt: skip
+    triangulate_min_angle_deg: float = setting(
+        1.5, min=0, max=90, unit="deg", help="parallax of new points"
+    )
+    features: FeatureParams = setting(
+        factory=FeatureParams, flag="features-", help="the corners the VO tracks"
+    )
+
+    def __post_init__(self) -> None:
+        check_settings(self)
 
 
 def homography_residual(uv0: np.ndarray, uv1: np.ndarray) -> float:

@@ -14,32 +14,12 @@ exactly the stock Mask R-CNN. Stage timing is attached from outside (``stage_tim
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 from torchvision.models.detection.generalized_rcnn import GeneralizedRCNN
 
-from edgeis.server.models.anchor_placement import AnchorPlacementConfig, PriorGuidedRPN
+from edgeis.server.models.anchor_placement import PriorGuidedRPN
 from edgeis.server.models.backbone_crop import BackboneCropRCNN
-from edgeis.server.models.roi_pruning import PriorGuidedRoIHeads, RoIPruningConfig
-
-
-@dataclass(frozen=True, kw_only=True)
-class AccelerationConfig:
-    """anchors: IV-A on. pruning: IV-B on. backbone: backbone restriction on (beyond the paper).
-    backbone_pad_fraction / backbone_pad_min_px: crop padding around the regions (px of the resized
-    image). backbone_max_coverage: largest crop, as a share of the image, worth restricting to."""
-
-    anchors: bool = True
-    pruning: bool = True
-    backbone: bool = False
-    placement: AnchorPlacementConfig = field(default_factory=AnchorPlacementConfig)
-    roi_pruning: RoIPruningConfig = field(default_factory=RoIPruningConfig)
-    backbone_pad_fraction: float = 0.25
-    backbone_pad_min_px: float = 32.0
-    backbone_max_coverage: float = 0.5
-
-
-VANILLA = AccelerationConfig(anchors=False, pruning=False, backbone=False)
+from edgeis.server.models.roi_pruning import PriorGuidedRoIHeads
+from edgeis.server.models.settings import AccelerationConfig
 
 
 def accelerate(model: GeneralizedRCNN, config: AccelerationConfig | None = None) -> GeneralizedRCNN:

@@ -19,8 +19,6 @@ image's best first (highest objectness), which RoI pruning relies on.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
@@ -29,27 +27,8 @@ from torchvision.models.detection.rpn import RegionProposalNetwork, concat_box_p
 from torchvision.ops import boxes as box_ops
 
 from edgeis.server.models.priors import Priors, check_priors, has_priors, padded_boxes
+from edgeis.server.models.settings import AnchorPlacementConfig
 from edgeis.server.models.windows import Window, box_windows, window_area
-
-
-@dataclass(frozen=True, kw_only=True)
-class AnchorPlacementConfig:
-    """pad_fraction / pad_min_px: region padding in resized-image px (share of the longer side,
-    at least pad_min_px). pad_cells: extra cells on each side on every level. level_fallback:
-    share of a level's map above which that whole level is evaluated (one dense conv is cheaper
-    than many windows). fallback_coverage: share of all cells above which the image uses the
-    stock RPN: beyond about 0.6 the windows' convs cost as much as the dense ones, and the
-    stock RPN's proposals agree better with vanilla (``edgeis bench edge``; docs/design-notes.md).
-    scale_budget: scale
-    the pre- and post-NMS top-n budgets by the share of cells evaluated (the stock budgets are
-    for anchors over the whole image)."""
-
-    pad_fraction: float = 0.05
-    pad_min_px: float = 4.0
-    pad_cells: int = 0
-    level_fallback: float = 0.9
-    fallback_coverage: float = 0.6
-    scale_budget: bool = False
 
 
 def _halo(head: nn.Module) -> int:

@@ -19,8 +19,6 @@ Proposals of new-content regions, or of no region, go through Fast NMS (``fast_n
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from torch import Tensor
 from torchvision.models.detection.roi_heads import RoIHeads
@@ -34,22 +32,7 @@ from edgeis.server.models.priors import (
     has_priors,
     padded_boxes,
 )
-
-
-@dataclass(frozen=True, kw_only=True)
-class RoIPruningConfig:
-    """pad_fraction / pad_min_px: region padding for grouping (px, as the anchor windows).
-    known_min_iou: a known object's proposals overlapping its prior box less are pruned.
-    known_top_k: most survivors per known object (highest IoU with the prior box first).
-    fast_nms_iou: Fast NMS threshold for unknown proposals. unknown_top_k: most survivors from
-    unknown regions per image."""
-
-    pad_fraction: float = 0.05
-    pad_min_px: float = 4.0
-    known_min_iou: float = 0.1
-    known_top_k: int = 64
-    fast_nms_iou: float = 0.7
-    unknown_top_k: int = 64
+from edgeis.server.models.settings import RoIPruningConfig
 
 
 def group_by_region(boxes: Tensor, regions: Tensor, config: RoIPruningConfig) -> Tensor:

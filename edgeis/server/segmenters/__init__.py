@@ -5,6 +5,8 @@ from a checkpoint, accelerated by the devices' priors when asked), ``oracle`` (g
 the "model run on every frame" of the evaluation).
 """
 
+import dataclasses
+
 from edgeis.server.config import SegmenterConfig
 from edgeis.server.segmenters.base import Detection, SegmentationTask, Segmenter, SegmenterError
 
@@ -26,29 +28,12 @@ def build_segmenter(config: SegmenterConfig) -> Segmenter:
     if config.torch_threads is not None:  # process-wide: one model per server process
         torch.set_num_threads(config.torch_threads)
     from edgeis.server.hardware import native_bfloat16
-    from edgeis.server.segmenters.maskrcnn import (
-        MaskRCNNConfig,
-        MaskRCNNSegmenter,
-        default_weights_path,
-    )
+    from edgeis.server.segmenters.maskrcnn import MaskRCNNSegmenter
 
-    return MaskRCNNSegmenter(
-        MaskRCNNConfig(
-            weights=config.weights if config.weights is not None else default_weights_path(),
-            arch=config.arch,
-            device=config.device,
-            half=config.half,
-            backbone_bf16=(
-                config.backbone_bf16
-                if config.backbone_bf16 is not None
-                else not config.half and native_bfloat16(config.device)
-            ),
-            score_threshold=config.score_threshold,
-            min_size=config.min_size,
-            max_size=config.max_size,
-            accelerate=config.accelerate,
-        )
-    )
+    bf16 = config.backbone_bf16
+    if bf16 is None:  # where the hardware has bfloat16 arithmetic, and not with half
+        bf16 = not config.half and native_bfloat16(config.device)
+    return MaskRCNNSegmenter(dataclasses.replace(config, backbone_bf16=bf16))
 
 
 __all__ = ["Detection", "SegmentationTask", "Segmenter", "SegmenterError", "build_segmenter"]

@@ -29,6 +29,7 @@ from edgeis.server.models.accelerated import accelerate
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below, threshold_output
 from edgeis.server.models.priors import Priors, prior_targets
+from edgeis.server.models.settings import MaskRCNNConfig
 from edgeis.server.segmenters.base import Detection, SegmentationTask
 
 CHECKPOINT_FORMAT = "edgeis-maskrcnn/1"
@@ -42,32 +43,6 @@ _UNREADABLE = (pickle.UnpicklingError, RuntimeError, EOFError, KeyError, IndexEr
 
 class CheckpointMismatch(ValueError):
     """A checkpoint's parameters do not fit the requested architecture."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class MaskRCNNConfig:
-    """weights: checkpoint path. arch: expected architecture, None = the one the checkpoint
-    names (a bare torchvision state dict is resnet50-fpn). device: torch device ("cpu", "cuda").
-    half: fp16 on CUDA. backbone_bf16: the backbone in bfloat16 (``serving_layout``: for
-    hardware with bfloat16 arithmetic; exclusive with ``half``).
-    score_threshold: detections below it are dropped. mask_threshold: mask logits -> bool.
-    min_size / max_size: the model's internal resize (pixels); None = the checkpoint's values.
-    accelerate: use the tasks' priors (paper IV: anchor placement and RoI pruning)."""
-
-    weights: Path
-    arch: str | None = None
-    device: str = "cpu"
-    half: bool = False
-    backbone_bf16: bool = False
-    score_threshold: float = 0.5
-    mask_threshold: float = 0.5
-    min_size: int | None = None
-    max_size: int | None = None
-    accelerate: bool = False
-
-    def __post_init__(self) -> None:
-        if self.half and self.backbone_bf16:
-            raise ValueError("half and backbone_bf16 exclude each other: choose one precision")
 
 
 def build_maskrcnn(arch: str, num_classes: int, *, min_size: int, max_size: int) -> torch.nn.Module:
@@ -217,7 +192,8 @@ class MaskRCNNSegmenter:
     name = "maskrcnn"
 
     def __init__(self, config: MaskRCNNConfig) -> None:
-        checkpoint = read_checkpoint(config.weights, config.arch)
+        weights = config.weights if config.weights is not None else default_weights_path()
+        checkpoint = read_checkpoint(weights, config.arch)
         self.class_names = checkpoint.class_names
         self.arch = checkpoint.arch
         self._config = config
@@ -227,13 +203,13 @@ class MaskRCNNSegmenter:
             min_size=config.min_size or checkpoint.min_size,
             max_size=config.max_size or checkpoint.max_size,
         )
-        load_state(model, checkpoint.state_dict, str(config.weights))
+        load_state(model, checkpoint.state_dict, str(weights))
         self._device = torch.device(config.device)
         self._dtype = (
             torch.float16 if config.half and self._device.type == "cuda" else torch.float32
         )
         if config.accelerate:
-            model = accelerate(model)
+            model = accelerate(model, config.acceleration)
         self._model = serving_layout(
             model.to(self._device, self._dtype).eval(),
             self._device,
