@@ -2,9 +2,11 @@
 
 Packages and modules, lowest first (``tests/test_package_structure.py`` keeps each importing only
 its own layer and those below): ``protocol`` (the wire format, no I/O), ``camera`` (pinhole
-intrinsics), ``configfile`` (TOML checked against the config dataclasses), ``provenance`` (where
-a result came from), ``runtime`` (event loop, logging); ``masks`` (masks <-> contour rings),
-``security`` (TLS, access control), ``datasets`` (frame sources), ``netem`` (link emulation);
+intrinsics), ``configspec`` (a config field's help, unit, choices and bounds, declared once),
+``configfile`` (TOML checked against the config dataclasses), ``configflags`` (command-line flags
+derived from them), ``provenance`` (where a result came from), ``runtime`` (event loop,
+logging); ``masks`` (masks <-> contour rings), ``security`` (TLS, access control), ``datasets``
+(frame sources), ``netem`` (link emulation);
 ``scoring`` (IoU, matching); ``encoding`` (frame and reply encoding), ``transport`` (the
 transport interface: zenoh, in-memory); ``server`` (the edge), ``client`` (the device);
 ``processes`` (server and device child processes); ``evaluation`` (the compared systems,

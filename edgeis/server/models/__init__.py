@@ -7,5 +7,6 @@ applies to new content), ``roi_pruning`` (IV-B: RoIHeads that prune proposals by
 ``backbone_crop`` (beyond the paper: the backbone on the crop around the regions),
 ``accelerated`` (``accelerate``: Mask R-CNN with those parts replaced), ``stage_timing`` (stage
 times by forward hooks, attached by whoever reads them), ``outputs`` (thresholding one output),
-``inputs`` (camera frames as input tensors), ``resize`` (the input resize's bounds and scaling).
+``inputs`` (camera frames as input tensors), ``resize`` (the input resize's bounds and scaling),
+``settings`` (how a model is served and accelerated, as config data that imports no torch).
 """
