@@ -7,6 +7,7 @@ import logging
 
 import pytest
 
+from edgeis.configfile import config_from_mapping
 from edgeis.server.config import ServerConfig
 from edgeis.server.service import SegmentationServer
 from edgeis.transport import ZenohSettings
@@ -15,7 +16,9 @@ from tests.helpers import CornerSquareSegmenter, free_endpoint
 
 
 def test_shared_memory_settings_become_zenoh_entries():
-    on = ZenohSettings.from_mapping({"shared_memory": True, "shared_memory_pool_bytes": 1 << 20})
+    on = config_from_mapping(
+        ZenohSettings, {"shared_memory": True, "shared_memory_pool_bytes": 1 << 20}
+    )
     config = json.loads(on.to_zenoh_config().get_json("transport/shared_memory"))
     assert config["enabled"] is True
     assert config["transport_optimization"]["pool_size"] == 1 << 20

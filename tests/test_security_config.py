@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from edgeis.client.config import load_client_config
+from edgeis.configfile import config_from_mapping
 from edgeis.security import (
     Subject,
     TlsSettings,
@@ -26,13 +27,14 @@ DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
 
 def test_tls_and_usrpwd_tables_become_zenoh_entries(tmp_path):
     (tmp_path / "pw").write_text("s3cret\n")
-    settings = ZenohSettings.from_mapping(
+    settings = config_from_mapping(
+        ZenohSettings,
         {
             "listen": ["tls/0.0.0.0:7447"],
             "max_message_bytes": 1 << 20,
             "tls": {"root_ca": "/ca.pem", "certificate": "/s.pem", "private_key": "/s.key"},
             "usrpwd": {"user": "edge", "password_file": str(tmp_path / "pw")},
-        }
+        },
     )
     config = settings.to_zenoh_config()
     tls = json.loads(config.get_json("transport/link/tls"))
@@ -47,10 +49,10 @@ def test_tls_and_usrpwd_tables_become_zenoh_entries(tmp_path):
 def test_bad_security_settings_are_refused_with_their_names(tmp_path):
     with pytest.raises(ValueError, match="both certificate and private_key"):
         TlsSettings(root_ca=Path("/ca"), certificate=Path("/c"))
-    with pytest.raises(ValueError, match=r"unknown keys in \[zenoh.tls\]: \['cert'\]"):
-        TlsSettings.from_mapping({"root_ca": "/ca", "cert": "/c"})
-    with pytest.raises(ValueError, match="needs root_ca"):
-        TlsSettings.from_mapping({})
+    with pytest.raises(ValueError, match=r"^\[zenoh\.tls\] unknown key\(s\) cert; known: root_ca"):
+        server_config_from_mapping({"zenoh": {"tls": {"root_ca": "/ca", "cert": "/c"}}})
+    with pytest.raises(ValueError, match=r"^\[zenoh\.tls\] needs root_ca$"):
+        server_config_from_mapping({"zenoh": {"tls": {}}})
     with pytest.raises(ValueError, match="both user and password_file"):
         UserPassword(user="x")
     with pytest.raises(ValueError, match="cannot contain ':'"):
@@ -72,9 +74,7 @@ def test_acl_denies_by_default_and_names_only_edgeis_keys():
     keys = {key for rule in acl["rules"] for key in rule["key_exprs"]}
     prefixes = ("edgeis/v1/alive/", "edgeis/v1/stats/", "edgeis/v2/")
     assert all(key.startswith(prefixes) for key in keys)
-    ingress = {
-        m for rule in acl["rules"] if rule["flows"] == ["ingress"] for m in rule["messages"]
-    }
+    ingress = {m for rule in acl["rules"] if rule["flows"] == ["ingress"] for m in rule["messages"]}
     assert ingress == {
         "query", "declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"
     }  # fmt: skip  # never put, declare_queryable or liveliness_token from a device

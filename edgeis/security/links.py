@@ -18,13 +18,9 @@ TCP or TLS; zenoh's exchange does not send the password itself, but only TLS enc
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-_TLS_KEYS = {"root_ca", "certificate", "private_key", "mutual", "verify_name", "only"}
-_USRPWD_KEYS = {"user", "password_file", "dictionary_file"}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -47,23 +43,6 @@ class TlsSettings:
     def __post_init__(self) -> None:
         if (self.certificate is None) != (self.private_key is None):
             raise ValueError("tls: give both certificate and private_key, or neither")
-
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any]) -> TlsSettings:
-        """From a TOML table ``[zenoh.tls]`` whose keys are the field names."""
-        unknown = set(data) - _TLS_KEYS
-        if unknown:
-            raise ValueError(f"unknown keys in [zenoh.tls]: {sorted(unknown)}")
-        if "root_ca" not in data:
-            raise ValueError("[zenoh.tls] needs root_ca")
-        return cls(
-            root_ca=Path(data["root_ca"]),
-            certificate=Path(data["certificate"]) if data.get("certificate") else None,
-            private_key=Path(data["private_key"]) if data.get("private_key") else None,
-            mutual=bool(data.get("mutual", True)),
-            verify_name=bool(data.get("verify_name", True)),
-            only=bool(data.get("only", True)),
-        )
 
     def config_entries(self) -> dict[str, Any]:
         """zenoh config entries (the same files serve listening and connecting links)."""
@@ -105,18 +84,6 @@ class UserPassword:
             raise ValueError("usrpwd: give user and password_file, or dictionary_file, or all")
         if self.user is not None and ":" in self.user:
             raise ValueError("usrpwd: a user name cannot contain ':'")
-
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any]) -> UserPassword:
-        """From a TOML table ``[zenoh.usrpwd]`` whose keys are the field names."""
-        unknown = set(data) - _USRPWD_KEYS
-        if unknown:
-            raise ValueError(f"unknown keys in [zenoh.usrpwd]: {sorted(unknown)}")
-        return cls(
-            user=data.get("user"),
-            password_file=Path(data["password_file"]) if data.get("password_file") else None,
-            dictionary_file=Path(data["dictionary_file"]) if data.get("dictionary_file") else None,
-        )
 
     def config_entries(self) -> dict[str, Any]:
         """zenoh config entries; reads the password file (OSError if it cannot)."""

@@ -125,49 +125,6 @@ class ZenohSettings:
         """
         return cls(mode="peer", connect=(connect,), gossip_scouting=False, reconnect_ms=(250, 1000))
 
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any]) -> ZenohSettings:
-        """Build from a TOML table whose keys are the field names."""
-        known = {
-            "mode",
-            "connect",
-            "listen",
-            "multicast_scouting",
-            "gossip_scouting",
-            "reconnect_ms",
-            "config_file",
-            "tls",
-            "usrpwd",
-            "access_control_file",
-            "max_message_bytes",
-            "shared_memory",
-            "shared_memory_pool_bytes",
-        }
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"unknown zenoh settings: {sorted(unknown)}")
-        config_file = data.get("config_file")
-        acl_file = data.get("access_control_file")
-
-        def given(key: str, convert: Any) -> Any:
-            return convert(data[key]) if key in data else None
-
-        return cls(
-            mode=data.get("mode"),
-            connect=given("connect", tuple),
-            listen=given("listen", tuple),
-            multicast_scouting=given("multicast_scouting", bool),
-            gossip_scouting=given("gossip_scouting", bool),
-            reconnect_ms=given("reconnect_ms", tuple),
-            config_file=Path(config_file) if config_file else None,
-            tls=TlsSettings.from_mapping(data["tls"]) if "tls" in data else None,
-            usrpwd=UserPassword.from_mapping(data["usrpwd"]) if "usrpwd" in data else None,
-            access_control_file=Path(acl_file) if acl_file else None,
-            max_message_bytes=data.get("max_message_bytes"),
-            shared_memory=given("shared_memory", bool),
-            shared_memory_pool_bytes=data.get("shared_memory_pool_bytes"),
-        )
-
     def to_zenoh_config(self) -> zenoh.Config:
         """The zenoh.Config these settings describe: the config file (or zenoh's defaults),
         then every session field that is set (without a file, unset ones take
