@@ -36,8 +36,32 @@ def test_each_rule_fires_on_its_own_signal():
     assert policy.rule(0, signals()) is None
     assert policy.rule(0, signals(share=0.25)) is None  # t is exclusive: share must exceed it
     assert policy.rule(0, signals(share=0.26)) == "new-content"
-    assert policy.rule(0, signals(change=0.3)) == "object-motion"
+    assert policy.rule(0, signals(change=0.9)) is None  # the camera's motion moves masks too
+    assert policy.rule(0, signals(change=1.1)) == "object-motion"
     assert policy.rule(0, signals(confidence=0.2)) == "low-confidence"
+
+
+def aged(source_frame, *, dynamic):
+    obj = ObjectSignal(
+        instance_id=1, pose_change=0.0, confidence=1.0, dynamic=dynamic, source_frame=source_frame
+    )
+    return KeyframeSignals(has_edge_result=True, objects=(obj,))
+
+
+def test_a_static_object_carried_through_3d_is_refreshed_before_its_projection_drifts():
+    policy = KeyframePolicy(KeyframeConfig(refresh_s=0.0, static_refresh_s=0.2), fps=30.0)
+    assert policy.rule(105, aged(100, dynamic=False)) is None
+    assert policy.rule(106, aged(100, dynamic=False)) == "static-drift"  # 6 frames: 0.2 s
+    assert policy.rule(106, aged(100, dynamic=True)) is None  # a flow-carried mask waits
+    assert policy.rule(106, aged(None, dynamic=False)) is None  # age unknown
+
+
+def test_any_mask_is_refreshed_at_the_age_limit():
+    policy = KeyframePolicy(KeyframeConfig(refresh_s=0.0, max_age_s=0.4), fps=30.0)
+    assert policy.rule(111, aged(100, dynamic=True)) is None
+    assert policy.rule(112, aged(100, dynamic=True)) == "mask-age"
+    off = KeyframePolicy(KeyframeConfig(refresh_s=0.0, max_age_s=0.0), fps=30.0)
+    assert off.rule(500, aged(100, dynamic=True)) is None
 
 
 def test_periodic_refresh_counts_from_the_last_frame_sent():
@@ -125,6 +149,7 @@ def test_frame_signals_use_what_the_tracker_reports():
     out = frame_signals(Reporting(), shown, {1: mask, 2: mask}, edge_result_seen=True)
     static, moving = out.objects
     assert not static.dynamic and static.pose_change == 0.0 and static.confidence == 0.9
+    assert static.source_frame == moving.source_frame == 0  # the masks' edge frame
     assert moving.dynamic and moving.confidence == 0.3  # rated by its method
     assert out.is_static(1) and not out.is_static(2)
     assert out.new_content_share == 0.4 and out.new_content_xy.shape == (1, 2)
@@ -147,3 +172,5 @@ def test_keyframe_and_encoding_knobs_load_from_config_tables():
         client_config_from_mapping({"codec": "gif"})
     with pytest.raises(ValueError, match="new_content_share"):
         KeyframeConfig(new_content_share=1.5)
+    with pytest.raises(ValueError, match="max_age_s must be >= 0"):
+        KeyframeConfig(max_age_s=-1.0)

@@ -3,6 +3,8 @@ object motion, and stays quiet on a static view (issue 5, item 7)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -12,7 +14,9 @@ from edgeis.client.transfer.tracker import VoMaskTracker
 from edgeis.datasets import open_source
 
 H, W = 240, 320
-NO_REFRESH = KeyframeConfig(refresh_s=0.0)
+# The rules the tracker's signals drive, alone: the time-driven ones (periodic refresh, a
+# static object's mask age, any mask's age) off.
+NO_REFRESH = KeyframeConfig(refresh_s=0.0, static_refresh_s=0.0, max_age_s=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -83,8 +87,17 @@ def test_fires_on_object_motion(panorama):
         image, mask = with_patch(background, patch, 60 + 4 * i, 80)  # 4 px per frame
         frames.append(image)
         masks.append(mask)
-    fired = run(frames, [edge_mask(1, masks[0])], KeyframePolicy(NO_REFRESH, fps=30))
+    quarter = dataclasses.replace(NO_REFRESH, pose_change=0.25)
+    fired = run(frames, [edge_mask(1, masks[0])], KeyframePolicy(quarter, fps=30))
     assert fired, "the moving object never triggered a send"
     first, rule = fired[0]
     assert rule == "object-motion"
     assert first <= 10  # 0.25 of an 80 px object is 20 px: 5 frames, with some slack
+
+
+def test_a_mask_carried_unrefreshed_asks_for_a_frame_at_its_age_limit(panorama):
+    background, patch = panorama[:, :W], panorama[60:140, 700:780]
+    image, mask = with_patch(background, patch, 100, 80)
+    aged = KeyframePolicy(KeyframeConfig(refresh_s=0.0), fps=30)
+    first, rule = run([image] * 25, [edge_mask(1, mask)], aged)[0]
+    assert rule in ("static-drift", "mask-age") and first <= 12  # 0.4 s at 30 fps

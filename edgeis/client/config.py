@@ -69,8 +69,8 @@ class ClientConfig:
     policy: str = setting(
         "best-effort", choices=POLICIES,
         help="when frames are sent: best-effort (whenever a slot is free) or keyframe (on new "
-        "content, object motion, low transfer confidence or periodic refresh; knobs in "
-        "[keyframe])",
+        "content, a static object's drift, object motion, low transfer confidence, a mask's age "
+        "or periodic refresh; knobs in [keyframe])",
     )  # fmt: skip
     keyframe: KeyframeConfig = setting(
         factory=KeyframeConfig, flag="keyframe-", help="knobs of the keyframe policy"

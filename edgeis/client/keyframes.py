@@ -10,11 +10,17 @@ Two policies, by name (``POLICIES``, ``build_policy``), neither ever with more t
 * ``initial``: the device has no edge result yet;
 * ``new-content``: the share of the frame's features on content no edge result labelled
   (features first seen after the last edge frame) exceeds ``new_content_share`` (t = 0.25);
+* ``static-drift``: an object the tracker carries through 3D as static shows a mask at least
+  ``static_refresh_s`` old. Its world pose does not change, so no motion rule fires for it,
+  but its projection drifts as the camera moves on from the edge frame (depth error, the
+  parts the edge frame did not see), faster with age than a mask carried by flow drifts;
 * ``object-motion``: a tracked object moved by more than ``pose_change`` since its last edge
   mask. Objects the tracker carries through 3D as static keep their world pose (change 0);
   for the others the change is measured in the image, as ``mask_motion`` of the edge mask and
-  the predicted mask: centroid shift over the object's size plus the log area ratio;
+  the predicted mask: centroid shift over the object's size plus the log area ratio (which
+  the camera's own motion moves too, so the threshold is a large share of the object);
 * ``low-confidence``: an object's transfer confidence (0..1) fell below ``min_confidence``;
+* ``mask-age``: a shown mask is at least ``max_age_s`` old (any object, carried any way);
 * ``refresh``: ``refresh_s`` seconds since the last frame sent (periodic refresh).
 
 The signals come from the tracker's ``signals()`` (``TrackerSignals``; the ``edgeis`` VO
@@ -63,8 +69,13 @@ class KeyframeConfig:
         0.25, min=0, max=1,
         help="t, the share of features on unlabelled content that triggers a send",
     )  # fmt: skip
+    static_refresh_s: float = setting(
+        0.2, min=0,
+        help="age of a static 3D-carried object's mask that triggers a send (0 turns the rule "
+        "off)",
+    )  # fmt: skip
     pose_change: float = setting(
-        0.25, min=0,
+        1.0, min=0,
         help="image motion of an object since its edge mask (share of its size) that triggers "
         "a send",
     )  # fmt: skip
@@ -72,6 +83,9 @@ class KeyframeConfig:
         0.3, min=0, max=1,
         help="transfer confidence below which a send is triggered (0 turns the rule off)",
     )  # fmt: skip
+    max_age_s: float = setting(
+        0.4, min=0, help="age of any shown mask that triggers a send (0 turns the rule off)"
+    )
     refresh_s: float = setting(2.0, min=0, help="periodic refresh (0 turns it off)")
 
     def __post_init__(self) -> None:
@@ -85,12 +99,14 @@ def _no_points() -> np.ndarray:
 @dataclass(frozen=True, kw_only=True)
 class ObjectSignal:
     """One shown object: pose_change (share of its size, see ``mask_motion``), confidence 0..1,
-    dynamic (moves in the world, or not known to be static)."""
+    dynamic (moves in the world, or not known to be static), source_frame (the frame of the edge
+    result its mask derives from; None: not known, and no age rule fires for it)."""
 
     instance_id: int
     pose_change: float
     confidence: float
     dynamic: bool
+    source_frame: int | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -149,6 +165,7 @@ def frame_signals(
                 pose_change=change,
                 confidence=confidence,
                 dynamic=not static,
+                source_frame=m.source_frame,
             )
         )
     if reported is None:
@@ -159,6 +176,11 @@ def frame_signals(
         new_content_xy=reported.new_content_xy,
         objects=tuple(objects),
     )
+
+
+def _age(frame_index: int, obj: ObjectSignal) -> float:
+    """Frames since the edge frame of ``obj``'s mask (-inf when not known)."""
+    return -math.inf if obj.source_frame is None else frame_index - obj.source_frame
 
 
 class KeyframePolicy(RequestSlots):
@@ -176,6 +198,8 @@ class KeyframePolicy(RequestSlots):
         self.config = config
         self.reason: str | None = None
         self._refresh_frames = config.refresh_s * fps
+        self._static_frames = config.static_refresh_s * fps
+        self._max_age_frames = config.max_age_s * fps
         self._last_sent: int | None = None
 
     def rule(self, frame_index: int, signals: KeyframeSignals | None) -> str | None:
@@ -185,10 +209,18 @@ class KeyframePolicy(RequestSlots):
             return "initial"
         if signals.new_content_share > c.new_content_share:
             return "new-content"
+        if self._static_frames > 0 and any(
+            not o.dynamic and _age(frame_index, o) >= self._static_frames for o in signals.objects
+        ):
+            return "static-drift"
         if any(o.pose_change > c.pose_change for o in signals.objects):
             return "object-motion"
         if any(o.confidence < c.min_confidence for o in signals.objects):
             return "low-confidence"
+        if self._max_age_frames > 0 and any(
+            _age(frame_index, o) >= self._max_age_frames for o in signals.objects
+        ):
+            return "mask-age"
         if self._refresh_frames > 0 and (
             self._last_sent is None or frame_index - self._last_sent >= self._refresh_frames
         ):
