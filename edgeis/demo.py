@@ -68,6 +68,11 @@ def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
         help="the Mask R-CNN backbone in bfloat16 (faster on CPUs with AMX or AVX512-BF16)",
     )  # fmt: skip
     parser.add_argument(
+        "--accelerate", action=argparse.BooleanOptionalAction, default=True,
+        help="the server uses the devices' priors (paper IV; default: on; --no-accelerate: the "
+        "stock model on every frame)",
+    )  # fmt: skip
+    parser.add_argument(
         "--network", default="none", metavar="PROFILE",
         help=f"emulated link of every device: {', '.join(PROFILE_NAMES)} (default: %(default)s)",
     )  # fmt: skip
@@ -142,7 +147,10 @@ def demo(args: argparse.Namespace) -> int:
         endpoint,
         segmenter=args.segmenter,
         weights=args.weights,
-        extra=["--backbone-bf16"] if args.backbone_bf16 else [],
+        extra=[
+            "--accelerate" if args.accelerate else "--no-accelerate",
+            *(["--backbone-bf16"] if args.backbone_bf16 else []),
+        ],
         quiet=args.quiet,
     )
     try:

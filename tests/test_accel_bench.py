@@ -78,3 +78,4 @@ def test_bench_edge_writes_the_issue_json_shape(tmp_path) -> None:
     assert [b["batch"] for b in result["batching"]] == [1, 2, 4, 8]
     assert all(b["frames_per_s"] > 0 for b in result["batching"])
     assert result["device"].startswith("cpu")
+    assert result["accelerated_default"] is True

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import pytest
@@ -17,6 +18,20 @@ def test_deploy_server_config_loads():
     assert config.server_id == "edge-0" and config.max_batch == 4
     assert config.zenoh.listen == ("tcp/0.0.0.0:7447",)
     assert config.segmenter.name == "maskrcnn" and config.segmenter.weights is None  # bundled
+    assert config.segmenter.accelerate
+
+
+def test_acceleration_is_on_unless_turned_off():
+    from edgeis.demo import add_demo_arguments
+    from edgeis.server.daemon import build_parser, config_from_args
+
+    parser = build_parser()
+    assert config_from_args(parser.parse_args([])).segmenter.accelerate
+    assert not config_from_args(parser.parse_args(["--no-accelerate"])).segmenter.accelerate
+    assert not server_config_from_mapping({"segmenter": {"accelerate": False}}).segmenter.accelerate
+    demo = argparse.ArgumentParser()
+    add_demo_arguments(demo)
+    assert demo.parse_args([]).accelerate and not demo.parse_args(["--no-accelerate"]).accelerate
 
 
 def test_deploy_client_config_loads():

@@ -42,6 +42,7 @@ from edgeis.scoring import (
     agreement,
     match_instances,
 )
+from edgeis.server.config import SegmenterConfig
 from edgeis.server.models.accelerated import accelerate
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below, outputs_to_predictions
@@ -310,6 +311,7 @@ def bench_edge(args: argparse.Namespace) -> int:
         "backbone_bf16": args.backbone_bf16,
         "source": args.source,
         "frames": len(frames),
+        "accelerated_default": SegmenterConfig().accelerate,  # what edgeis-server serves
     }
     precision = ", bfloat16 backbone" if args.backbone_bf16 else ""
     print(f"weights {name}{precision}; {len(frames)} frames of {args.source}; {description}")

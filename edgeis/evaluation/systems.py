@@ -11,6 +11,9 @@ contour-instructed acceleration (CIIA). What each approximates:
 * ``best-effort``: send every frame when idle, motion-vector tracking (the paper's baseline).
 * ``edgeis-old-default``: VO mask transfer, send every frame when idle, region-quality tiles,
   the full model time: the reference the default system (``edgeis``) is measured against.
+* ``edgeis-best-effort``: ``edgeis-old-default`` with CIIA: what ``edgeis-client`` and
+  ``edgeis-server`` run by default while the keyframe policy does not beat sending whenever
+  idle on accuracy.
 * ablations: ``edgeis-no-mamt`` (motion vectors instead of VO), ``edgeis-no-ciia`` (the full
   model time), ``edgeis-no-cfrs`` (whole-frame JPEG); ``edgeis-2d``: the VO tracker carrying
   every object in 2D (``--tracker edgeis-2d``).
@@ -60,6 +63,8 @@ SYSTEMS: dict[str, SystemSpec] = {
                    accelerated=True),
         SystemSpec(name="edgeis-old-default", tracker="edgeis", policy="best-effort",
                    codec="jpeg-tiles", accelerated=False),
+        SystemSpec(name="edgeis-best-effort", tracker="edgeis", policy="best-effort",
+                   codec="jpeg-tiles", accelerated=True),
         SystemSpec(name="eaar", tracker="eaar", policy="best-effort", codec="jpeg",
                    accelerated=False),
         SystemSpec(name="edgeduet", tracker="edgeduet", policy="best-effort", codec="jpeg",

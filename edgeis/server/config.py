@@ -32,6 +32,12 @@ class SegmenterConfig(MaskRCNNConfig):
         "maskrcnn", choices=SEGMENTERS, flag="segmenter",
         help="the model served: the bundled Mask R-CNN (or --weights), or the oracle",
     )  # fmt: skip
+    accelerate: bool = setting(
+        True,
+        help="use the devices' priors: anchor placement and RoI pruning (paper IV), with "
+        "full-frame searches where their regions may miss an object (edgeis.server.search); "
+        "off: the stock model on every frame",
+    )
     backbone_bf16: bool | None = setting(
         None, default_words="where the hardware has bfloat16 arithmetic, not with half",
         help="the backbone in bfloat16, the rest in full precision (CPUs with AMX or "
