@@ -3,6 +3,7 @@
 ``open_source(spec)`` opens any of them. Modules: ``base`` (the frame and ground-truth
 conventions, ``FrameSource``), ``spec`` (the spec strings), ``synthetic`` (seeded rendered
 scenes), ``davis`` (DAVIS-2016 clips and masks), ``kitti`` (KITTI odometry images and poses),
+``kitti_export`` (a source with true camera poses written as a KITTI odometry folder),
 ``folder`` (an image folder), ``video`` (a video file), ``files`` (listing and reading images,
 shared by the file-backed sources), ``preload`` (first frames held in memory) and ``recent``
 (the last frames kept for two readers).
