@@ -78,8 +78,9 @@ def test_similarity_alignment_recovers_a_known_transform() -> None:
     assert abs(s - 2.5) < 1e-9 and np.allclose(R, T[:3, :3]) and np.allclose(t, T[:3, 3])
 
 
-def test_kitti_pose_accuracy(shared_data: Path, tmp_path: Path) -> None:
-    """The VO on the KITTI clip: ATE after similarity alignment under 2 % of the distance."""
+def test_kitti_pose_accuracy(shared_data: Path, tmp_path: Path, capsys) -> None:
+    """The VO on the KITTI clip: at least 95 % of the frames posed, ATE after similarity
+    alignment under 2 % of the distance; the printed row leads with the posed share."""
     out = tmp_path / "k.json"
     code = main(
         ["transfer-eval", "--dataset", f"kitti:{shared_data / 'kitti_odometry' / 'seq_a'}",
@@ -87,9 +88,12 @@ def test_kitti_pose_accuracy(shared_data: Path, tmp_path: Path) -> None:
     )  # fmt: skip
     assert code == 0
     (row,) = json.loads(out.read_text())["results"]
-    assert row["posed"] >= 45 and row["path_m"] > 50
+    assert row["posed_share"] == row["posed"] / row["frames"] >= 0.95
+    assert row["frames"] == 51 and row["path_m"] > 50
     assert row["ate_percent"] < 2.0
     assert row["rpe_rot_deg"] < 0.3
+    printed = capsys.readouterr().out
+    assert f"posed {row['posed_share']:6.1%} ({row['posed']}/51 frames), ATE" in printed
 
 
 def test_reference_row_is_the_plain_chained_dis_warp(tmp_path: Path, capsys) -> None:

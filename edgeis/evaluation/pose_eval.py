@@ -18,6 +18,7 @@ import numpy as np
 from edgeis.camera import CameraIntrinsics
 from edgeis.client.vo.odometry import TrackingParams, VisualOdometry
 from edgeis.client.vo.pinhole import PinholeCamera
+from edgeis.client.vo.pose import centre
 from edgeis.datasets import FrameSource
 
 
@@ -28,8 +29,8 @@ class PoseResult:
     ate_percent: RMS camera-centre error after similarity alignment over the path length, in
     %; ate_m: the same RMS in metres; rpe_rot_deg: median rotation error per frame (degrees);
     rpe_dir_deg: median angle between true and estimated frame-to-frame translation (degrees);
-    posed: frames with a pose in the evaluated map; frames: frames run; path_m: distance
-    travelled over the posed frames (m).
+    posed: frames with a pose in the evaluated map; frames: frames run; posed_share: posed /
+    frames; path_m: distance travelled over the posed frames (m); scale: of the alignment.
     """
 
     sequence: str
@@ -41,6 +42,7 @@ class PoseResult:
     posed: int
     frames: int
     path_m: float
+    posed_share: float = math.nan
     scale: float = math.nan
     per_frame_error_m: list[float] = field(default_factory=list)
 
@@ -58,10 +60,6 @@ def align_similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarra
     var = (a * a).sum() / len(src)
     s = float(np.trace(np.diag(S) @ D) / var) if var > 0 else 1.0
     return s, R, mu_d - s * R @ mu_s
-
-
-def _centre(T_cw: np.ndarray) -> np.ndarray:
-    return -T_cw[:3, :3].T @ T_cw[:3, 3]
 
 
 def _angle_deg(R: np.ndarray) -> float:
@@ -99,8 +97,8 @@ def evaluate_poses(
     epochs = [e for e, _ in estimated.values()]
     best = max(set(epochs), key=epochs.count)
     posed = sorted(i for i, (e, _) in estimated.items() if e == best)
-    est_c = np.array([_centre(estimated[i][1]) for i in posed])
-    true_c = np.array([_centre(truth[i]) for i in posed])
+    est_c = np.array([centre(estimated[i][1]) for i in posed])
+    true_c = np.array([centre(truth[i]) for i in posed])
     s, R, t = align_similarity(est_c, true_c)
     error = np.linalg.norm((s * est_c @ R.T + t) - true_c, axis=1)
     path = float(np.linalg.norm(np.diff(true_c, axis=0), axis=1).sum())
@@ -120,5 +118,6 @@ def evaluate_poses(
         sequence=source.ref, tracker="edgeis", ate_percent=100.0 * ate / max(path, 1e-12),
         ate_m=ate, rpe_rot_deg=float(np.median(rot)) if rot else math.nan,
         rpe_dir_deg=float(np.median(direction)) if direction else math.nan, posed=len(posed),
-        frames=total, path_m=path, scale=s, per_frame_error_m=[float(e) for e in error],
+        frames=total, path_m=path, posed_share=len(posed) / total, scale=s,
+        per_frame_error_m=[float(e) for e in error],
     )  # fmt: skip

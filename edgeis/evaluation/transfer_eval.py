@@ -237,9 +237,10 @@ def transfer_eval(args: argparse.Namespace) -> int:
             pose = evaluate_poses(source, with_focal(source, args.focal), frames=args.frames)
             poses.append(pose)
             print(
-                f"{source.ref[-52:]:<52} {'edgeis':<9} ATE {pose.ate_percent:5.2f} % "
-                f"({pose.ate_m:.2f} m over {pose.path_m:.1f} m, {pose.posed}/{pose.frames} "
-                f"frames posed), RPE {pose.rpe_rot_deg:.3f} deg/frame, translation direction "
+                f"{source.ref[-52:]:<52} {'edgeis':<9} posed {pose.posed_share:6.1%} "
+                f"({pose.posed}/{pose.frames} frames), ATE {pose.ate_percent:5.2f} % of "
+                f"{pose.path_m:.1f} m ({pose.ate_m:.2f} m RMS, after similarity alignment: "
+                f"monocular), RPE {pose.rpe_rot_deg:.3f} deg/frame, translation direction "
                 f"{pose.rpe_dir_deg:.2f} deg",
                 flush=True,
             )

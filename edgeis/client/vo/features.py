@@ -95,7 +95,10 @@ def lk_image(gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def track_lk(
-    prev: tuple[np.ndarray, np.ndarray], cur: tuple[np.ndarray, np.ndarray], xy: np.ndarray
+    prev: tuple[np.ndarray, np.ndarray],
+    cur: tuple[np.ndarray, np.ndarray],
+    xy: np.ndarray,
+    guess: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(N, 2) float32 positions in ``cur`` of (N, 2) points of ``prev`` and (N,) bool success.
 
@@ -104,11 +107,22 @@ def track_lk(
     is then refined at full resolution from there (one level, small window), which keeps
     long tracks from drifting. Forward, then backward; a point succeeds when it comes back
     within ``LK_FORWARD_BACKWARD_PX`` and lands inside the image.
+
+    guess: (N, 2) predicted positions in ``cur`` (NaN rows: none). Where there is one, the
+    search starts there and the backward search at the point, so a motion beyond the pyramid's
+    reach is followed and checked.
     """
     if len(xy) == 0:
         return xy.copy(), np.zeros(0, bool)
-    p1, ok_forward = _lk_two_scale(prev, cur, xy.reshape(-1, 2).astype(np.float32))
-    p0r, ok_back = _lk_two_scale(cur, prev, p1)
+    xy = xy.reshape(-1, 2).astype(np.float32)
+    given = None if guess is None else np.isfinite(guess).all(1)
+    if given is None or not given.any():
+        p1, ok_forward = _lk_two_scale(prev, cur, xy)
+        p0r, ok_back = _lk_two_scale(cur, prev, p1)
+    else:
+        start = np.where(given[:, None], guess, xy).astype(np.float32)
+        p1, ok_forward = _lk_two_scale(prev, cur, xy, start)
+        p0r, ok_back = _lk_two_scale(cur, prev, p1, np.where(given[:, None], xy, p1))
     h, w = cur[0].shape
     ok = ok_forward & ok_back
     ok &= np.linalg.norm(p0r - xy, axis=1) < LK_FORWARD_BACKWARD_PX
@@ -117,14 +131,19 @@ def track_lk(
 
 
 def _lk_two_scale(
-    a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray], xy: np.ndarray
+    a: tuple[np.ndarray, np.ndarray],
+    b: tuple[np.ndarray, np.ndarray],
+    xy: np.ndarray,
+    guess: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(N, 2) float32 positions in ``b`` of (N, 2) float32 points of ``a``, and (N,) success:
     pyramidal LK at half resolution, then one full-resolution level from that guess."""
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, LK_ITERATIONS, 0.01)
+    start = None if guess is None else (guess * LK_SCALE).reshape(-1, 1, 2).astype(np.float32)
     coarse, st, _ = cv2.calcOpticalFlowPyrLK(
-        a[1], b[1], (xy * LK_SCALE).reshape(-1, 1, 2), None, winSize=LK_WINDOW,
+        a[1], b[1], (xy * LK_SCALE).reshape(-1, 1, 2), start, winSize=LK_WINDOW,
         maxLevel=LK_LEVELS, criteria=criteria,
+        flags=0 if guess is None else cv2.OPTFLOW_USE_INITIAL_FLOW,
     )  # fmt: skip
     guess = (coarse / LK_SCALE).astype(np.float32)
     fine, st_fine, _ = cv2.calcOpticalFlowPyrLK(

@@ -1,15 +1,29 @@
 """The per-frame VO loop (III-B): features, tracks, camera pose, new points, a bounded map.
 
-Each frame: the previous frame's features are followed by LK (``features.track_lk``),
-extending their tracks, and new corners (found at half resolution) fill the places without
-one; the camera pose is solved by PnP RANSAC on the background tracks that have 3D points and
-refined (``pose``); tracks seen from two poses with enough parallax get 3D points (monocular
-scale follows from the initial pair); stale tracks are culled. Before the map exists (or after
-tracking is lost) the initialiser waits for a frame with enough parallax to a reference frame
-(parallax a homography cannot explain: a pure rotation gives no depth and lets the essential
-matrix confuse rotation with translation; or, when a homography explains it, a planar
-background seen from two places), starts the map from that pair (``initializer``) and poses the
-frames it waited through.
+Each frame: the previous frame's features are followed by LK (``features.track_lk``), each
+search started where its track's last step takes it (a track seen once moves with the median of
+the others, as a turning camera moves the whole image), extending their tracks, and new corners
+(found at half resolution) fill the places without one; the camera pose is solved by PnP
+RANSAC on the background tracks that have 3D points and refined (``pose``); tracks seen from
+two poses with enough parallax get 3D points (monocular scale follows from the initial pair);
+stale tracks are culled.
+
+The VO keeps its map when a frame has too few points for a pose. First the background points
+of the map's best-supported keyframe that the frame no longer tracks are looked for again by LK,
+each started where the constant-velocity pose projects it (relocalisation: after a covered lens
+or a blur every track is lost, but the points are still in view). Failing that, the frame is
+posed from the two-view geometry of the tracks it shares with the last posed frame, at the map's
+scale (a bridge: the map ran out of points while its tracks lived on). Only ``lost_after``
+frames in a row that share too few tracks with any posed frame drop the map.
+
+Before the map exists (or after it was dropped) the initialiser waits for a frame with enough
+parallax to a reference frame: parallax that no homography explains (a pure rotation gives no
+depth and lets the essential matrix confuse rotation with translation) starts the map from the
+essential matrix; parallax that one does (a planar background seen from two places) starts it
+from the homography's decomposition, when one of its solutions clearly beats the others
+(``initializer.initialise_planar``) and either ``init_planar`` is set or the reference is
+about to lose its tracks, which would leave every frame since it without a pose. The frames
+it waited through are then posed on the new map.
 """
 
 from __future__ import annotations
@@ -28,10 +42,15 @@ from edgeis.client.vo.features import (
     track_lk,
 )
 from edgeis.client.vo.frame import VoFrame
-from edgeis.client.vo.initializer import initialise, initialise_planar, triangulate
+from edgeis.client.vo.initializer import (
+    TwoViewResult,
+    initialise,
+    initialise_planar,
+    triangulate,
+)
 from edgeis.client.vo.map import UNLABELLED, TrackMap
-from edgeis.client.vo.pinhole import PinholeCamera, transform
-from edgeis.client.vo.pose import solve_pose
+from edgeis.client.vo.pinhole import PinholeCamera, invert, transform
+from edgeis.client.vo.pose import PoseResult, centre, solve_pose
 from edgeis.client.vo.timing import StageClock
 from edgeis.configspec import check_settings, setting
 
@@ -66,10 +85,24 @@ class TrackingParams:
         "replaces, though at less device time on planar scenes (edgeis transfer-eval; "
         "docs/design-notes.md); on for a device that needs poses on a table top",
     )
+    init_planar_below: int = setting(
+        120, min=0,
+        help="shared tracks under which the homography start is tried with init_planar off "
+        "all the same: the reference is about to be lost, as in a fast walk past a wall at "
+        "10 fps (at 160 it also started the floor of synthetic:medium seed 1 at 30 fps, whose "
+        "masks then transferred worse)",
+    )  # fmt: skip
     init_min_tracks: int = setting(
         80, min=5, help="tracks shared with the reference frame needed to try"
     )
-    lost_after: int = setting(3, min=1, help="failed frames before the map is dropped")
+    lost_after: int = setting(
+        3, min=1,
+        help="frames in a row without a pose and with too few tracks shared with a posed frame "
+        "to bridge from before the map is dropped",
+    )  # fmt: skip
+    refind_below: int = setting(
+        40, min=0, help="pose inliers under which a keyframe's lost points are looked for again"
+    )
     history: int = setting(
         60, min=1,
         help="how far back frames are kept, in frame indices (camera frames, so a device that "
@@ -85,6 +118,17 @@ class TrackingParams:
 
     def __post_init__(self) -> None:
         check_settings(self)
+
+
+MIN_REFIND = 12  # lost map points worth an LK call to look for again
+MIN_SCALE_POINTS = 5  # shared tracks with points that set a bridged pose's scale
+
+
+def _spread(use: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(len(use),) bool: ``values`` where ``use`` is True, False elsewhere."""
+    out = np.zeros(len(use), bool)
+    out[use] = values
+    return out
 
 
 def homography_residual(uv0: np.ndarray, uv1: np.ndarray) -> float:
@@ -140,7 +184,8 @@ class VisualOdometry:
         rows = uids = np.zeros(0, np.int64)
         if prev is not None and len(prev.xy) and prev.gray.shape == gray.shape:
             keep = self.map.valid(prev.rows, prev.uids)
-            moved, ok = track_lk(prev.small, small, prev.xy[keep])
+            guess = prev.xy[keep] + self._motion(prev.rows[keep]) * max(1, index - prev.index)
+            moved, ok = track_lk(prev.small, small, prev.xy[keep], guess)
             xy, rows, uids = moved[ok], prev.rows[keep][ok], prev.uids[keep][ok]
             self.map.observe(index, rows, xy)
         missing = self.p.features.target - len(xy)
@@ -156,6 +201,21 @@ class VisualOdometry:
             uids = np.concatenate([uids, new_uids])
         frame = VoFrame(index=index, xy=xy, rows=rows, uids=uids, gray=gray, small=small)
         return frame, prev
+
+    def _motion(self, rows: np.ndarray) -> np.ndarray:
+        """(N, 2) expected pixel motion per frame of tracks ``rows``, NaN for none: a
+        background track's last step, or for one seen once (no step yet) the median step of
+        the others (a camera's turn moves the whole image). Tracks on objects get none: an
+        object's motion changes with its own, and LK from the last position follows it best."""
+        velocity = self.map.velocity[rows].copy()
+        labels = self.map.label[rows]
+        background = (labels == 0) | (labels == UNLABELLED)
+        fresh = self.map.seen[rows] < 2
+        stepped = background & ~fresh
+        if stepped.any():
+            velocity[background & fresh] = np.median(velocity[stepped], axis=0)
+        velocity[~background] = np.nan
+        return velocity
 
     def add_features(self, index: int, xy: np.ndarray) -> int:
         """Start tracks at (N, 2) pixels of stored frame ``index`` and carry them by LK through
@@ -202,37 +262,186 @@ class VisualOdometry:
     # -- stages -------------------------------------------------------------------------------
 
     def _localise(self, frame: VoFrame, prev: VoFrame | None) -> None:
-        xyz = self.map.xyz[frame.rows]
-        labels = self.map.label[frame.rows]
-        use = np.isfinite(xyz[:, 0]) & ((labels == 0) | (labels == UNLABELLED))
+        """Pose ``frame`` on the map: PnP on its background points; with too few of them, first
+        the map points its tracks lost are looked for again (``_refind``), then the motion
+        from the last posed frame is measured on the shared tracks (``_bridge``). Only when
+        all of that fails for ``lost_after`` frames is the map dropped."""
         prior = self._constant_velocity(frame.index)
-        result = solve_pose(xyz[use], frame.xy[use], self.camera.K, prior=prior)
-        if result is None:
-            self._failures += 1
-            if self._failures >= self.p.lost_after:
-                self.initialised = False
-                self.map.reset_points()
-                self.epoch += 1
-                self._reference = frame.index
+        result = self._solve(frame, prior)
+        weak = result is None or int(result.inliers.sum()) < self.p.refind_below
+        if weak and self._refind(frame, prior):
+            result = self._solve(frame, prior) or result
+        if result is not None:
+            self._accept(frame, result)
             return
+        bridged = self._bridge(frame)
+        if bridged:
+            self._failures = 0
+            return
+        if bridged is None:  # no posed frame shares enough tracks to bridge from later
+            self._failures += 1
+        if self._failures >= self.p.lost_after:
+            self.initialised = False
+            self.map.reset_points()
+            self.epoch += 1
+            self._reference = frame.index
+
+    def _background_points(self, frame: VoFrame) -> np.ndarray:
+        """(N,) bool: features of ``frame`` on live background tracks with a 3D point."""
+        valid = self.map.valid(frame.rows, frame.uids)
+        labels = self.map.label[frame.rows]
+        background = (labels == 0) | (labels == UNLABELLED)
+        return valid & background & np.isfinite(self.map.xyz[frame.rows, 0])
+
+    def _solve(self, frame: VoFrame, prior: np.ndarray | None) -> PoseResult | None:
+        use = self._background_points(frame)
+        result = solve_pose(self.map.xyz[frame.rows[use]], frame.xy[use], self.camera.K,
+                            prior=prior)  # fmt: skip
+        if result is None:
+            return None
+        return PoseResult(T_cw=result.T_cw, inliers=_spread(use, result.inliers),
+                          rms_px=result.rms_px)  # fmt: skip
+
+    def _accept(self, frame: VoFrame, result: PoseResult) -> None:
+        """``frame`` takes the pose; background points that disagree with it (outliers among
+        the points used) lose their point and keep their track. ``result`` may predate the
+        features a relocalisation appended to ``frame``: those are left as they are."""
         self._failures = 0
         frame.T_cw = result.T_cw
         frame.epoch = self.epoch
         frame.inliers = int(result.inliers.sum())
-        bad = np.nonzero(use)[0][~result.inliers]
-        self.map.xyz[frame.rows[bad]] = np.nan  # outliers lose their point, keep their track
+        solved = len(result.inliers)
+        bad = self._background_points(frame)[:solved] & ~result.inliers
+        self.map.xyz[frame.rows[:solved][bad]] = np.nan
+
+    def _refind(self, frame: VoFrame, prior: np.ndarray | None) -> bool:
+        """Look again, in ``frame``, for the map points its tracks lost (relocalisation on the
+        map's keyframes): the background points of the best-supported posed frame of this map
+        that ``frame`` does not track are followed by LK from that frame, each started where
+        ``prior`` (the constant-velocity pose) projects it, and resume their tracks where the
+        forward-backward check passes. Returns whether any was found."""
+        if prior is None:
+            return False
+        keyframe = self._keyframe(frame.index)
+        if keyframe is None:
+            return False
+        use = self._background_points(keyframe) & ~np.isin(keyframe.uids, frame.uids)
+        if use.sum() < MIN_REFIND:
+            return False
+        xyz = self.map.xyz[keyframe.rows[use]]
+        guess, depth = self.camera.project(transform(prior, xyz))
+        h, w = frame.gray.shape
+        inside = (depth > 0) & np.isfinite(guess).all(1)
+        inside &= (guess[:, 0] >= 0) & (guess[:, 0] < w) & (guess[:, 1] >= 0) & (guess[:, 1] < h)
+        if inside.sum() < MIN_REFIND:
+            return False
+        picks = np.nonzero(use)[0][inside]
+        moved, ok = track_lk(keyframe.small, frame.small, keyframe.xy[picks], guess[inside])
+        if ok.sum() < MIN_REFIND:
+            return False
+        picks, xy = picks[ok], moved[ok]
+        rows, uids = keyframe.rows[picks], keyframe.uids[picks]
+        self.map.observe(frame.index, rows, xy)
+        self._append(frame, xy, rows, uids)
+        return True
+
+    def _keyframe(self, index: int) -> VoFrame | None:
+        """The stored frame of this map before ``index`` with the most background points whose
+        tracks are still live (a frame with a pose; the most recent among equals)."""
+        best, count = None, 0
+        for frame in self.frames.values():
+            if frame.index >= index or frame.T_cw is None or frame.epoch != self.epoch:
+                continue
+            n = int(self._background_points(frame).sum())
+            if n >= count:
+                best, count = frame, n
+        return best
+
+    def _bridge(self, frame: VoFrame) -> bool | None:
+        """Pose ``frame`` from the two-view geometry of its tracks shared with the last posed
+        frame of this map, at the map's scale (from the shared tracks with points, else from
+        the camera's last step), when that pair has the parallax an initialisation needs; the
+        tracks get 3D points and the frames between are posed on them.
+
+        Returns True when ``frame`` was posed; False when it was not but shares enough tracks
+        with that frame for a later one to be (the parallax grows); None when it does not.
+        """
+        anchor = next((f for f in reversed(self.frames.values()) if f.index < frame.index
+                       and f.T_cw is not None and f.epoch == self.epoch), None)  # fmt: skip
+        if anchor is None:
+            return None
+        i0, i1 = self._shared(anchor, frame)
+        if len(i0) < self.p.init_min_tracks:
+            return None
+        labels = self.map.label[frame.rows[i1]]
+        picked = self._initial_pair(anchor, frame, i0, i1, (labels == 0) | (labels == UNLABELLED))
+        if picked is None or picked[2]:
+            return False
+        i0, i1 = picked[0], picked[1]
+        result = initialise(self.camera.K, anchor.xy[i0], frame.xy[i1])
+        if result is None:
+            return False
+        scale = self._bridge_scale(anchor, frame, i0, result)
+        if scale is None:
+            return False
+        assert anchor.T_cw is not None
+        relative = result.T_cw.copy()
+        relative[:3, 3] *= scale
+        frame.T_cw = relative @ anchor.T_cw
+        frame.epoch = self.epoch
+        good = np.isfinite(result.xyz[:, 0]) & ~np.isfinite(self.map.xyz[frame.rows[i1], 0])
+        world = transform(invert(anchor.T_cw), scale * result.xyz[good])
+        self.map.xyz[frame.rows[i1[good]]] = world
+        frame.inliers = int(np.isfinite(result.xyz[:, 0]).sum())
+        self._pose_between(anchor.index, frame.index)
+        return True
+
+    def _bridge_scale(
+        self, anchor: VoFrame, frame: VoFrame, i0: np.ndarray, result: TwoViewResult
+    ) -> float | None:
+        """The factor that brings the two-view ``result`` (unit median depth) to the map's
+        scale: the median ratio of the map's depths to its depths in ``anchor`` over the
+        shared tracks that have both, else the camera's last step over the frames between."""
+        assert anchor.T_cw is not None
+        rows = anchor.rows[i0]
+        known = self.map.valid(rows, anchor.uids[i0]) & np.isfinite(self.map.xyz[rows, 0])
+        known &= np.isfinite(result.xyz[:, 0])
+        if known.sum() >= MIN_SCALE_POINTS:
+            depth = transform(anchor.T_cw, self.map.xyz[rows[known]])[:, 2]
+            ratio = depth / result.xyz[known, 2]
+            ratio = ratio[ratio > 0]
+            if len(ratio) >= MIN_SCALE_POINTS:
+                return float(np.median(ratio))
+        posed = [
+            f
+            for f in reversed(self.frames.values())
+            if f.index <= anchor.index and f.T_cw is not None and f.epoch == self.epoch
+        ]
+        if len(posed) < 2:
+            return None
+        a, b = posed[0], posed[1]
+        assert a.T_cw is not None and b.T_cw is not None
+        step = np.linalg.norm(centre(a.T_cw) - centre(b.T_cw)) / (a.index - b.index)
+        length = np.linalg.norm(result.T_cw[:3, 3])
+        if step <= 0 or length <= 0:
+            return None
+        return float(step * (frame.index - anchor.index) / length)
+
+    @staticmethod
+    def _shared(a: VoFrame, b: VoFrame) -> tuple[np.ndarray, np.ndarray]:
+        """Indices into ``a`` and ``b`` of the features on the same tracks."""
+        _, i0, i1 = np.intersect1d(a.uids, b.uids, assume_unique=True, return_indices=True)
+        return i0.astype(np.int64), i1.astype(np.int64)
 
     def _try_initialise(self, frame: VoFrame) -> None:
         ref = self.frames.get(self._reference) if self._reference is not None else None
         if ref is None or ref.index == frame.index:
             self._reference = frame.index
             return
-        ref_pos = {int(u): i for i, u in enumerate(ref.uids)}
-        pairs = [(ref_pos[int(u)], j) for j, u in enumerate(frame.uids) if int(u) in ref_pos]
-        if len(pairs) < self.p.init_min_tracks:
+        i0, i1 = self._shared(ref, frame)
+        if len(i0) < self.p.init_min_tracks:
             self._reference = frame.index  # too few shared tracks: start over from here
             return
-        i0, i1 = (np.array(x, np.int64) for x in zip(*pairs, strict=True))
         labels = self.map.label[frame.rows[i1]]
         background = (labels == 0) | (labels == UNLABELLED)
         picked = self._initial_pair(ref, frame, i0, i1, background)
@@ -282,7 +491,7 @@ class VisualOdometry:
             # homography's decomposition starts from when it has parallax.
             if homography_residual(uv0, uv1) >= self.p.init_residual_px:
                 return i0[use], i1[use], False
-            if self.p.init_planar:
+            if self.p.init_planar or len(i0) < self.p.init_planar_below:
                 return i0[use], i1[use], True
         return None
 
@@ -307,7 +516,7 @@ class VisualOdometry:
         rows = frame.rows
         need = ~np.isfinite(self.map.xyz[rows, 0])
         first = self.map.first_frame[rows]
-        need &= frame.index - first >= 2
+        need &= frame.index - first >= 1
         if not need.any():
             return
         for first_index in np.unique(first[need]):

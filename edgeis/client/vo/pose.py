@@ -31,6 +31,11 @@ def to_matrix(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
     return T
 
 
+def centre(T_cw: np.ndarray) -> np.ndarray:
+    """(3,) camera centre in the world of a (4, 4) world -> camera transform."""
+    return -T_cw[:3, :3].T @ T_cw[:3, 3]
+
+
 def reprojection_errors(
     T_cw: np.ndarray, K: np.ndarray, xyz: np.ndarray, uv: np.ndarray
 ) -> np.ndarray:
