@@ -119,8 +119,10 @@ class FieldDevice:
         bound = None
         if system.tracker in BOUNDS:  # the ceiling of a transfer, from the ground truth
             bound = TruthLabelled(BOUNDS[system.tracker](self.source))
+        # A bound is no device tracker: the pipeline gets it in place of the configured one.
+        device_tracker = {} if bound is not None else {"tracker": system.tracker}
         client = ClientConfig(
-            client_id=spec.name, source=spec.source, tracker=system.tracker,
+            client_id=spec.name, source=spec.source, **device_tracker,
             policy=system.policy, codec=system.codec, request_timeout_s=config.request_timeout_s,
             on_device=on_device, pacing=config.pacing,
         )  # fmt: skip
