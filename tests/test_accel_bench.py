@@ -11,6 +11,8 @@ from edgeis.bench.command import add_bench_arguments, run_bench
 from edgeis.bench.edge import PriorNoise, perturbed_priors, true_detections
 from edgeis.datasets import GroundTruth
 from edgeis.scoring import Prediction, agreement
+from edgeis.server.config import ServerConfig
+from edgeis.server.hardware import batch_candidates
 
 
 def test_perturbed_priors_follow_the_truth() -> None:
@@ -79,3 +81,7 @@ def test_bench_edge_writes_the_issue_json_shape(tmp_path) -> None:
     assert all(b["frames_per_s"] > 0 for b in result["batching"])
     assert result["device"].startswith("cpu")
     assert result["accelerated_default"] is True
+    measured = {b["batch"]: b["frames_per_s"] for b in result["batching"]}
+    tried = batch_candidates(ServerConfig().max_batch)  # what the server's start-up times
+    assert result["chosen_batch"] in tried
+    assert measured[result["chosen_batch"]] == max(measured[b] for b in tried)

@@ -42,7 +42,8 @@ from edgeis.scoring import (
     agreement,
     match_instances,
 )
-from edgeis.server.config import SegmenterConfig
+from edgeis.server.config import SegmenterConfig, ServerConfig
+from edgeis.server.hardware import batch_candidates, choose_batch
 from edgeis.server.models.accelerated import accelerate
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below, outputs_to_predictions
@@ -303,9 +304,16 @@ def bench_edge(args: argparse.Namespace) -> int:
         if device.type == "cuda"
         else f"cpu {cpu}, {args.threads} thread(s)"
     )
+    # The batch limit edgeis-server's start-up measurement picks from these figures: the best
+    # of the sizes it would try (its default max_batch), by the same rule.
+    candidates = batch_candidates(ServerConfig().max_batch)
+    chosen = choose_batch(
+        {b["batch"]: b["frames_per_s"] for b in batching if b["batch"] in candidates}
+    )
     result = {
         "variants": variants,
         "batching": batching,
+        "chosen_batch": chosen,
         "device": description,
         "weights": name,
         "backbone_bf16": args.backbone_bf16,
@@ -330,6 +338,7 @@ def bench_edge(args: argparse.Namespace) -> int:
     for row in batching:
         fps = row["frames_per_s"]
         print(f"batch {row['batch']}: {fps:.2f} frames/s ({fps / single:.2f} x batch 1)")
+    print(f"chosen batch limit: {chosen} (the best of {', '.join(map(str, candidates))})")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
