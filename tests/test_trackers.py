@@ -232,3 +232,20 @@ def test_roi_flow_forward_backward_check_is_small_where_the_flow_is_right() -> N
     # are right is under a pixel.
     assert np.median(error[inner]) < 1.0
     assert np.median(error[uncovered]) > 2 * max(np.median(error[inner]), 0.5)
+
+
+def test_edge_aware_filter_moves_a_mask_edge_onto_the_image_edge() -> None:
+    """A mask two pixels off a sharp intensity edge ends up closer to the edge; a mask too small
+    for the filter's window comes back as it was."""
+    from edgeis.client.transfer.appearance import edge_aware
+
+    gray = np.full((240, 320), 40, np.uint8)
+    gray[60:180, 80:240] = 200
+    truth = gray > 100
+    off = np.zeros_like(truth)
+    off[62:182, 82:242] = True
+    snapped = edge_aware(gray, off) >= 0.5
+    assert iou(snapped, truth) > iou(off, truth) + 0.01
+    tiny = np.zeros_like(truth)
+    tiny[10:18, 10:18] = True
+    assert np.array_equal(edge_aware(gray, tiny) >= 0.5, tiny)

@@ -12,11 +12,13 @@ flow's forward-backward check fails (occlusion, a part moving faster than the fl
 shape prior is weakened in proportion, so colour decides more there. This is the
 colour-and-shape combination of classical video cut-out (Bai et al., Video SnapCut, 2009) with
 one model per object instead of per contour window, which scored as well on DAVIS at a fraction
-of the cost.
+of the cost. The decided mask is last filtered edge-aware by the frame's intensities
+(``edge_aware``, a guided filter), which snaps its edge to the image's.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -31,6 +33,14 @@ PROBABILITY_FLOOR = 1e-3  # colour log-odds are clipped at log(999) ~ 6.9
 # 1 + FB_WEIGHT * min(e, FB_MAX_PX): the flow is unreliable there (an occlusion, a fast part).
 FB_WEIGHT = 0.5
 FB_MAX_PX = 10.0
+# The decided mask is then filtered by the grey image (``edge_aware``): a guided filter of
+# radius sqrt(area) / GUIDE_SIZE_PER_RADIUS px, at most GUIDE_RADIUS_PX (none under 1 px; half
+# of it, at least 1, on the half-resolution grid it is fitted on), regularisation GUIDE_EPS
+# (intensities in [0, 1]), over the mask's box grown by GUIDE_BAND_PX.
+GUIDE_RADIUS_PX = 4
+GUIDE_SIZE_PER_RADIUS = 30.0
+GUIDE_EPS = 1e-3
+GUIDE_BAND_PX = 20
 
 
 def colour_index(image: np.ndarray) -> np.ndarray:
@@ -56,6 +66,43 @@ def band_box(mask: np.ndarray, band: int) -> tuple[int, int, int, int] | None:
     h, w = mask.shape
     grow = band + 1
     return max(0, x - grow), max(0, y - grow), min(w, x + bw + grow), min(h, y + bh + grow)
+
+
+def edge_aware(gray: np.ndarray, soft: np.ndarray) -> np.ndarray:
+    """(H, W) float32 soft mask: (H, W) soft (float32) or bool ``soft`` filtered by the guided
+    filter (He et al., 2010) of grey (H, W) uint8 ``gray`` within GUIDE_BAND_PX of its box; the
+    rest as it was. The filter is locally a linear function of the intensity, so the mask's
+    edge moves onto the nearest intensity edge and follows it where the flow and the colours
+    left it a pixel or two off (thin parts, blurred boundaries). Its radius grows with the
+    object (GUIDE_SIZE_PER_RADIUS): where the intensities do not separate object and background
+    the filter only blurs, and a window as wide as a small object's parts rounds them off. The
+    linear coefficients are fitted at half resolution and applied at full (the fast guided
+    filter, He and Sun, 2015): a quarter of the box filters' cost, the same masks."""
+    out = np.asarray(soft, np.float32).copy()
+    hard = out >= 0.5
+    radius = min(GUIDE_RADIUS_PX, round(math.sqrt(int(hard.sum())) / GUIDE_SIZE_PER_RADIUS))
+    box = band_box(hard, GUIDE_BAND_PX)
+    if box is None or radius < 1:
+        return out
+    x0, y0, x1, y1 = box
+    guide = gray[y0:y1, x0:x1].astype(np.float32) * (1.0 / 255.0)
+    h, w = guide.shape
+    half = (max(1, w // 2), max(1, h // 2))
+    small_i = cv2.resize(guide, half, interpolation=cv2.INTER_AREA)
+    small_p = cv2.resize(out[y0:y1, x0:x1], half, interpolation=cv2.INTER_AREA)
+    size = (2 * max(1, radius // 2) + 1,) * 2
+
+    def mean(x: np.ndarray) -> np.ndarray:
+        return cv2.boxFilter(x, -1, size)
+
+    mean_i, mean_p = mean(small_i), mean(small_p)
+    variance = mean(small_i * small_i) - mean_i * mean_i
+    a = (mean(small_i * small_p) - mean_i * mean_p) / (variance + GUIDE_EPS)
+    b = mean_p - a * mean_i
+    full_a = cv2.resize(mean(a), (w, h), interpolation=cv2.INTER_LINEAR)
+    full_b = cv2.resize(mean(b), (w, h), interpolation=cv2.INTER_LINEAR)
+    out[y0:y1, x0:x1] = full_a * guide + full_b
+    return out
 
 
 @dataclass(frozen=True)

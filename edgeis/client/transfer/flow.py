@@ -5,8 +5,9 @@ few features, the camera not localised), the mask shown on the previous frame is
 dense flow in a box around it (``edgeis.client.flow_warp.RoiFlowWarp``: per-pixel motion
 follows deformation; its cost grows with the object, not the image), its pixels near the
 contour then decided by the object's colours in the edge result against those of the
-background around it (``appearance``). Across a gap of frames (a late edge result, skipped
-frames) the shown mask is first aligned by the tracks the two frames share.
+background around it, its edge then snapped to the image's (``appearance``). Across a gap of
+frames (a late edge result, skipped frames) the shown mask is first aligned by the tracks the
+two frames share.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 
 from edgeis.client.flow_warp import RoiFlowWarp
 from edgeis.client.interfaces import TransferMethod
+from edgeis.client.transfer.appearance import edge_aware
 from edgeis.client.transfer.homography import MIN_HOMOGRAPHY_MATCHES
 from edgeis.client.transfer.labels import pixel_indices
 from edgeis.client.transfer.strategy import Carried, ObjectSupport, ObjectView
@@ -50,12 +52,17 @@ class FlowPlan:
 class FlowTransfer:
     """The non-rigid strategy: ``warp`` (one per tracker) around each object, over ``vo``'s
     stored frames. ``forward_backward``: the colour refinement trusts the flow less where its
-    forward-backward check fails (a second flow call per object)."""
+    forward-backward check fails (a second flow call per object). ``edge_aware``: the mask is
+    last filtered by the frame's intensities (``appearance.edge_aware``)."""
 
-    def __init__(self, vo: VisualOdometry, warp: RoiFlowWarp, *, forward_backward: bool) -> None:
+    def __init__(
+        self, vo: VisualOdometry, warp: RoiFlowWarp, *, forward_backward: bool,
+        edge_aware: bool = True,
+    ) -> None:  # fmt: skip
         self.vo = vo
         self.warp = warp
         self.forward_backward = forward_backward
+        self.edge_aware = edge_aware
 
     def new_frame(self) -> None:
         """Start a new frame's budget of half-resolution flow."""
@@ -84,6 +91,8 @@ class FlowTransfer:
         else:
             soft = self.warp.warp(prev_gray, frame.gray, prev_soft, plan.margin)
             soft = colour.refine(image, soft)
+        if self.edge_aware:
+            soft = edge_aware(frame.gray, soft)
         method = TransferMethod.FLOW
         return Carried(
             mask=soft >= 0.5, method=method, soft=soft,

@@ -10,8 +10,8 @@ the first of these strategies that can carry it:
 * ``homography`` (``homography``): a homography of the object's own tracked features when 90 %
   of those well inside it fit one within 1 px (a rigid object moving, or a far one);
 * ``flow`` (``flow``): the mask shown on the previous frame carried by dense DIS flow around the
-  object, refined near its contour by the object's colours (a deforming object, too few
-  features, the camera not localised);
+  object, refined near its contour by the object's colours and snapped to the image's edges
+  (a deforming object, too few features, the camera not localised);
 * the sparse fallback (``sparse``): a loose homography of the object's tracks, else their
   median ``shift``, else ``hold``.
 
@@ -79,6 +79,7 @@ class VoMaskTracker:
         transfer_3d: bool = True,
         appearance: bool = True,
         forward_backward: bool = True,
+        edge_aware: bool = True,
         stages: StageObserver | None = None,
     ) -> None:
         """``flow_fallback``: objects the VO cannot carry take dense flow around them (else the
@@ -87,9 +88,10 @@ class VoMaskTracker:
         the tracks and the offload-policy signals). ``appearance``: a flow-carried mask is
         refined near its contour by the object's colour model (``appearance``; colour images
         only). ``forward_backward``: that refinement trusts the flow less where its
-        forward-backward check fails (a second flow call per object). ``stages``: times the
-        tracker's "objects" (motion) and "masks" stages (default: the VO's own clock, so one
-        ``take`` gives the whole frame's breakdown)."""
+        forward-backward check fails (a second flow call per object). ``edge_aware``: a
+        flow-carried mask is last filtered by the frame's intensities (``appearance.edge_aware``).
+        ``stages``: times the tracker's "objects" (motion) and "masks" stages (default: the VO's
+        own clock, so one ``take`` gives the whole frame's breakdown)."""
         self.camera = PinholeCamera(intrinsics)
         self.vo = VisualOdometry(self.camera, params)
         self.stages: StageObserver = self.vo.clock if stages is None else stages
@@ -104,7 +106,9 @@ class VoMaskTracker:
         self._rigid = RigidTransfer(self.vo, self.camera) if transfer_3d else None
         self._homography = HomographyTransfer()
         self._flow = (
-            FlowTransfer(self.vo, RoiFlowWarp(), forward_backward=forward_backward)
+            FlowTransfer(
+                self.vo, RoiFlowWarp(), forward_backward=forward_backward, edge_aware=edge_aware
+            )
             if flow_fallback
             else None
         )
