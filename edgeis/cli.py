@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from edgeis.provenance import provenance, stamp
-from edgeis.runtime import LOG_LEVELS, setup_logging
+from edgeis.runtime import LOG_LEVELS, CommandParser, setup_logging
 
 
 @dataclass(frozen=True)
@@ -104,7 +104,7 @@ class DefaultsHelpFormatter(argparse.HelpFormatter):
 
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     """The parser; only the subcommand named in ``argv`` (if any) gets its flags loaded."""
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         prog="edgeis", description=__doc__.split("\n")[0], formatter_class=DefaultsHelpFormatter
     )
     parser.add_argument("--log-level", default="warning", choices=LOG_LEVELS)

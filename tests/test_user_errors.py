@@ -152,3 +152,23 @@ def test_ctrl_c_on_the_server_while_it_loads_its_model_is_one_line():
     _, stderr = server.communicate(timeout=60)
     assert "Traceback" not in stderr, stderr
     assert server.returncode in (0, 130)  # interrupted while starting, or a clean shutdown
+
+
+@pytest.mark.parametrize(
+    ("module", "argv", "words"),
+    [
+        ("edgeis.client.app", ["--seconds", "-1"], ["edgeis-client", "--seconds", "> 0", "--help"]),
+        ("edgeis.server.daemon", ["--max-batch", "abc"], ["edgeis-server", "--max-batch", "'abc'"]),
+        ("edgeis.cli", ["transfer-eval", "--interval", "x"], ["edgeis transfer-eval", "'x'"]),
+        ("edgeis.cli", ["nope"], ["invalid choice", "'nope'", "edgeis --help"]),
+    ],
+)
+def test_a_mistyped_flag_is_one_line_not_the_usage_text(module, argv, words, capsys):
+    main = __import__(module, fromlist=["main"]).main
+    with pytest.raises(SystemExit) as stopped:
+        main(argv)
+    assert stopped.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "usage:" not in err, err
+    for word in words:
+        assert word in err, err

@@ -34,6 +34,7 @@ from edgeis.client.status import STATUS_PERIOD_S, endpoint_text, log_status, sum
 from edgeis.configfile import require_file
 from edgeis.configflags import add_config_flags, apply_flags
 from edgeis.runtime import (
+    CommandParser,
     add_watch_arguments,
     positive_float,
     run,
@@ -55,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The client's flags: --config, the run's own (--seconds, --json, --require-server), one per
     ClientConfig field (``edgeis.configflags``), what it shows while it runs, and the zenoh
     session's."""
-    parser = argparse.ArgumentParser(prog="edgeis-client", description=__doc__.split("\n")[0])
+    parser = CommandParser(prog="edgeis-client", description=__doc__.split("\n")[0])
     parser.add_argument("--config", type=Path, help="client TOML config (flags override it)")
     parser.add_argument(
         "--seconds", type=positive_float, default=30.0,

@@ -22,7 +22,6 @@ them, those no shown mask matched before and after the first result, and when th
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections import defaultdict
@@ -31,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from edgeis.client.interfaces import TrackedMask
+from edgeis.runtime import CommandParser
 from edgeis.scoring import FrameScore
 
 
@@ -141,7 +141,7 @@ def format_summary(path: Path, summary: TraceSummary) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         prog="python -m edgeis.client.trace", description="summarise edgeis-client --trace files"
     )
     parser.add_argument("paths", type=Path, nargs="+")

@@ -9,7 +9,6 @@ so the device's VO is scored on it the way it is on KITTI (``kitti:<dir>``, ``da
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import cv2
 import numpy as np
 
 from edgeis.datasets.base import FrameSource
+from edgeis.runtime import CommandParser
 
 
 def _row(matrix: np.ndarray) -> str:
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m edgeis.datasets.kitti_export SOURCE OUT [--frames N] [--step K]``."""
     from edgeis.datasets.spec import open_source
 
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         prog="python -m edgeis.datasets.kitti_export",
         description="write a source with ground-truth camera poses as a KITTI odometry folder",
     )

@@ -14,6 +14,7 @@ import sys
 
 from edgeis.netem.profiles import PROFILE_NAMES, resolve_profile
 from edgeis.netem.proxy import ShapingProxy
+from edgeis.runtime import CommandParser
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -24,7 +25,7 @@ def _host_port(text: str) -> tuple[str, int]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m edgeis.netem", description=__doc__)
+    parser = CommandParser(prog="python -m edgeis.netem", description=__doc__)
     parser.add_argument("--target", type=_host_port, required=True, help="server HOST:PORT")
     parser.add_argument(
         "--listen", type=_host_port, default=("127.0.0.1", 0), help="HOST:PORT (port 0: any)"

@@ -26,7 +26,6 @@ space anyone can subscribe to: zenoh routes a reply only to the session that ask
 
 from __future__ import annotations
 
-import argparse
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -35,6 +34,7 @@ from typing import Any
 from edgeis.protocol.envelope import SERVICE_SEGMENTATION
 from edgeis.protocol.errors import InvalidKey
 from edgeis.protocol.keys import KEY_PREFIX, REQUEST_PREFIX, validate_name
+from edgeis.runtime import CommandParser
 
 QUERY_KEYS = (f"{REQUEST_PREFIX}/srv/*/*/{SERVICE_SEGMENTATION}/*",)
 """Every device's request keys (what a router forwards to servers)."""
@@ -187,7 +187,7 @@ def router_access_control(devices: Sequence[Subject], servers: Sequence[Subject]
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Print an ACL for the server: ``python -m edgeis.security acl --cn cam-1 --cn cam-2``."""
-    parser = argparse.ArgumentParser(prog="python -m edgeis.security acl", description=__doc__)
+    parser = CommandParser(prog="python -m edgeis.security acl", description=__doc__)
     parser.add_argument("--cn", action="append", default=[], help="device certificate CN")
     parser.add_argument("--user", action="append", default=[], help="device zenoh user name")
     parser.add_argument(

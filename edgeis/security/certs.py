@@ -14,7 +14,6 @@ per device. Needs the ``cryptography`` package (``pip install 'edgeis[security]'
 
 from __future__ import annotations
 
-import argparse
 import datetime as dt
 import ipaddress
 from collections.abc import Sequence
@@ -27,6 +26,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from edgeis.protocol.keys import NAME_RULE, is_valid_name
+from edgeis.runtime import CommandParser
 
 DEFAULT_DAYS = 365
 _CA_KEY_USAGE = x509.KeyUsage(
@@ -184,7 +184,7 @@ class CertificateAuthority:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Create (or reuse) the CA in ``--out`` and issue the named certificates."""
-    parser = argparse.ArgumentParser(prog="python -m edgeis.security certs", description=__doc__)
+    parser = CommandParser(prog="python -m edgeis.security certs", description=__doc__)
     parser.add_argument("--out", type=Path, required=True, help="directory for the PEM files")
     parser.add_argument("--server", action="append", default=[], help="server CN (its id)")
     parser.add_argument(

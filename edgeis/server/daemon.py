@@ -23,6 +23,7 @@ import zenoh
 from edgeis.configfile import require_file
 from edgeis.configflags import add_config_flags, apply_flags
 from edgeis.runtime import (
+    CommandParser,
     add_watch_arguments,
     run,
     setup_logging,
@@ -44,7 +45,7 @@ log = logging.getLogger("edgeis.server")
 def build_parser() -> argparse.ArgumentParser:
     """The daemon's flags: --config, one per ServerConfig field (``edgeis.configflags``), what
     it shows while it runs, and the zenoh session's."""
-    parser = argparse.ArgumentParser(prog="edgeis-server", description=__doc__.split("\n")[0])
+    parser = CommandParser(prog="edgeis-server", description=__doc__.split("\n")[0])
     parser.add_argument("--config", type=Path, help="server TOML config (flags override it)")
     add_watch_arguments(parser, log_level="info", status_period_s=STATUS_PERIOD_S)
     parser.add_argument("--log-json", action="store_true", help="one JSON object per log line")
