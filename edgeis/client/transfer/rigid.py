@@ -1,6 +1,6 @@
 """``vo`` and ``vo-object``: an object's source contour carried through 3D (paper III-B, III-C).
 
-Where the camera is localised in both frames (one map) and the object has >= MIN_OBJECT_POINTS
+Where the camera is localised in both frames (one map) and the object has >= MIN_CARRIED_POINTS
 in-mask points with depth: when its points reproject where they are seen now under the camera's
 motion (median error <= STATIC_REPROJECTION_PX) it is static and its contour is projected by
 that motion (``vo``); when they do not but >= MIN_OBJECT_PNP_POINTS of them fit one rigid motion
@@ -37,6 +37,10 @@ from edgeis.client.vo.pinhole import PinholeCamera, invert, transform
 from edgeis.client.vo.pose import MIN_OBJECT_PNP_POINTS, reprojection_errors, solve_object_pose
 
 MIN_OBJECT_POINTS = 3  # paper III-B: fewer points than this cannot give an object's pose
+# An object is carried through 3D only with this many in-mask points with depth: with a few,
+# the reprojection check passes a deforming object whose points happen to agree (a running
+# dog on DAVIS taken for static), and its contour is then projected as a rigid one.
+MIN_CARRIED_POINTS = 8
 STATIC_REPROJECTION_PX = 3.0  # median error above which an object is taken to move
 DEPTH_OUTLIER_LOG = 0.25  # |log(depth / neighbours' median)| beyond which a depth is not used
 DEPTH_NEIGHBOURS = 5
@@ -95,7 +99,7 @@ class RigidTransfer:
         else:
             to_frame, error, support = frame.T_cw @ invert(source.T_cw), math.nan, 0
         xy, z = self._object_depths(view.obj, source, view.core)
-        if len(z) < MIN_OBJECT_POINTS or not (support > 0 or static):
+        if len(z) < MIN_CARRIED_POINTS or not (support > 0 or static):
             return None
         return RigidPlan(to_frame=to_frame, reprojection_px=error, static=static, xy=xy, z=z)
 
