@@ -90,6 +90,7 @@ def test_a_frame_a_request_and_a_reply_drive_the_tracker_with_stated_costs():
     report = pipeline.recorder.report(0.2)
     assert report.frames == 3 and report.offloads_sent == 1 and report.offloads_answered == 1
     assert report.mask_age_ms_p50 == pytest.approx(100.0)  # 3 frames at 30 fps
+    assert report.server_model_ms_p50 == 5.0  # what the reply says its model took
     assert 0.0 < report.mean_iou < 1.0  # unscored before the result, scored after
     kinds = [type(e).__name__ for e in log.events]
     assert kinds == ["FrameShown", "FrameShown", "RequestBuilt", "ResultApplied", "FrameShown"]

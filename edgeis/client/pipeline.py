@@ -355,6 +355,7 @@ class DevicePipeline:
             self._apply(step, found)
 
         _, accept_ms = self.cost.run(STEP_ACCEPT, work)
+        self.recorder.server_model_ms.append(reply.timings.model_ms)
         if self.pacing > 0:  # the server's queue: wait it out
             hold = math.floor(self.pacing * reply.timings.queued_ms / 1e3 * self.fps)
             self._hold_until = max(self._hold_until, self.last_index + 1 + hold)

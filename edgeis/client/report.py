@@ -245,7 +245,8 @@ class ClientReport:
     0.01 over [0, 1]), summing to ``objects_scored``; first_mask_s: capture time (s from the
     run's start) of the first frame shown with an edge result's masks (NaN: none came), and
     mean_iou_after_first_mask the mean IoU from that frame on (before it every object scores 0:
-    in a short run that start-up weighs on ``mean_iou``); resources: the device's CPU and memory
+    in a short run that start-up weighs on ``mean_iou``); server_model_ms_p50: the model time
+    the accepted replies report (``ServerTimings.model_ms``); resources: the device's CPU and memory
     about once a second (``ResourceSeries.to_dict`` columns ``t_s``, ``cpu_percent``,
     ``rss_mb``; empty for runs under a second).
     """
@@ -277,6 +278,7 @@ class ClientReport:
     iou_histogram: tuple[int, ...] = ()
     first_mask_s: float = float("nan")
     mean_iou_after_first_mask: float = float("nan")
+    server_model_ms_p50: float = float("nan")
     # host measurements (the RSS differs run to run): not part of a report's equality
     resources: dict[str, list[float]] = field(default_factory=dict, compare=False)
 
@@ -300,6 +302,7 @@ class ClientRecorder:
     bytes_down: int = 0
     server_id: str = ""
     rtt_ms: Samples = field(default_factory=Samples)
+    server_model_ms: Samples = field(default_factory=Samples)
     device_ms: Samples = field(default_factory=Samples)
     mask_age_ms: Samples = field(default_factory=Samples)
     accuracy: RunningMetrics = field(default_factory=RunningMetrics)
@@ -370,6 +373,7 @@ class ClientRecorder:
             bytes_down=self.bytes_down,
             iou_histogram=self.accuracy.iou_histogram,
             first_mask_s=self.first_mask_s,
+            server_model_ms_p50=self.server_model_ms.percentile(50),
             mean_iou_after_first_mask=(
                 self.accuracy_after_first_mask.mean_iou
                 if self.accuracy_after_first_mask.count
