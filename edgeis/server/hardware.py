@@ -20,13 +20,14 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import platform
 import statistics
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from edgeis.provenance import cpu_model
 
 if TYPE_CHECKING:
     from edgeis.server.config import ServerConfig
@@ -110,17 +111,6 @@ def native_bfloat16(device: str) -> bool:
     if kind == "cpu":
         return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
     return False
-
-
-def cpu_model() -> str:
-    """The CPU's model name (``/proc/cpuinfo``), or the platform's processor string."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass  # not Linux: the platform's name below
-    return platform.processor() or platform.machine()
 
 
 def calibration_key(parts: Mapping[str, object], weights: Path | None) -> str:
