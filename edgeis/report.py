@@ -192,6 +192,37 @@ def bench_edge_section(doc: Document) -> str:
     )
 
 
+def _found(share: float, appeared: int) -> str:
+    return f"{round(share * appeared)} of {appeared}" if appeared else "none appeared"
+
+
+def accel_eval_section(doc: Document) -> str:
+    """``edgeis accel-eval``: per sequence and in total, the accelerated model against the
+    stock one on the same requests."""
+    rows = [
+        [
+            f"`{r['sequence']}`" if r["sequence"] != "all" else "all",
+            r["name"],
+            str(r["requests"]),
+            _number(r["model_time_ratio"], 3),
+            _number(r["agreement"], 4),
+            _number(r["agreement_regions_only"], 4),
+            _found(r["found_within_two"], r["appeared"]),
+            ", ".join(f"{k} {v}" for k, v in r["full_search"].items() if v) or "none",
+        ]
+        for r in [*doc["runs"], *doc["totals"]]
+    ]
+    intro = (
+        f"The device sends every {doc['interval']}-th frame; {doc['threads']} torch thread(s). "
+        "Model time and agreement are against the stock model run on the same requests.\n\n"
+    )
+    return intro + _table(
+        ("sequence", "run", "requests", "model time / stock", "agreement",
+         "agreement, regions only", "objects found within two results", "full searches"),
+        rows,
+    )  # fmt: skip
+
+
 def _device_costs(timing: object) -> str:
     if isinstance(timing, Mapping):
         return (f"fixed, {timing['process_ms']:g} / {timing['prepare_ms']:g} / "
@@ -323,6 +354,13 @@ SECTIONS: tuple[tuple[str, str, Callable[[Document], bool], Callable[[Document],
         "the paper's experiments (systems on one network)",
         lambda d: "systems" in d,
         eval_section,
+    ),
+    (
+        "Acceleration on full sequences",
+        "contour-instructed inference with the device's own priors against the stock model "
+        "(edgeis accel-eval)",
+        lambda d: "runs" in d and "totals" in d,
+        accel_eval_section,
     ),
     (
         "Edge inference",

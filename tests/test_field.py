@@ -12,6 +12,7 @@ import pytest
 
 from edgeis.evaluation.field.command import device_specs, lte_trace_profiles, run_field
 from edgeis.evaluation.field.costs import EdgeCostModel, from_bench, resolve_cost_model
+from edgeis.evaluation.field.edge import ShortfallScheduler
 from edgeis.evaluation.field.engine import DeviceTiming, EdgeSpec, FieldConfig, FieldWorld
 from edgeis.evaluation.field.report import jain_index, knee
 from edgeis.evaluation.systems import SYSTEMS
@@ -198,3 +199,22 @@ def test_kept_frames_are_the_sources_frames_and_the_bound_sees_no_difference():
         a, b = plain.predict(index, None), cached.predict(index, None)
         assert [m.instance_id for m in a] == [m.instance_id for m in b]
         assert all(np.array_equal(x.mask, y.mask) for x, y in zip(a, b, strict=True))
+
+
+def test_oracle_order_serves_the_device_showing_the_worst_masks_first() -> None:
+    class Shown:
+        def __init__(self, iou: float) -> None:
+            self.iou = iou
+
+        def shown_iou(self) -> float:
+            return self.iou
+
+    scheduler = ShortfallScheduler(max_batch=1, max_wait_ms=0.0, queue_capacity=8)
+    for name, iou in (("fresh", 0.9), ("stale", 0.3), ("middling", 0.6), ("stale-too", 0.3)):
+        scheduler.offer((Shown(iou), name, None), client=name, now=0.0, timeout_s=1.0)
+    served = []
+    while len(scheduler):
+        scheduler.open(0.0)
+        (ticket,), _ = scheduler.take(0.0)
+        served.append(ticket.client)
+    assert served == ["stale", "stale-too", "middling", "fresh"]  # ties in arrival order

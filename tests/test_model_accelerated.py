@@ -3,6 +3,8 @@ torchvision's call contracts, stage timing by hooks."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 from torchvision.models.detection.generalized_rcnn import GeneralizedRCNN
@@ -301,15 +303,21 @@ def test_pruning_rules() -> None:
     prior = prior_targets([(1, (0.0, 0.0, 40.0, 40.0))], [(100.0, 100.0, 140.0, 140.0)])
     proposals = torch.tensor(  # best first, as the RPN gives them
         [
-            [10.0, 10.0, 18.0, 18.0],  # a part of the object (IoU 0.04): pruned
+            [10.0, 10.0, 18.0, 18.0],  # inside the object's region, IoU 0.04 with its box
             [2.0, 2.0, 38.0, 42.0],  # a near copy: kept (its rank does not decide)
             [100.0, 100.0, 140.0, 140.0],  # new content: Fast NMS keeps the best
             [101.0, 101.0, 140.0, 140.0],  # its duplicate: suppressed
             [0.0, 0.0, 40.0, 40.0],  # the object: kept
+            [3.0, 3.0, 37.0, 37.0],  # a copy beyond known_top_k = 2
         ]
     )
-    config = RoIPruningConfig(known_min_iou=0.3, fast_nms_iou=0.7)
-    assert prune_proposals(proposals, prior, config).tolist() == [1, 2, 4]
+    config = RoIPruningConfig(known_min_iou=0.3, known_top_k=2, fast_nms_iou=0.7)
+    # The small box may be another object in front of the known one: it is not pruned with the
+    # known object's far proposals but competes with the unknown ones.
+    assert prune_proposals(proposals, prior, config).tolist() == [0, 1, 2, 4]
+    # The unknown ones share unknown_top_k, best first.
+    one = dataclasses.replace(config, unknown_top_k=1)
+    assert prune_proposals(proposals, prior, one).tolist() == [0, 1, 4]
 
 
 def test_heads_prune_by_priors(models, images) -> None:

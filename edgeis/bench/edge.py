@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
 import time
 from dataclasses import dataclass, replace
@@ -35,6 +34,7 @@ import torch
 from torchvision.models.detection.generalized_rcnn import GeneralizedRCNN
 
 from edgeis.datasets import Frame, GroundTruth, open_source
+from edgeis.provenance import cpu_model
 from edgeis.scoring import (
     DEFAULT_MIN_VISIBLE_PX,
     MetricAccumulator,
@@ -298,11 +298,10 @@ def bench_edge(args: argparse.Namespace) -> int:
     with torch.inference_mode():
         variants = run_variants(models, frames, priors, args.repeats)
         batching = run_batching(models[ACCELERATED], frames, priors, args.batch_rounds)
-    cpu = platform.processor() or platform.machine()
     description = (
         f"{torch.cuda.get_device_name(device)}"
         if device.type == "cuda"
-        else f"cpu {cpu}, {args.threads} thread(s)"
+        else f"{cpu_model()}, {args.threads} thread(s)"
     )
     # The batch limit edgeis-server's start-up measurement picks from these figures: the best
     # of the sizes it would try (its default max_batch), by the same rule.

@@ -128,7 +128,7 @@ class BatchScheduler(Generic[T]):
         """Close the open batch: up to ``max_batch`` requests in the scheduler's order, split
         into those to run and those whose deadline has passed by ``now``."""
         self._opened_at = None
-        chosen = sorted(self._waiting, key=self._rank)[: self.max_batch]
+        chosen = sorted(self._waiting, key=self.rank)[: self.max_batch]
         taken = set(map(id, chosen))
         self._waiting = [t for t in self._waiting if id(t) not in taken]
         live = [t for t in chosen if now < t.deadline]
@@ -146,7 +146,10 @@ class BatchScheduler(Generic[T]):
                 del self._answered_at[client]
         return live, expired
 
-    def _rank(self, ticket: Ticket[T]) -> tuple[float, int]:
+    def rank(self, ticket: Ticket[T]) -> tuple[float, int]:
+        """The sort key of a waiting ticket under the scheduler's order (lowest runs first).
+        An evaluation that knows more than a server can (``edgeis.evaluation.field``'s
+        ``oracle`` order) ranks by overriding it."""
         if self.order == "need":
             return (self._answered_at.get(ticket.client, float("-inf")), ticket.seq)
         return (0.0, ticket.seq)

@@ -2,7 +2,7 @@
 
     edgeis field --devices 8 --mix wifi-5ghz:5,lte:3 --edge-profile agx-xavier --seconds 60
                  --systems edgeis,eaar,edgeduet,bound [--servers 2] [--ramp 1,2,4,8,16]
-                 [--order arrival|need] [--device-ms 15,9,5] [--lte-traces DIR]
+                 [--order arrival|need|oracle] [--device-ms 15,9,5] [--lte-traces DIR]
                  --json out.json [--plots DIR]
 
 Device ``i`` watches its own scene (``<dataset>:seed=i``) over its own seeded link; the mix is
@@ -28,6 +28,7 @@ from pathlib import Path
 
 from edgeis.client.config import ClientConfig
 from edgeis.evaluation.field.costs import EdgeCostModel, resolve_cost_model
+from edgeis.evaluation.field.edge import FIELD_ORDERS
 from edgeis.evaluation.field.engine import (
     DeviceSpec,
     DeviceTiming,
@@ -46,7 +47,6 @@ from edgeis.evaluation.systems import SystemSpec, resolve_systems
 from edgeis.netem import NetworkProfile, resolve_profile
 from edgeis.netem.mix import MixEntry, assign_networks, parse_mix
 from edgeis.netem.traces import load_mahimahi
-from edgeis.server.scheduling import ORDERS
 
 FIELD_SYSTEMS = "edgeis,eaar,edgeduet,bound"
 
@@ -125,8 +125,10 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ramp", default="",
                         help="device counts to run each system at, e.g. 1,2,4,8,16 (default "
                         "none)")  # fmt: skip
-    parser.add_argument("--order", choices=ORDERS, default=server.order,
-                        help=f"which queued request the server runs next (default "
+    parser.add_argument("--order", choices=FIELD_ORDERS, default=server.order,
+                        help="which queued request the server runs next; 'oracle': the "
+                        "device whose shown masks score lowest against the ground truth "
+                        "(an evaluation bound, no server runs it) (default "
                         f"{server.order})")  # fmt: skip
     parser.add_argument("--max-batch", default="auto",
                         help="the servers' batch limit, or 'auto': the size up to "

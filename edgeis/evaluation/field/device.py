@@ -133,7 +133,8 @@ class FieldDevice:
         )  # fmt: skip
         self.recorder = self.pipeline.recorder
         self.recorder.resources = VirtualSampler()  # busy share of each virtual second
-        self.pipeline.observers.append(Scoring(self.recorder))
+        self.scoring = Scoring(self.recorder)
+        self.pipeline.observers.append(self.scoring)
         self.stream: RequestRecorder | None = None
         if config.record_dir is not None:
             hello = device_hello(spec.name, self.source.intrinsics, fps=self.fps,
@@ -154,6 +155,14 @@ class FieldDevice:
     def start(self) -> None:
         if self.total > 0:
             self.world.clock.at(0.0, DEVICE, self._step)
+
+    def shown_iou(self) -> float:
+        """Mean IoU of the masks shown on the latest frame against its ground truth (0 before
+        any frame was scored; 1 when no object is in view): what the ``oracle`` order ranks."""
+        last = self.scoring.last
+        if last is None:
+            return 0.0
+        return sum(last.ious.values()) / len(last.ious) if last.ious else 1.0
 
     def report(self) -> ClientReport:
         return self.recorder.report(self.duration)

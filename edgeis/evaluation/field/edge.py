@@ -16,11 +16,28 @@ from edgeis.server.config import SegmenterConfig, ServerConfig
 from edgeis.server.imageguard import ImageHeaderError, check_image_header
 from edgeis.server.inference import BatchInference, InferenceResult, RequestFailed, infer_reply
 from edgeis.server.ratelimit import RateLimiter
-from edgeis.server.scheduling import BatchScheduler, QueueFull, Ticket
+from edgeis.server.scheduling import ORDERS, BatchScheduler, QueueFull, Ticket
 from edgeis.server.segmenters import Detection, SegmentationTask, SegmenterError
 
 if TYPE_CHECKING:
     from edgeis.evaluation.field.engine import FieldConfig, FieldWorld
+
+
+ORACLE_ORDER = "oracle"
+FIELD_ORDERS: tuple[str, ...] = (*ORDERS, ORACLE_ORDER)
+"""The server's orders and the field's own ``oracle`` (``ShortfallScheduler``)."""
+
+Queued = tuple[FieldDevice, Pending, InferRequest]
+
+
+class ShortfallScheduler(BatchScheduler[Queued]):
+    """The ``oracle`` order, an evaluation tool no server can run: the request of the device
+    whose shown masks score lowest against the ground truth now goes first (ties in arrival
+    order), greedy by what a result would bring. What it gains over ``need`` bounds what any
+    order the server could compute from its requests would gain."""
+
+    def rank(self, ticket: Ticket[Queued]) -> tuple[float, int]:
+        return (ticket.item[0].shown_iou(), ticket.seq)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -103,11 +120,10 @@ class FieldEdge:
         self.world = world
         self.config = config
         spec = config.server
-        self.scheduler: BatchScheduler[tuple[FieldDevice, Pending, InferRequest]] = (
-            BatchScheduler(
-                max_batch=spec.max_batch, max_wait_ms=spec.max_wait_ms,
-                queue_capacity=spec.queue_capacity, order=spec.order,
-            )
+        oracle = spec.order == ORACLE_ORDER
+        self.scheduler: BatchScheduler[Queued] = (ShortfallScheduler if oracle else BatchScheduler)(
+            max_batch=spec.max_batch, max_wait_ms=spec.max_wait_ms,
+            queue_capacity=spec.queue_capacity, order="arrival" if oracle else spec.order,
         )  # fmt: skip
         self.rate_limiter = (
             None
@@ -191,7 +207,7 @@ class FieldEdge:
 
     def _done(
         self,
-        live: list[Ticket[tuple[FieldDevice, Pending, InferRequest]]],
+        live: list[Ticket[Queued]],
         outcomes: Sequence[InferenceResult | RequestFailed],
         model_ms: float,
         started: float,

@@ -1,20 +1,22 @@
 """RoI pruning (paper IV-B): RoIHeads that keep only the proposals worth a box and a mask.
 
 ``PriorGuidedRoIHeads`` is torchvision's ``RoIHeads`` called as torchvision calls it,
-``roi_heads(features, proposals, image_shapes, targets)``; in eval mode ``targets`` are the
-images' priors (``edgeis.server.models.priors``, resized with the images), and each image's
-proposals are pruned by them before the stock box and mask heads run on the survivors.
+``roi_heads(features, proposals, image_shapes, targets)``; in eval mode ``targets`` are the images'
+priors (``edgeis.server.models.priors``, resized with the images), and each image's proposals are
+pruned by them before the stock box and mask heads run on the survivors.
 
 Proposals are grouped by the region their centre falls in (padded like the anchor windows; the
 region with the highest IoU wins when several contain it). In the region of a known object, the
 proposals that overlap the prior box by at least ``known_min_iou`` survive, those overlapping it
-most first, at most ``known_top_k``. (The paper's rule, keep the Pareto front of score on the
-object's class c and IoU with the prior box, needs the box classifier's score on c; the RPN is
-class-agnostic and ranking by its objectness drops the proposal that vanilla's box head would
-have picked: on the bundled model's scenes that rule kept 0.79 mean mask IoU against vanilla.)
-Proposals of new-content regions, or of no region, go through Fast NMS (``fast_nms``), then the
-``unknown_top_k`` best. The proposals' objectness is their order: torchvision's RPN, and
-``PriorGuidedRPN``, give each image's proposals best first.
+most first, at most ``known_top_k``; the region's other proposals join the unknown ones below (a
+small object in front of a larger known one, or inside its box, has a centre in the larger one's
+region and barely overlaps its box: pruning those proposals lost such objects). (The paper's rule,
+keep the Pareto front of score on the object's class c and IoU with the prior box, needs the box
+classifier's score on c; the RPN is class-agnostic and ranking by its objectness drops the proposal
+that vanilla's box head would have picked: on the bundled model's scenes that rule kept 0.79 mean
+mask IoU against vanilla.) Proposals of new-content regions, or of no region, go through Fast NMS
+(``fast_nms``), then the ``unknown_top_k`` best. The proposals' objectness is their order:
+torchvision's RPN, and ``PriorGuidedRPN``, give each image's proposals best first.
 """
 
 from __future__ import annotations
@@ -71,7 +73,9 @@ def prune_proposals(boxes: Tensor, priors: Priors, config: RoIPruningConfig) -> 
         if len(members) == 0:
             continue
         ious = box_iou(boxes[members], regions[r : r + 1])[:, 0]
-        close = torch.nonzero(ious >= config.known_min_iou).flatten()
+        near = ious >= config.known_min_iou
+        unknown[members[~near]] = True
+        close = torch.nonzero(near).flatten()
         close = close[ious[close].argsort(descending=True)][: config.known_top_k]
         kept.append(members[close])
     members = torch.nonzero(unknown).flatten()
