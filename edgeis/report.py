@@ -492,6 +492,14 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
             text = f"mean IoU ({mode}) " + ", ".join(
                 f"{r['name']} {_number(r.get('mean_iou'), 3)}" for r in doc["systems"]
             )
+        elif title == "Acceleration on full sequences":
+            served = [t for t in doc["totals"] if t["name"] != "vanilla"]
+            if not served:  # the stock run alone: nothing compared
+                continue
+            total = served[0]
+            text = (f"model time {_number(total['model_time_ratio'], 3)} x stock, mask "
+                    f"agreement {_number(total['agreement'], 3)} over {total['requests']} "
+                    "requests")  # fmt: skip
         else:
             variants = {v["name"]: v for v in doc["variants"]}
             base = doc["variants"][0]

@@ -58,7 +58,7 @@ class RoIPruningConfig:
     fast_nms_iou: float = setting(
         0.7, min=0, max=1, help="Fast NMS threshold for the proposals of unknown regions"
     )
-    unknown_top_k: int = setting(64, min=1, help="most survivors from unknown regions per image")
+    unknown_top_k: int = setting(48, min=1, help="most survivors from unknown regions per image")
 
     def __post_init__(self) -> None:
         check_settings(self)
