@@ -128,7 +128,7 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--order", choices=FIELD_ORDERS, default=server.order,
                         help="which queued request the server runs next; 'oracle': the "
                         "device whose shown masks score lowest against the ground truth "
-                        "(an evaluation bound, no server runs it) (default "
+                        "(a ground-truth reference, no server runs it) (default "
                         f"{server.order})")  # fmt: skip
     parser.add_argument("--max-batch", default="auto",
                         help="the servers' batch limit, or 'auto': the size up to "

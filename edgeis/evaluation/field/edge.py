@@ -33,8 +33,9 @@ Queued = tuple[FieldDevice, Pending, InferRequest]
 class ShortfallScheduler(BatchScheduler[Queued]):
     """The ``oracle`` order, an evaluation tool no server can run: the request of the device
     whose shown masks score lowest against the ground truth now goes first (ties in arrival
-    order), greedy by what a result would bring. What it gains over ``need`` bounds what any
-    order the server could compute from its requests would gain."""
+    order), greedy by what a result would bring. It sees what neither a server nor a device
+    can (the truth), so what it gains over ``arrival`` is the reference for what any order
+    computed from the requests could hope to gain."""
 
     def rank(self, ticket: Ticket[Queued]) -> tuple[float, int]:
         return (ticket.item[0].shown_iou(), ticket.seq)
