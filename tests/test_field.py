@@ -12,9 +12,10 @@ import pytest
 
 from edgeis.evaluation.field.command import device_specs, lte_trace_profiles, run_field
 from edgeis.evaluation.field.costs import EdgeCostModel, from_bench, resolve_cost_model
-from edgeis.evaluation.field.edge import ShortfallScheduler
+from edgeis.evaluation.field.edge import ShortfallScheduler, build_scheduler
 from edgeis.evaluation.field.engine import DeviceTiming, EdgeSpec, FieldConfig, FieldWorld
 from edgeis.evaluation.field.report import jain_index, knee
+from edgeis.evaluation.field.signals import DEVICE_SIGNALS, analyse
 from edgeis.evaluation.systems import SYSTEMS
 from edgeis.netem import resolve_profile
 from edgeis.netem.mix import parse_mix
@@ -218,3 +219,42 @@ def test_oracle_order_serves_the_device_showing_the_worst_masks_first() -> None:
         (ticket,), _ = scheduler.take(0.0)
         served.append(ticket.client)
     assert served == ["stale", "stale-too", "middling", "fresh"]  # ties in arrival order
+
+
+def test_device_signal_order_serves_the_device_its_own_signals_rate_worst_first() -> None:
+    class Known:
+        def __init__(self, share: float, age_s: float) -> None:
+            self.share, self.age_s = share, age_s
+
+        def own_need(self, age_weight_per_s: float) -> float:
+            return self.share + age_weight_per_s * self.age_s
+
+    def served(order: str) -> list[str]:
+        scheduler = build_scheduler(EdgeSpec(max_batch=1, max_wait_ms=0.0, order=order))
+        for name, share, age_s in (("calm", 0.1, 0.2), ("new", 0.5, 0.2), ("old", 0.1, 1.2)):
+            scheduler.offer((Known(share, age_s), name, None), client=name, now=0.0, timeout_s=1)
+        out = []
+        while len(scheduler):
+            scheduler.open(0.0)
+            (ticket,), _ = scheduler.take(0.0)
+            out.append(ticket.client)
+        return out
+
+    assert served("new-content") == ["new", "calm", "old"]  # ties in arrival order
+    assert served("new-content-age") == ["old", "new", "calm"]  # 0.7 > 0.6 > 0.2
+    assert served("arrival") == ["calm", "new", "old"]
+
+
+def test_signal_analysis_finds_the_signal_that_predicts_iou() -> None:
+    rng = np.random.default_rng(0)
+    rows = []
+    for _ in range(200):
+        new = float(rng.random())
+        row = {name: float(rng.random()) for name in DEVICE_SIGNALS}
+        row.update(new_content_share=new, unmasked=float(rng.integers(0, 3)))
+        row["iou"] = 0.9 - 0.5 * new + 0.01 * float(rng.normal())
+        rows.append(row)
+    result = analyse(rows)
+    assert result["correlation"]["new_content_share"] < -0.95
+    assert abs(result["correlation"]["confidence"]) < 0.3
+    assert result["device_fit_r2"] > 0.95

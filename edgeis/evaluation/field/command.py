@@ -2,7 +2,8 @@
 
     edgeis field --devices 8 --mix wifi-5ghz:5,lte:3 --edge-profile agx-xavier --seconds 60
                  --systems edgeis,eaar,edgeduet,bound [--servers 2] [--ramp 1,2,4,8,16]
-                 [--order arrival|need|oracle] [--device-ms 15,9,5] [--lte-traces DIR]
+                 [--order arrival|need|oracle|new-content|new-content-age]
+                 [--device-ms 15,9,5] [--lte-traces DIR]
                  --json out.json [--plots DIR]
 
 Device ``i`` watches its own scene (``<dataset>:seed=i``) over its own seeded link; the mix is
@@ -126,10 +127,11 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
                         help="device counts to run each system at, e.g. 1,2,4,8,16 (default "
                         "none)")  # fmt: skip
     parser.add_argument("--order", choices=FIELD_ORDERS, default=server.order,
-                        help="which queued request the server runs next; 'oracle': the "
-                        "device whose shown masks score lowest against the ground truth "
-                        "(a ground-truth reference, no server runs it) (default "
-                        f"{server.order})")  # fmt: skip
+                        help="which queued request the server runs next; evaluation orders "
+                        "no server runs: 'oracle', the device whose shown masks score lowest "
+                        "against the ground truth; 'new-content' and 'new-content-age', the "
+                        "device whose own new-content share (plus 0.5 x its masks' age in s) "
+                        f"is highest (default {server.order})")  # fmt: skip
     parser.add_argument("--max-batch", default="auto",
                         help="the servers' batch limit, or 'auto': the size up to "
                         f"{server.max_batch} with the best throughput in the edge's cost "

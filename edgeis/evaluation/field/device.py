@@ -133,6 +133,7 @@ class FieldDevice:
         )  # fmt: skip
         self.recorder = self.pipeline.recorder
         self.recorder.resources = VirtualSampler()  # busy share of each virtual second
+        self.latest: FrameStep | None = None  # the newest processed frame
         self.scoring = Scoring(self.recorder)
         self.pipeline.observers.append(self.scoring)
         self.stream: RequestRecorder | None = None
@@ -163,6 +164,18 @@ class FieldDevice:
         if last is None:
             return 0.0
         return sum(last.ious.values()) / len(last.ious) if last.ious else 1.0
+
+    def own_need(self, age_weight_per_s: float) -> float:
+        """What the device itself knows of its error on the latest frame: its new-content
+        share plus ``age_weight_per_s`` x the mean age (s) of its masks (1 + that weight before
+        any edge result); what the ``new-content`` orders rank."""
+        step = self.latest
+        if step is None or not step.signals.has_edge_result:
+            return 1.0 + age_weight_per_s
+        index = step.frame.index
+        ages = [index - o.source_frame for o in step.signals.objects if o.source_frame is not None]
+        age_s = (sum(ages) / len(ages) if ages else self.fps) / self.fps
+        return step.signals.new_content_share + age_weight_per_s * age_s
 
     def report(self) -> ClientReport:
         return self.recorder.report(self.duration)
@@ -212,7 +225,7 @@ class FieldDevice:
     def _process(self, now: float) -> None:
         newest = min(int(now * self.fps + 1e-9), self.total - 1)
         self.pipeline.dropped(newest - self._next_index)
-        step = self.pipeline.process(self.source.frame(newest))
+        step = self.latest = self.pipeline.process(self.source.frame(newest))
         cost = step.device_ms / 1e3  # tracking and signals: the camera and scoring are free
         self.recorder.busy(now, cost)
         self._free_s = now + cost

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from edgeis.datasets import GroundTruth
 from edgeis.evaluation.field.clock import SERVER
@@ -24,8 +24,11 @@ if TYPE_CHECKING:
 
 
 ORACLE_ORDER = "oracle"
-FIELD_ORDERS: tuple[str, ...] = (*ORDERS, ORACLE_ORDER)
-"""The server's orders and the field's own ``oracle`` (``ShortfallScheduler``)."""
+DEVICE_SIGNAL_ORDERS: dict[str, float] = {"new-content": 0.0, "new-content-age": 0.5}
+"""Orders by what a device knows of its own error (``DeviceSignalScheduler``), by name: the
+weight of its masks' age, per s."""
+FIELD_ORDERS: tuple[str, ...] = (*ORDERS, ORACLE_ORDER, *DEVICE_SIGNAL_ORDERS)
+"""The server's orders and the field's own evaluation orders."""
 
 Queued = tuple[FieldDevice, Pending, InferRequest]
 
@@ -39,6 +42,32 @@ class ShortfallScheduler(BatchScheduler[Queued]):
 
     def rank(self, ticket: Ticket[Queued]) -> tuple[float, int]:
         return (ticket.item[0].shown_iou(), ticket.seq)
+
+
+class DeviceSignalScheduler(BatchScheduler[Queued]):
+    """The ``new-content`` and ``new-content-age`` orders, evaluation tools: the request of
+    the device whose own signals say it is worst off goes first (``FieldDevice.own_need``:
+    new-content share plus a weight x its masks' age), ties in arrival order. They stand for
+    an order a device could steer by sending that estimate with its requests."""
+
+    def __init__(self, *, age_weight_per_s: float, **settings: Any) -> None:
+        super().__init__(**settings)
+        self.age_weight_per_s = age_weight_per_s
+
+    def rank(self, ticket: Ticket[Queued]) -> tuple[float, int]:
+        return (-ticket.item[0].own_need(self.age_weight_per_s), ticket.seq)
+
+
+def build_scheduler(spec: EdgeSpec) -> BatchScheduler[Queued]:
+    """The scheduler of ``spec.order``: the server's own, or an evaluation order's."""
+    settings = {"max_batch": spec.max_batch, "max_wait_ms": spec.max_wait_ms,
+                "queue_capacity": spec.queue_capacity}  # fmt: skip
+    if spec.order == ORACLE_ORDER:
+        return ShortfallScheduler(order="arrival", **settings)
+    if spec.order in DEVICE_SIGNAL_ORDERS:
+        weight = DEVICE_SIGNAL_ORDERS[spec.order]
+        return DeviceSignalScheduler(age_weight_per_s=weight, order="arrival", **settings)
+    return BatchScheduler(order=spec.order, **settings)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -121,11 +150,7 @@ class FieldEdge:
         self.world = world
         self.config = config
         spec = config.server
-        oracle = spec.order == ORACLE_ORDER
-        self.scheduler: BatchScheduler[Queued] = (ShortfallScheduler if oracle else BatchScheduler)(
-            max_batch=spec.max_batch, max_wait_ms=spec.max_wait_ms,
-            queue_capacity=spec.queue_capacity, order="arrival" if oracle else spec.order,
-        )  # fmt: skip
+        self.scheduler = build_scheduler(spec)
         self.rate_limiter = (
             None
             if spec.rate_limit_per_s is None
