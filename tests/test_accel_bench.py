@@ -22,11 +22,13 @@ def test_perturbed_priors_follow_the_truth() -> None:
     imap[0:2, 0:2] = 3  # too small to be a prior
     truth = GroundTruth(instance_map=imap, classes={1: 1, 2: 3, 3: 2})
     priors = perturbed_priors(truth, PriorNoise(unknown=0.0), np.random.default_rng(0))
-    assert priors["labels"].tolist() == [1, 3]
+    borders = [[0, 0, 12, 100], [108, 0, 120, 100], [0, 0, 120, 10], [0, 90, 120, 100]]
+    assert priors["labels"].tolist() == [1, 3, 0, 0, 0, 0]  # the objects, then the borders
     exact = np.array([[20, 10, 60, 50], [70, 60, 110, 90]], np.float32)
-    assert np.abs(priors["boxes"].numpy() - exact).max() < 12
+    assert np.abs(priors["boxes"][:2].numpy() - exact).max() < 12
+    assert np.allclose(priors["boxes"][2:].numpy(), borders)  # as the server adds them
     unknown = perturbed_priors(truth, PriorNoise(unknown=1.0), np.random.default_rng(0))
-    assert unknown["labels"].tolist() == [0, 0]
+    assert unknown["labels"].tolist() == [0] * 6
 
 
 def test_agreement_matches_within_class() -> None:
@@ -73,13 +75,13 @@ def test_bench_edge_writes_the_issue_json_shape(tmp_path) -> None:
     vanilla, anchors = result["variants"][:2]
     assert vanilla["iou_vs_vanilla"] == 1.0 and vanilla["rpn_cells_share"] == 1.0
     assert vanilla["iou_vs_vanilla_true"] == 1.0
-    assert 0.0 < anchors["rpn_cells_share"] < 1.0  # easy: a few objects leave most cells out
+    assert 0.0 < anchors["rpn_cells_share"] <= 1.0
     for variant in result["variants"]:
         for key in ("rpn_ms", "heads_ms", "total_ms", "rois", "iou_vs_gt"):
             assert isinstance(variant[key], float) and variant[key] >= 0.0, key
     assert [b["batch"] for b in result["batching"]] == [1, 2, 4, 8]
     assert all(b["frames_per_s"] > 0 for b in result["batching"])
-    assert result["device"].startswith("cpu")
+    assert result["device"].endswith("1 thread(s)")  # the CPU model, then the threads
     assert result["accelerated_default"] is True
     measured = {b["batch"]: b["frames_per_s"] for b in result["batching"]}
     tried = batch_candidates(ServerConfig().max_batch)  # what the server's start-up times

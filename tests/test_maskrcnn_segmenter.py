@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from edgeis.protocol import Prior as TaskPrior
 from edgeis.server.segmenters import SegmentationTask
 from edgeis.server.segmenters.maskrcnn import (
     CHECKPOINT_FORMAT,
@@ -110,3 +111,16 @@ def test_server_acceleration_tables_reach_the_model(checkpoint):
     model = build_segmenter(config.segmenter).model
     assert model.rpn.placement.pad_cells == 2
     assert model.roi_heads.pruning.known_top_k == 9 and model.roi_heads.pruning.fast_nms_iou == 0.5
+
+
+def test_accelerated_priors_add_the_border_strips_only_to_requests_with_regions(checkpoint):
+    segmenter = MaskRCNNSegmenter(MaskRCNNConfig(weights=checkpoint, accelerate=True))
+    image = np.zeros((100, 200, 3), np.uint8)
+    prior = TaskPrior(instance_id=1, class_id=2, box=(50.0, 20.0, 90.0, 60.0), rings=())
+    with_prior = segmenter.priors(SegmentationTask(image=image, frame_id=0, priors=(prior,)))
+    assert with_prior["labels"].tolist() == [2, 0, 0, 0, 0]
+    strips = [[0, 0, 20, 100], [180, 0, 200, 100], [0, 0, 200, 10], [0, 90, 200, 100]]
+    assert with_prior["boxes"][1:].tolist() == strips  # 0.1 of the width, of the height
+    # No region at all: the whole frame is searched, no strip narrows that.
+    bare = segmenter.priors(SegmentationTask(image=image, frame_id=0))
+    assert bare["boxes"].shape == (0, 4)

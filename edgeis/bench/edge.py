@@ -47,7 +47,7 @@ from edgeis.server.hardware import batch_candidates, choose_batch
 from edgeis.server.models.accelerated import accelerate
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below, outputs_to_predictions
-from edgeis.server.models.priors import Priors, prior_targets
+from edgeis.server.models.priors import Priors, border_boxes, prior_targets
 from edgeis.server.models.settings import VANILLA, AccelerationConfig
 from edgeis.server.models.stage_timing import StageTimer
 from edgeis.server.segmenters.maskrcnn import (
@@ -86,7 +86,8 @@ class PriorNoise:
 
 
 def perturbed_priors(truth: GroundTruth, noise: PriorNoise, rng: np.random.Generator) -> Priors:
-    """Priors of one frame from its ground truth, perturbed as in the module docstring."""
+    """Priors of one frame from its ground truth, perturbed as in the module docstring, with
+    the frame's border strips as the server adds them."""
     known, unknown = [], []
     h, w = truth.shape
     for k in truth.visible_ids(DEFAULT_MIN_VISIBLE_PX):
@@ -106,7 +107,7 @@ def perturbed_priors(truth: GroundTruth, noise: PriorNoise, rng: np.random.Gener
             unknown.append(box)
         else:
             known.append((int(truth.classes[k]), box))
-    return prior_targets(known, unknown)
+    return prior_targets(known, unknown + border_boxes(w, h, AccelerationConfig().border_share))
 
 
 def load_model(

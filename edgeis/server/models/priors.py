@@ -44,6 +44,17 @@ def prior_targets(
     return {"boxes": boxes.to(device), "labels": labels.to(device)}
 
 
+def border_boxes(width: int, height: int, share: float) -> list[Box]:
+    """The four strips along a ``width`` x ``height`` frame's edges, ``share`` of its width
+    (left, right) and of its height (top, bottom) deep, as new-content boxes: an object comes
+    into view through them before any device could have marked it (none when ``share`` is 0)."""
+    if share <= 0:
+        return []
+    dx, dy = share * width, share * height
+    w, h = float(width), float(height)
+    return [(0.0, 0.0, dx, h), (w - dx, 0.0, w, h), (0.0, 0.0, w, dy), (0.0, h - dy, w, h)]
+
+
 def has_priors(priors: Sequence[Priors] | None) -> bool:
     """Whether any image of a batch has a prior box (otherwise the stock model runs)."""
     return priors is not None and any(len(p["boxes"]) for p in priors)

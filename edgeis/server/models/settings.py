@@ -72,6 +72,11 @@ class AccelerationConfig:
     anchors: bool = setting(True, help="dynamic anchor placement (IV-A)")
     pruning: bool = setting(True, help="RoI pruning (IV-B)")
     backbone: bool = setting(False, help="backbone restriction (beyond the paper)")
+    border_share: float = setting(
+        0.1, min=0, max=0.5,
+        help="every request with regions also searches the strips this share of the frame deep "
+        "along its edges, where objects come into view before the device can mark them (0: off)",
+    )  # fmt: skip
     placement: AnchorPlacementConfig = setting(
         factory=AnchorPlacementConfig, flag="placement-", help="anchor placement (IV-A)"
     )

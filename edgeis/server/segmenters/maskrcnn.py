@@ -28,7 +28,7 @@ from torchvision.models.detection import MaskRCNN_ResNet50_FPN_Weights, maskrcnn
 from edgeis.server.models.accelerated import accelerate
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below, threshold_output
-from edgeis.server.models.priors import Priors, prior_targets
+from edgeis.server.models.priors import Priors, border_boxes, prior_targets
 from edgeis.server.models.settings import MaskRCNNConfig
 from edgeis.server.segmenters.base import Detection, SegmentationTask
 
@@ -229,10 +229,13 @@ class MaskRCNNSegmenter:
 
     def priors(self, task: SegmentationTask) -> Priors:
         """The model's priors for ``task``: its transferred objects' classes and boxes and its
-        new-content boxes, on the model's device (no boxes: the whole frame is searched)."""
-        return prior_targets(
-            [(p.class_id, p.box) for p in task.priors], task.new_content_boxes, self._device
-        )
+        new-content boxes, with the frame's border strips (``border_boxes``) when it names any
+        region, on the model's device (no boxes: the whole frame is searched)."""
+        new_content = list(task.new_content_boxes)
+        if task.priors or new_content:
+            h, w = task.image.shape[:2]
+            new_content += border_boxes(w, h, self._config.acceleration.border_share)
+        return prior_targets([(p.class_id, p.box) for p in task.priors], new_content, self._device)
 
     @torch.inference_mode()
     def raw_outputs(
