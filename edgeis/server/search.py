@@ -2,9 +2,11 @@
 
 Contour-instructed inference (``edgeis.server.models.accelerated``) places anchors and keeps RoIs
 only around the regions a request names: its priors (objects the device transferred) and its
-new-content boxes. An object the model missed once, outside every region, would then never be
-searched again. So a request's regions are dropped, and the stock model searches the whole frame,
-when any of these holds (``FullSearchPolicy.reason`` names the first):
+new-content boxes, with the frame's border strips where objects come into view
+(``AccelerationConfig.border_share``). An object the model missed once, inside the frame and
+outside every region, would then never be searched again. So a request's regions are dropped,
+and the stock model searches the whole frame, when any of these holds
+(``FullSearchPolicy.reason`` names the first):
 
 * ``asked``: the device asks for it: it sent no region at all, or a new-content box that covers
   the frame (``InferRequest.asks_full_search``; a device does so on its first frame and after it
