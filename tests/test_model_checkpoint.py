@@ -104,8 +104,10 @@ def test_accelerated_segmenter_uses_each_tasks_priors(checkpoint) -> None:
         assert all(d.mask.shape == (120, 160) for d in detections)
     (priors,) = given
     known, new, none = priors
-    assert known["boxes"].tolist() == [[10.0, 10.0, 50.0, 60.0]]
-    assert known["labels"].tolist() == [1]
-    assert new["boxes"].tolist() == [[80.0, 20.0, 150.0, 90.0]]
+    borders = [[0.0, 0.0, 16.0, 120.0], [144.0, 0.0, 160.0, 120.0], [0.0, 0.0, 160.0, 12.0],
+               [0.0, 108.0, 160.0, 120.0]]  # each request with regions gets them  # fmt: skip
+    assert known["boxes"].tolist() == [[10.0, 10.0, 50.0, 60.0], *borders]
+    assert known["labels"].tolist() == [1, 0, 0, 0, 0]
+    assert new["boxes"].tolist() == [[80.0, 20.0, 150.0, 90.0], *borders]
     assert int(new["labels"][0]) != 1  # a new-content box has no known class
     assert len(none["boxes"]) == 0  # no priors: the full-frame search
