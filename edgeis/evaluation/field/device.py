@@ -100,6 +100,13 @@ class Inbound:
     bytes_down: int = field(compare=False, default=0)
 
 
+def mask_ages(step: FrameStep) -> list[int]:
+    """Frames since the edge frame of each mask shown on ``step`` (masks of unknown source
+    left out)."""
+    index = step.frame.index
+    return [index - o.source_frame for o in step.signals.objects if o.source_frame is not None]
+
+
 class FieldDevice:
     """One simulated device: its pipeline, link and the virtual-time bookkeeping."""
 
@@ -158,8 +165,9 @@ class FieldDevice:
             self.world.clock.at(0.0, DEVICE, self._step)
 
     def shown_iou(self) -> float:
-        """Mean IoU of the masks shown on the latest frame against its ground truth (0 before
-        any frame was scored; 1 when no object is in view): what the ``oracle`` order ranks."""
+        """Mean IoU of the masks shown on the latest scored frame against its ground truth (0
+        before any frame was scored; 1 when no object is in view): what the ``oracle`` order
+        ranks."""
         last = self.scoring.last
         if last is None:
             return 0.0
@@ -172,8 +180,7 @@ class FieldDevice:
         step = self.latest
         if step is None or not step.signals.has_edge_result:
             return 1.0 + age_weight_per_s
-        index = step.frame.index
-        ages = [index - o.source_frame for o in step.signals.objects if o.source_frame is not None]
+        ages = mask_ages(step)
         age_s = (sum(ages) / len(ages) if ages else self.fps) / self.fps
         return step.signals.new_content_share + age_weight_per_s * age_s
 

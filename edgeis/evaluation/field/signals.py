@@ -27,11 +27,12 @@ import numpy as np
 from edgeis.client.pipeline import FrameShown, PipelineObserver
 from edgeis.evaluation.field.command import device_specs
 from edgeis.evaluation.field.costs import resolve_cost_model
-from edgeis.evaluation.field.device import FieldDevice
+from edgeis.evaluation.field.device import FieldDevice, mask_ages
 from edgeis.evaluation.field.edge import FIELD_ORDERS
 from edgeis.evaluation.field.engine import DeviceTiming, EdgeSpec, FieldConfig, FieldWorld
 from edgeis.evaluation.systems import SYSTEMS
 from edgeis.netem.mix import parse_mix
+from edgeis.runtime import CommandParser
 
 DEVICE_SIGNALS = ("new_content_share", "confidence", "motion", "dynamic_share", "age_frames",
                   "masks")  # fmt: skip
@@ -52,20 +53,18 @@ class SignalLog(PipelineObserver):
         signals = event.step.signals
         if score is None or not signals.has_edge_result or not score.ious:
             return
-        index = event.step.frame.index
         objects = signals.objects
-        ages = [index - o.source_frame for o in objects if o.source_frame is not None]
 
         def mean(values: Sequence[float]) -> float:
             return float(np.mean(values)) if len(values) else 0.0
 
         self.rows.append({
-            "iou": sum(score.ious.values()) / len(score.ious),
+            "iou": self.device.shown_iou(),
             "new_content_share": signals.new_content_share,
             "confidence": mean([o.confidence for o in objects]),
             "motion": mean([min(o.pose_change, MOTION_CAP) for o in objects]),
             "dynamic_share": mean([float(o.dynamic) for o in objects]),
-            "age_frames": mean(ages),
+            "age_frames": mean(mask_ages(event.step)),
             "masks": float(len(objects)),
             "unmasked": float(sum(1 for v in score.ious.values() if v == 0.0)),
         })  # fmt: skip
@@ -106,8 +105,8 @@ def run(args: argparse.Namespace) -> dict[str, object]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m edgeis.evaluation.field.signals",
-                                     description=__doc__.split("\n")[0])  # fmt: skip
+    parser = CommandParser(prog="python -m edgeis.evaluation.field.signals",
+                           description=__doc__.split("\n")[0])  # fmt: skip
     parser.add_argument("--devices", type=int, default=8)
     parser.add_argument("--mix", default="wifi-5ghz:5,lte:3")
     parser.add_argument("--dataset", default="synthetic:medium")
@@ -121,7 +120,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError("--devices must be >= 1 and --seconds > 0")
         document = run(args)
     except ValueError as error:
-        print(f"signals: {error}", file=sys.stderr)
+        print(f"{parser.prog}: {error}", file=sys.stderr)
         return 2
     print(f"{document['frames']} frames, mean IoU {document['mean_iou']:.3f}")
     for name, value in document["correlation"].items():  # type: ignore[union-attr]
