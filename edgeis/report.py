@@ -208,6 +208,7 @@ def accel_eval_section(doc: Document) -> str:
             _number(r["agreement"], 4),
             _number(r["agreement_regions_only"], 4),
             _found(r["found_within_two"], r["appeared"]),
+            _found(r["reference_found_within_two"], r["appeared"]),
             ", ".join(f"{k} {v}" for k, v in r["full_search"].items() if v) or "none",
         ]
         for r in [*doc["runs"], *doc["totals"]]
@@ -218,7 +219,8 @@ def accel_eval_section(doc: Document) -> str:
     )
     return intro + _table(
         ("sequence", "run", "requests", "model time / stock", "agreement",
-         "agreement, regions only", "objects found within two results", "full searches"),
+         "agreement, regions only", "objects found within two results",
+         "stock on the same requests", "full searches"),
         rows,
     )  # fmt: skip
 
@@ -497,9 +499,12 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
             if not served:  # the stock run alone: nothing compared
                 continue
             total = served[0]
+            found = _found(total["found_within_two"], total["appeared"])
+            stock = _found(total["reference_found_within_two"], total["appeared"])
             text = (f"model time {_number(total['model_time_ratio'], 3)} x stock, mask "
                     f"agreement {_number(total['agreement'], 3)} over {total['requests']} "
-                    "requests")  # fmt: skip
+                    f"requests, new objects found within two results {found} (stock on the "
+                    f"same requests {stock})")  # fmt: skip
         else:
             variants = {v["name"]: v for v in doc["variants"]}
             base = doc["variants"][0]

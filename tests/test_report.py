@@ -91,6 +91,7 @@ def test_accel_eval_table_gives_each_run_and_the_totals(tmp_path):
         return {"name": "every=4 min_coverage=0.0", "sequence": sequence, "requests": 60,
                 "model_time_ratio": ratio, "agreement": 0.99, "agreement_regions_only": 0.985,
                 "appeared": appeared, "found_within_two": 1 / 3 if appeared else float("nan"),
+                "reference_found_within_two": 2 / 3 if appeared else float("nan"),
                 "full_search": {"asked": 1, "coverage": 0, "periodic": 14}}  # fmt: skip
 
     doc = {"runs": [run("synthetic:medium:seed=7", 0.95, 3)], "totals": [run("all", 0.95, 0)],
@@ -98,6 +99,7 @@ def test_accel_eval_table_gives_each_run_and_the_totals(tmp_path):
     text = render([_write(tmp_path, "accel-eval.json", doc)])
     assert "## Acceleration on full sequences" in text
     assert ("| `synthetic:medium:seed=7` | every=4 min_coverage=0.0 | 60 | 0.950 | 0.9900 | "
-            "0.9850 | 1 of 3 | asked 1, periodic 14 |") in text  # fmt: skip
-    total = "| all | every=4 min_coverage=0.0 | 60 | 0.950 | 0.9900 | 0.9850 | none appeared |"
+            "0.9850 | 1 of 3 | 2 of 3 | asked 1, periodic 14 |") in text  # fmt: skip
+    total = ("| all | every=4 min_coverage=0.0 | 60 | 0.950 | 0.9900 | 0.9850 | none appeared | "
+             "none appeared |")  # fmt: skip
     assert total in text

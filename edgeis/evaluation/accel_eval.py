@@ -17,7 +17,10 @@ requests and over those searched in their regions only; ``model_time_ratio``, th
 total time over the reference's on the same requests; ``found_within_two``, of the ground-truth
 objects that come into view after the first result (while the device sends priors), the share
 matched at IoU >= FOUND_IOU in either of the first two results on frames at or after the one they
-came into view in (among those visible there); and the full searches by reason.
+came into view in (among those visible there), and ``reference_found_within_two``, the same share
+for the reference's results on the same requests (the paired comparison: the vanilla run's
+device, served other masks, encodes its frames a little differently); and the full searches by
+reason.
 """
 
 from __future__ import annotations
@@ -63,6 +66,7 @@ class RunResult:
     agreement_regions: list[float] = field(default_factory=list)
     appeared: int = 0
     found: int = 0
+    reference_found: int = 0
     full_search: Counter[str] = field(default_factory=Counter)
 
     def summary(self) -> dict[str, object]:
@@ -77,6 +81,9 @@ class RunResult:
             "agreement_regions_only": _mean(self.agreement_regions),
             "appeared": self.appeared,
             "found_within_two": self.found / self.appeared if self.appeared else float("nan"),
+            "reference_found_within_two": (
+                self.reference_found / self.appeared if self.appeared else float("nan")
+            ),
             "full_search": {reason: self.full_search[reason] for reason in REASONS},
         }
 
@@ -140,11 +147,13 @@ def run_sequence(
     )  # fmt: skip
     run = RunResult(name=name, sequence=source.ref)
     appearances = Appearances()
+    reference_appearances = Appearances()
     for index in range(len(source)):
         frame = source.frame(index)
         step = pipeline.process(frame)
         assert frame.truth is not None, "accel-eval needs ground truth"
         appearances.frame(frame.truth, counting=pipeline.has_result)
+        reference_appearances.frame(frame.truth, counting=pipeline.has_result)
         if index % interval:
             continue
         pipeline.begin_offload()
@@ -158,16 +167,20 @@ def run_sequence(
             run.full_search[result.full_search] += 1
         if baseline is not None:
             run.reference_ms += baseline.model_ms
-            agreeing = agreement(predictions(baseline, shape), found)
+            reference_found = predictions(baseline, shape)
+            reference_appearances.result(frame.truth, reference_found)
+            agreeing = agreement(reference_found, found)
             run.agreement += agreeing
             if result.full_search is None:
                 run.agreement_regions += agreeing
         else:
             run.reference_ms += result.model_ms
+            reference_appearances.result(frame.truth, found)
         appearances.result(frame.truth, found)
         pipeline.accept_reply(step, _reply(request, result))
         pipeline.end_offload()
     run.appeared, run.found = appearances.appeared, appearances.found
+    run.reference_found = reference_appearances.found
     return run
 
 
@@ -252,6 +265,7 @@ def _total(runs: Sequence[RunResult]) -> dict[str, object]:
         merged.agreement_regions += run.agreement_regions
         merged.appeared += run.appeared
         merged.found += run.found
+        merged.reference_found += run.reference_found
         merged.full_search.update(run.full_search)
     return merged.summary()
 
@@ -261,7 +275,8 @@ def _line(summary: dict[str, object]) -> str:
         f"{summary['name']:>28} {summary['sequence']}: {summary['requests']} requests, "
         f"model time {summary['model_time_ratio']:.3f} x, agreement {summary['agreement']:.4f} "
         f"(regions only {summary['agreement_regions_only']:.4f}), found within two "
-        f"{summary['found_within_two']:.3f} of {summary['appeared']}, full searches "
+        f"{summary['found_within_two']:.3f} of {summary['appeared']} (the reference's on the "
+        f"same requests {summary['reference_found_within_two']:.3f}), full searches "
         f"{summary['full_search']}"
     )
 
