@@ -249,3 +249,34 @@ def test_edge_aware_filter_moves_a_mask_edge_onto_the_image_edge() -> None:
     tiny = np.zeros_like(truth)
     tiny[10:18, 10:18] = True
     assert np.array_equal(edge_aware(gray, tiny) >= 0.5, tiny)
+
+
+def test_a_small_object_is_flowed_at_full_resolution_and_spends_four_times_its_box(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import edgeis.client.flow_warp as flow_warp
+
+    scales: list[int] = []
+    real = flow_warp._dis
+
+    def spy(dis: cv2.DISOpticalFlow, finest_scale: int, a: np.ndarray, b: np.ndarray):
+        scales.append(finest_scale)
+        return real(dis, finest_scale, a, b)
+
+    monkeypatch.setattr(flow_warp, "_dis", spy)
+    base, patch = textured(6), textured(7)[:60, :60]
+    (a, mask_a), (b, _) = scene(0, base, patch), scene(4, base, patch)
+    gray_a, gray_b = flow_warp.to_gray(a), flow_warp.to_gray(b)
+    warp = flow_warp.RoiFlowWarp(fine_area_px=10**6)
+    thin = np.zeros((H, W), bool)
+    thin[80:140, 100 : 100 + flow_warp.FULL_RES_SIDE_PX - 1] = True  # narrower than the limit
+    warp.warp(gray_a, gray_b, thin)
+    box = flow_warp.mask_box(thin, warp.margin)
+    assert box is not None
+    spent = 4 * (box[2] - box[0]) * (box[3] - box[1])
+    assert scales == [0] and warp._fine_left == 10**6 - spent
+    wide = np.zeros((H, W), bool)
+    wide[80 : 80 + flow_warp.FULL_RES_SIDE_PX, 60:260] = True  # as wide as the limit
+    warp.warp(gray_a, gray_b, wide)
+    assert scales == [0, flow_warp.FINE_SCALE]
+    assert iou(warp.warp(gray_a, gray_b, mask_a) >= 0.5, scene(4, base, patch)[1]) > 0.85

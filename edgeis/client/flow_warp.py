@@ -23,10 +23,17 @@ def mask_box(mask: np.ndarray, margin: int) -> tuple[int, int, int, int] | None:
     """(x0, y0, x1, y1) pixel box (end exclusive) of (H, W) ``mask`` > 0.5 grown by ``margin``
     (at most MARGIN_SHARE of the object's size, at least ROI_MIN_PX) and clipped to the image,
     at least ROI_MIN_PX on each side; None for an empty mask."""
-    x, y, bw, bh = cv2.boundingRect((mask > 0.5).view(np.uint8))  # of the non-zero pixels
-    if bw == 0:
-        return None
-    h, w = mask.shape
+    rect = cv2.boundingRect((mask > 0.5).view(np.uint8))  # of the non-zero pixels
+    return None if rect[2] == 0 else grown_box(rect, mask.shape, margin)
+
+
+def grown_box(
+    rect: tuple[int, int, int, int], shape: tuple[int, ...], margin: int
+) -> tuple[int, int, int, int]:
+    """``mask_box`` of an object whose mask's bounding rectangle is ``rect`` (x, y, w, h; w, h
+    > 0) in an image of ``shape`` (H, W)."""
+    x, y, bw, bh = rect
+    h, w = shape[:2]
     margin = int(np.clip(max(bw, bh) * MARGIN_SHARE, ROI_MIN_PX, margin))
     x0, y0 = max(0, x - margin), max(0, y - margin)
     x1, y1 = min(w, x + bw + margin), min(h, y + bh + margin)
@@ -39,6 +46,10 @@ def mask_box(mask: np.ndarray, margin: int) -> tuple[int, int, int, int] | None:
 
 FINE_SCALE = 1  # DIS finest scale of the first FINE_AREA_PX of a frame: half resolution
 COARSE_SCALE = 2  # and beyond it: a quarter
+# An object whose mask's bounding box is narrower than this (its shorter side) is flowed at full
+# resolution (finest scale 0), its box counting four times its area against the frame's budget:
+# at half resolution it would span fewer than four of DIS's 8 px patches, too few to follow it.
+FULL_RES_SIDE_PX = 64
 
 
 def _dis(dis: cv2.DISOpticalFlow, finest_scale: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -59,7 +70,8 @@ class RoiFlowWarp:
     the flow across the object's boundary, where the mask needs it sharp) but down to half
     resolution (finest scale 1) for the first FINE_AREA_PX of box area each frame (``new_frame``
     starts the count; a larger box is shrunk to fit, down to half size), at a quarter resolution
-    beyond; on four DAVIS clips this carried
+    beyond, and at full resolution for an object narrower than FULL_RES_SIDE_PX; on four DAVIS
+    clips this carried
     masks better than the "medium" preset at a third of its cost. Where the flow points outside
     the previous image the mask's border value is repeated (an object cut by the image border is
     taken to go on beyond it, so its part coming into view is predicted); inside the image the
@@ -105,14 +117,15 @@ class RoiFlowWarp:
         self, prev: np.ndarray, cur: np.ndarray, mask: np.ndarray, margin: int | None,
         with_error: bool,
     ) -> tuple[np.ndarray, np.ndarray | None]:  # fmt: skip
-        box = mask_box(mask, self.margin if margin is None else min(margin, self.margin))
-        if box is None:
+        rect = cv2.boundingRect((mask > 0.5).view(np.uint8))
+        if rect[2] == 0:
             empty = np.zeros(mask.shape, np.float32)
             return empty, (empty.copy() if with_error else None)
-        x0, y0, x1, y1 = box
+        margin = self.margin if margin is None else min(margin, self.margin)
+        x0, y0, x1, y1 = grown_box(rect, mask.shape, margin)
         a = np.ascontiguousarray(cur[y0:y1, x0:x1])
         b = np.ascontiguousarray(prev[y0:y1, x0:x1])
-        flow = self._flow(a, b)
+        flow = self._flow(a, b, full=min(rect[2], rect[3]) < FULL_RES_SIDE_PX)
         backward = flow.copy() if with_error else None
         flow[..., 0] += np.arange(x1 - x0, dtype=np.float32)[None, :]
         flow[..., 1] += np.arange(y1 - y0, dtype=np.float32)[:, None]
@@ -133,12 +146,17 @@ class RoiFlowWarp:
         error[y0:y1, x0:x1] = cv2.magnitude(*cv2.split(round_trip))
         return out, error
 
-    def _flow(self, cur: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    def _flow(self, cur: np.ndarray, prev: np.ndarray, full: bool = False) -> np.ndarray:
         """(h, w, 2) float32 flow from box ``cur`` to box ``prev`` (pixels), within the frame's
         budget: half-resolution DIS on the box while the budget lasts; a box larger than what
-        is left is shrunk to fit it first (down to half size), beyond that quarter resolution."""
+        is left is shrunk to fit it first (down to half size), beyond that quarter resolution.
+        ``full``: a small object's box, flowed at full resolution whatever is left of the
+        budget (FULL_RES_SIDE_PX), which it spends four times its area of."""
         h, w = cur.shape
         area = h * w
+        if full:
+            self._fine_left = max(0, self._fine_left - 4 * area)
+            return _dis(self._dis, 0, cur, prev)
         if area <= self._fine_left:
             self._fine_left -= area
             return _dis(self._dis, FINE_SCALE, cur, prev)
