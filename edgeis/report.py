@@ -381,8 +381,9 @@ def provenance_line(doc: Document, name: str) -> str:
         raise ReportError(f"{name}: no provenance (command, cpu, cores, date); rerun the command")
     load = record.get("load_1m")
     busy = f", load average {load:g} at its start" if load is not None else ""
+    cores = f"{record['cores']} core" + ("" if record["cores"] == 1 else "s")
     return (
-        f"Produced by `{record['command']}` on {record['cpu']} ({record['cores']} cores"
+        f"Produced by `{record['command']}` on {record['cpu']} ({cores}"
         f"{busy}), {record['date']}."
     )
 
@@ -471,7 +472,10 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
             rows_ = [r for r in doc["results"] if "tracker" in r and "mean_iou" in r]
             means = {t: _mean([r["mean_iou"] for r in rows_ if r["tracker"] == t])
                      for t in dict.fromkeys(r["tracker"] for r in rows_)}  # fmt: skip
-            text = "mean IoU " + ", ".join(f"{t} {_number(v, 3)}" for t, v in means.items())
+            kinds = sorted({r["sequence"].split(":", 1)[0] for r in rows_})
+            text = f"mean IoU on {', '.join(kinds)} " + ", ".join(
+                f"{t} {_number(v, 3)}" for t, v in means.items()
+            )
         elif title == "Field deployment":
             single = doc["single_device"]
             config = doc["config"]

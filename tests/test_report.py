@@ -103,3 +103,17 @@ def test_accel_eval_table_gives_each_run_and_the_totals(tmp_path):
     total = ("| all | every=4 min_coverage=0.0 | 60 | 0.950 | 0.9900 | 0.9850 | none appeared | "
              "none appeared |")  # fmt: skip
     assert total in text
+
+
+def test_the_readme_row_of_a_transfer_table_names_its_datasets_and_cores_read_in_the_singular():
+    from edgeis.report import headline_rows, provenance_line
+
+    doc = {"provenance": {**PROVENANCE, "cores": 1}, "results": [
+        {"sequence": "davis:data:dog", "tracker": "edgeis", "mean_iou": 0.9,
+         "false_rate_075": 0.1},
+        {"sequence": "davis:data:goat", "tracker": "edgeis", "mean_iou": 0.8,
+         "false_rate_075": 0.2},
+    ]}  # fmt: skip
+    ((title, text),) = [row[:2] for row in headline_rows([(2, doc)])]
+    assert title == "Mask transfer" and "mean IoU on davis edgeis 0.850" in text
+    assert "(1 core, load average 0.5" in provenance_line(doc, "transfer.json")
