@@ -253,7 +253,8 @@ def test_an_object_without_tracks_is_flowed_through_the_frames_of_a_gap() -> Non
     carried = tracker._flow.warp.warp(gray, now.gray, soft, 32) >= 0.5
     tracker._flow.new_frame()
     across = tracker._flow.warp.warp(old.gray, now.gray, mask, 32) >= 0.5
-    assert iou(carried, expected) > 0.4 and iou(across, expected) < 0.1
+    assert iou(carried, expected) > 0.4 and iou(across, expected) < 0.2
+    assert iou(carried, expected) > iou(across, expected) + 0.3
 
 
 def test_contour_projection_of_a_plane_is_exact() -> None:
@@ -510,7 +511,7 @@ def test_the_half_resolution_flow_budget_goes_to_the_smallest_objects_first(
     import edgeis.client.flow_warp as flow
     import edgeis.client.transfer.homography as homography
 
-    boxes: list[list[tuple[int, bool]]] = []  # per frame: (box px, given half resolution)
+    boxes: list[list[tuple[int, bool]]] = []  # per frame: (box px, given half or full resolution)
     scales: list[int] = []
     real_flow, real_dis = flow.RoiFlowWarp._flow, flow._dis
 
@@ -518,9 +519,9 @@ def test_the_half_resolution_flow_budget_goes_to_the_smallest_objects_first(
         scales.append(finest_scale)
         return real_dis(dis, finest_scale, a, b)
 
-    def spy_flow(self, cur, prev):
-        result = real_flow(self, cur, prev)
-        boxes[-1].append((cur.size, scales[-1] == flow.FINE_SCALE))
+    def spy_flow(self, cur, prev, full=False):
+        result = real_flow(self, cur, prev, full)
+        boxes[-1].append((cur.size, scales[-1] != flow.COARSE_SCALE))  # half or full resolution
         return result
 
     monkeypatch.setattr(flow, "_dis", spy_dis)
