@@ -383,8 +383,7 @@ def provenance_line(doc: Document, name: str) -> str:
     busy = f", load average {load:g} at its start" if load is not None else ""
     cores = f"{record['cores']} core" + ("" if record["cores"] == 1 else "s")
     return (
-        f"Produced by `{record['command']}` on {record['cpu']} ({cores}"
-        f"{busy}), {record['date']}."
+        f"Produced by `{record['command']}` on {record['cpu']} ({cores}{busy}), {record['date']}."
     )
 
 
