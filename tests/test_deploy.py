@@ -119,3 +119,24 @@ def test_client_report_path_gets_the_run_start_time():
     path = run_path(Path("/var/lib/edgeis/report-g1-{time}.json"), started)
     assert path == Path("/var/lib/edgeis/report-g1-20261221T190501Z.json")
     assert run_path(Path("r.json"), started) == Path("r.json")
+
+
+def test_the_gpu_check_runs_commands_the_cli_takes():
+    """Every edgeis command of deploy/gpu-check.sh parses (the script runs where no test can)."""
+    import shlex
+
+    from edgeis.cli import build_parser
+
+    text = (DEPLOY / "gpu-check.sh").read_text().replace("\\\n", " ")
+    values = {'"$py"': "python3", '"$device"': "cuda", '"$out': '"out', '"$seconds"': "30",
+              '"$frames"': "20"}  # fmt: skip
+    commands = []
+    for line in text.splitlines():
+        if line.startswith('"$py" -m edgeis.cli '):
+            for name, value in values.items():
+                line = line.replace(name, value)
+            commands.append(shlex.split(line)[3:])
+    assert [c[0] for c in commands] == ["bench", "bench", "loadtest"]
+    for argv in commands:
+        args = build_parser(argv).parse_args(argv)
+        assert getattr(args, "device", None) == "cuda" or args.server_device == "cuda"

@@ -103,3 +103,20 @@ def test_device_flags_pass_on_to_every_client():
     assert config_from_args(args).client_flags == ("--tracker", "flow", "--preload")
     plain = parser.parse_args(["--mix", "wifi-5ghz:1"])
     assert config_from_args(plain).client_flags == ()
+
+
+def test_the_servers_device_reaches_every_mask_rcnn_server():
+    import argparse
+
+    from edgeis.loadtest.command import add_loadtest_arguments, config_from_args
+    from edgeis.loadtest.site import server_flags
+
+    parser = argparse.ArgumentParser()
+    add_loadtest_arguments(parser)
+    args = parser.parse_args(["--segmenter", "maskrcnn", "--server-device", "cuda"])
+    flags = server_flags(config_from_args(args), "tcp/127.0.0.1:7447")
+    assert flags[flags.index("--device") + 1] == "cuda"
+    assert flags[flags.index("--connect") + 1] == "tcp/127.0.0.1:7447"
+    oracle = config_from_args(parser.parse_args(["--server-device", "cuda"]))
+    assert "--device" not in server_flags(oracle, "tcp/127.0.0.1:7447")  # no model to place
+    assert config_from_args(parser.parse_args([])).server_device == "cpu"

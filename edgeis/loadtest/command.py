@@ -59,6 +59,10 @@ def add_loadtest_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", default="medium", help="synthetic scene preset")
     parser.add_argument("--segmenter", choices=("oracle", "maskrcnn"), default="oracle")
     parser.add_argument("--weights", type=Path, help="Mask R-CNN checkpoint (maskrcnn)")
+    parser.add_argument(
+        "--server-device", default="cpu",
+        help="torch device of the servers' Mask R-CNN (maskrcnn): cpu, cuda, cuda:1",
+    )  # fmt: skip
     parser.add_argument("--oracle-latency-ms", type=float, default=0.0)
     parser.add_argument("--oracle-per-image-ms", type=float, default=0.0)
     parser.add_argument("--tracker", help="device tracker (edgeis-client --tracker)")
@@ -106,6 +110,7 @@ def config_from_args(args: argparse.Namespace) -> LoadTestConfig:
         weights=args.weights,
         oracle_latency_ms=args.oracle_latency_ms,
         oracle_per_image_ms=args.oracle_per_image_ms,
+        server_device=args.server_device,
         client_flags=tuple(flags),
         warmup_seconds=args.warmup,
     )
@@ -215,6 +220,7 @@ def loadtest(args: argparse.Namespace) -> int:
                 "segmenter": config.segmenter,
                 "oracle_latency_ms": config.oracle_latency_ms,
                 "oracle_per_image_ms": config.oracle_per_image_ms,
+                "server_device": config.server_device,
                 "client_flags": list(config.client_flags),
                 "host_cpus": os.cpu_count(),
             },

@@ -25,7 +25,9 @@ class LoadTestConfig:
     seconds: run time of each stage, s. servers: edge servers on the site. preset: synthetic
     scene preset (device n plays seed n). segmenter / weights / oracle_latency_ms /
     oracle_per_image_ms: what the servers run (the oracle's modelled model time, ms per batch
-    and per frame). client_flags: further ``edgeis-client`` flags for every device.
+    and per frame). server_device: the torch device the servers' Mask R-CNN runs on (``cpu``,
+    ``cuda``, ``cuda:1``; ``edgeis-server --device``). client_flags: further ``edgeis-client``
+    flags for every device.
     warmup_seconds: an unreported first stage of max(stages) devices, so that the servers'
     one-off costs (imports, opening each device's scene) fall outside the measured stages.
     """
@@ -39,6 +41,7 @@ class LoadTestConfig:
     weights: Path | None = None
     oracle_latency_ms: float = 0.0
     oracle_per_image_ms: float = 0.0
+    server_device: str = "cpu"
     client_flags: tuple[str, ...] = ()
     warmup_seconds: float = 5.0
 
@@ -57,6 +60,17 @@ def server_ids(count: int) -> list[str]:
     return [f"edge-{n}" for n in range(count)]
 
 
+def server_flags(config: LoadTestConfig, router_endpoint: str) -> list[str]:
+    """The ``edgeis-server`` flags of every server on the site: client mode on the router, no
+    rate limit, the oracle's modelled time and the Mask R-CNN's device."""
+    return [
+        "--mode", "client", "--connect", router_endpoint, "--rate-limit", "0",
+        "--oracle-latency-ms", str(config.oracle_latency_ms),
+        "--oracle-per-image-ms", str(config.oracle_per_image_ms),
+        *(["--device", config.server_device] if config.segmenter == "maskrcnn" else []),
+    ]  # fmt: skip
+
+
 @contextlib.contextmanager
 def site(config: LoadTestConfig) -> Iterator[str]:
     """Start the router and the servers; yield the router's endpoint; stop them all."""
@@ -66,11 +80,7 @@ def site(config: LoadTestConfig) -> Iterator[str]:
         stdout=subprocess.PIPE,
     )
     servers: list[subprocess.Popen[bytes]] = []
-    extra = [
-        "--mode", "client", "--connect", router_endpoint, "--rate-limit", "0",
-        "--oracle-latency-ms", str(config.oracle_latency_ms),
-        "--oracle-per-image-ms", str(config.oracle_per_image_ms),
-    ]  # fmt: skip
+    extra = server_flags(config, router_endpoint)
     try:
         assert router.stdout is not None
         ready, _, _ = select.select([router.stdout], [], [], ROUTER_START_S)
