@@ -78,9 +78,7 @@ class Batcher(Generic[T, R]):
     def queue_capacity(self) -> int:
         return self.scheduler.queue_capacity
 
-    async def submit(
-        self, item: T, *, timeout_s: float, client: str = ""
-    ) -> tuple[R, BatchInfo]:
+    async def submit(self, item: T, *, timeout_s: float, client: str = "") -> tuple[R, BatchInfo]:
         """Queue ``item`` (of ``client``) and await its result; its deadline is ``timeout_s``
         from now.
 
@@ -135,9 +133,7 @@ class Batcher(Generic[T, R]):
         taken = [(ticket, self._futures.pop(id(ticket))) for ticket in live]
         return [(ticket, future) for ticket, future in taken if not future.done()]
 
-    async def _run(
-        self, live: list[tuple[Ticket[T], asyncio.Future[tuple[R, BatchInfo]]]]
-    ) -> None:
+    async def _run(self, live: list[tuple[Ticket[T], asyncio.Future[tuple[R, BatchInfo]]]]) -> None:
         started = time.monotonic()
         self.in_flight = len(live)
         try:

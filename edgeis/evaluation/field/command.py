@@ -112,8 +112,11 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
                         help="networks as NAME:COUNT,..., scaled to the device count "
                         "(default wifi-5ghz:5,lte:3)")  # fmt: skip
     parser.add_argument("--systems", default=FIELD_SYSTEMS, help=f"default {FIELD_SYSTEMS}")
-    parser.add_argument("--dataset", default="synthetic:medium",
-                        help="synthetic:PRESET; device i gets seed i (default synthetic:medium)")
+    parser.add_argument(
+        "--dataset",
+        default="synthetic:medium",
+        help="synthetic:PRESET; device i gets seed i (default synthetic:medium)",
+    )
     parser.add_argument("--edge-profile", default="agx-xavier",
                         help="agx-xavier | jetson-tx2 | desktop-gpu | ms:N | bench:PATH (a "
                         "bench edge JSON: its times, CIIA share and batching) (default "
@@ -144,8 +147,11 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device-ms", default="",
                         help="fixed device costs process,prepare,accept ms (deterministic); "
                         "default: the CPU time measured here")  # fmt: skip
-    parser.add_argument("--lte-traces", type=Path,
-                        help="folder of mahimahi NAME.up/NAME.down pairs for the LTE devices")
+    parser.add_argument(
+        "--lte-traces",
+        type=Path,
+        help="folder of mahimahi NAME.up/NAME.down pairs for the LTE devices",
+    )
     parser.add_argument("--record", type=Path,
                         help="write each device's request stream of the main run into this "
                         "folder (for edgeis loadtest --replay)")  # fmt: skip
