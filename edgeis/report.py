@@ -225,6 +225,34 @@ def accel_eval_section(doc: Document) -> str:
     )  # fmt: skip
 
 
+def vo_section(doc: Document) -> str:
+    """``python -m edgeis.bench.vo``: the tracker's per-frame time against one full-frame
+    DIS-medium call timed beside it, per source and over all their frames."""
+    per_source = [(r["source"], r["summary"]) for r in doc.get("sources", [])]
+    label = "all frames" if per_source else doc["source"]
+    rows = [
+        [
+            f"`{name}`" if name != "all frames" else name,
+            _number(m["predict_median_ms"], 1), _number(m["predict_p95_ms"], 1),
+            _number(m["dis_medium_median_ms"], 1), _number(m["median_ratio"], 2),
+            _number(m["p95_ratio"], 2), _number(m["cpu_median_ratio"], 2),
+            _number(m["cpu_p95_ratio"], 2),
+        ]
+        for name, m in [*per_source, (label, doc["summary"])]
+    ]  # fmt: skip
+    intro = (
+        f"One core (core {doc['core']}); after each frame's `predict` the same core runs one "
+        "full-frame DIS-medium flow, and the tracker's time is given as a ratio to its median "
+        f"(budget: median {doc['budget']['median_ratio']:g} x, p95 "
+        f"{doc['budget']['p95_ratio']:g} x).\n\n"
+    )
+    return intro + _table(
+        ("source", "predict p50 ms", "p95 ms", "DIS-medium p50 ms", "p50 / DIS", "p95 / DIS",
+         "p50 / DIS, CPU time", "p95 / DIS, CPU time"),
+        rows,
+    )  # fmt: skip
+
+
 def _device_costs(timing: object) -> str:
     if isinstance(timing, Mapping):
         return (f"fixed, {timing['process_ms']:g} / {timing['prepare_ms']:g} / "
@@ -365,6 +393,13 @@ SECTIONS: tuple[tuple[str, str, Callable[[Document], bool], Callable[[Document],
         accel_eval_section,
     ),
     (
+        "Device per-frame cost",
+        "the edgeis tracker's time a frame against one full-frame dense flow "
+        "(python -m edgeis.bench.vo)",
+        lambda d: "dis_medium" in d and "summary" in d,
+        vo_section,
+    ),
+    (
         "Edge inference",
         "the model's time by variant (paper IV: anchor placement, RoI pruning) and batching",
         lambda d: "variants" in d and "batching" in d,
@@ -497,6 +532,11 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
             text = f"mean IoU ({mode}) " + ", ".join(
                 f"{r['name']} {_number(r.get('mean_iou'), 3)}" for r in doc["systems"]
             )
+        elif title == "Device per-frame cost":
+            m = doc["summary"]
+            text = (f"median {_number(m['predict_median_ms'], 1)} ms, "
+                    f"{_number(m['median_ratio'], 2)} x one DIS-medium call (p95 "
+                    f"{_number(m['p95_ratio'], 2)} x) on `{doc['source']}`")  # fmt: skip
         elif title == "Acceleration on full sequences":
             served = [t for t in doc["totals"] if t["name"] != "vanilla"]
             if not served:  # the stock run alone: nothing compared

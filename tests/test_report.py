@@ -117,3 +117,25 @@ def test_the_readme_row_of_a_transfer_table_names_its_datasets_and_cores_read_in
     ((title, text),) = [row[:2] for row in headline_rows([(2, doc)])]
     assert title == "Mask transfer" and "mean IoU on davis edgeis 0.850" in text
     assert "(1 core, load average 0.5" in provenance_line(doc, "transfer.json")
+
+
+def test_the_device_cost_table_gives_each_source_and_all_frames(tmp_path):
+    from edgeis.report import headline_rows
+
+    def summary(median_ms: float, ratio: float) -> dict:
+        return {"predict_median_ms": median_ms, "predict_p95_ms": 2 * median_ms,
+                "dis_medium_median_ms": median_ms / ratio, "median_ratio": ratio,
+                "p95_ratio": 2 * ratio, "cpu_median_ratio": ratio,
+                "cpu_p95_ratio": 2 * ratio}  # fmt: skip
+
+    doc = {"source": "davis:data", "core": 1, "dis_medium": [50.0], "summary": summary(20, 0.4),
+           "budget": {"median_ratio": 0.5, "p95_ratio": 1.0}, "provenance": PROVENANCE,
+           "sources": [{"source": "davis:data:dog", "summary": summary(25, 0.5)},
+                       {"source": "davis:data:goat", "summary": summary(15, 0.3)}]}  # fmt: skip
+    text = render([_write(tmp_path, "vo-davis.json", doc)])
+    assert "## Device per-frame cost" in text and "(budget: median 0.5 x, p95 1 x)" in text
+    assert "| `davis:data:dog` | 25.0 | 50.0 | 50.0 | 0.50 | 1.00 | 0.50 | 1.00 |" in text
+    assert "| all frames | 20.0 | 40.0 | 50.0 | 0.40 | 0.80 | 0.40 | 0.80 |" in text
+    ((title, row),) = [r[:2] for r in headline_rows([(7, doc)])]
+    assert title == "Device per-frame cost"
+    assert "median 20.0 ms, 0.40 x one DIS-medium call (p95 0.80 x)" in row

@@ -3,6 +3,10 @@
     python -m edgeis.bench.vo [--source synthetic:medium:seed=0] [--frames 100]
         [--interval 10] [--core N] [--json PATH]
 
+``--source davis:<root>`` runs every DAVIS clip under the root in turn (as ``edgeis
+transfer-eval --dataset`` expands it), prints a line per clip and then the same figures over all
+their frames pooled.
+
 Frames are rendered first; then the tracker runs as in ``edgeis transfer-eval`` (ground-truth
 masks every ``interval`` frames, delivered at once) pinned to one CPU core with OpenCV on one
 thread. After each frame's ``predict`` the same core runs one full-frame DIS optical flow call
@@ -22,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -31,8 +36,10 @@ import numpy as np
 from edgeis.client.trackers import build_tracker
 from edgeis.client.transfer.tracker import VoMaskTracker
 from edgeis.datasets import open_source
-from edgeis.evaluation.transfer_eval import edge_masks
+from edgeis.evaluation.transfer_eval import edge_masks, expand_datasets
+from edgeis.provenance import KEY, provenance
 
+PROGRAM = "python -m edgeis.bench.vo"
 STAGES = ("features", "pose", "objects", "masks")
 # Budget as a share of one full-frame DIS-medium call timed in the same run: median, p95.
 BUDGET_MEDIAN_RATIO, BUDGET_P95_RATIO = 0.5, 1.0
@@ -101,8 +108,31 @@ def summarise(result: dict[str, object]) -> dict[str, float]:
     return out
 
 
+def pooled(results: list[dict[str, object]]) -> dict[str, object]:
+    """``run_benchmark`` results of several sources as one: every list concatenated."""
+    out: dict[str, object] = {}
+    for key in ("predict", "cpu", "update", "dis_medium", "dis_medium_cpu"):
+        out[key] = [v for r in results for v in r[key]]  # type: ignore[attr-defined]
+    out["stages"] = {
+        name: [v for r in results for v in r["stages"][name]]  # type: ignore[index]
+        for name in STAGES
+    }
+    return out
+
+
+def _ratios_line(label: str, summary: dict[str, float]) -> str:
+    return (
+        f"{label}: predict median {summary['predict_median_ms']:6.1f} ms p95 "
+        f"{summary['predict_p95_ms']:6.1f} ms; / DIS medium ({summary['dis_medium_median_ms']:.1f}"
+        f" ms): median {summary['median_ratio']:4.2f} x, p95 {summary['p95_ratio']:4.2f} x; in "
+        f"CPU time {summary['cpu_median_ratio']:4.2f} x, {summary['cpu_p95_ratio']:4.2f} x"
+    )
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog=PROGRAM, description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--source", default="synthetic:medium:seed=0")
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--interval", type=int, default=10)
@@ -113,12 +143,27 @@ def main() -> None:
     core = cores[-1] if args.core is None else args.core
     os.sched_setaffinity(0, {core})
     cv2.setNumThreads(1)
+    # The command, the CPU, the one core it runs on and the load as it starts.
+    started = provenance(["-m", "edgeis.bench.vo", *sys.argv[1:]], program="python")
     if args.frames < 2:
         parser.error("--frames must be at least 2 (the DIS yardstick runs between two frames)")
-    result = run_benchmark(args.source, args.frames, args.interval)
+    try:
+        sources = expand_datasets(args.source)
+    except ValueError as error:
+        parser.error(str(error))
+    runs = []
+    for spec in sources:
+        try:
+            runs.append(run_benchmark(spec, args.frames, args.interval))
+        except (ValueError, OSError) as error:  # a source that does not open
+            parser.error(f"{spec}: {error}")
+        if len(sources) > 1:
+            print(_ratios_line(spec, summarise(runs[-1])), flush=True)
+    result = runs[0] if len(runs) == 1 else pooled(runs)
     summary = summarise(result)
     print(
-        f"edgeis tracker, {args.source}, {len(result['predict'])} frames, "
+        f"edgeis tracker, {args.source}, {len(result['predict'])} frames"
+        f"{f' of {len(sources)} sources' if len(sources) > 1 else ''}, "
         f"interval {args.interval}, core {core}"
     )
     print(
@@ -151,7 +196,16 @@ def main() -> None:
         print(f"update   median {np.median(update):6.1f} ms (once per edge result)")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        record = {"source": args.source, "core": core, **result, "summary": summary}
+        record = {
+            "source": args.source, "core": core, **result, "summary": summary,
+            "budget": {"median_ratio": BUDGET_MEDIAN_RATIO, "p95_ratio": BUDGET_P95_RATIO},
+        }  # fmt: skip
+        if len(sources) > 1:
+            record["sources"] = [
+                {"source": spec, "summary": summarise(run)}
+                for spec, run in zip(sources, runs, strict=True)
+            ]
+        record[KEY] = started
         args.json.write_text(json.dumps(record))
 
 
