@@ -130,9 +130,7 @@ def _ratios_line(label: str, summary: dict[str, float]) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        prog=PROGRAM, description=__doc__.split("\n")[0]
-    )
+    parser = argparse.ArgumentParser(prog=PROGRAM, description=__doc__.split("\n")[0])
     parser.add_argument("--source", default="synthetic:medium:seed=0")
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--interval", type=int, default=10)
