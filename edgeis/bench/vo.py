@@ -142,7 +142,8 @@ def main() -> None:
     os.sched_setaffinity(0, {core})
     cv2.setNumThreads(1)
     # The command, the CPU, the one core it runs on and the load as it starts.
-    started = provenance(["-m", "edgeis.bench.vo", *sys.argv[1:]], program="python")
+    interpreter, *module = PROGRAM.split()
+    started = provenance([*module, *sys.argv[1:]], program=interpreter)
     if args.frames < 2:
         parser.error("--frames must be at least 2 (the DIS yardstick runs between two frames)")
     try:
