@@ -542,3 +542,42 @@ def test_the_half_resolution_flow_budget_goes_to_the_smallest_objects_first(
         coarse = [size for size, half in boxes[-1] if not half]
         assert fine and coarse, boxes[-1]  # the budget holds some boxes, not all
         assert max(fine) <= min(coarse)
+
+
+def _texture(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+    """(H, W, 3) uint8 blocky random texture: corners everywhere for the trackers."""
+    blocks = rng.integers(0, 256, (height // 6 + 1, width // 6 + 1, 3), dtype=np.uint8)
+    return cv2.resize(blocks, None, fx=6, fy=6, interpolation=cv2.INTER_NEAREST)[:height, :width]
+
+
+@pytest.mark.parametrize("front", ["left", "right"])
+def test_an_overlap_of_masks_without_depth_goes_to_the_object_whose_tracks_lie_there(
+    front: str,
+) -> None:
+    """A static camera gives the VO no depth, so both objects are carried in 2D. One square
+    slides 6 px a frame over its still neighbour; where the carried masks overlap, the tracks
+    there are the moving square's, so the overlap is cut from the square behind it (without
+    the rule the one behind keeps its whole square: IoU 0.7 against what is left of it)."""
+    rng = np.random.default_rng(5)
+    background, still_face, moving_face = (_texture(rng, 480, 640) for _ in range(3))
+    still = np.zeros((480, 640), bool)
+    still[180:300, 320:440] = True
+    tracker = VoMaskTracker(K_SMALL)
+    moving_id, still_id = (1, 2) if front == "left" else (2, 1)  # either id order
+    for i in range(9):
+        moving = np.zeros((480, 640), bool)
+        moving[170:310, 170 + 6 * i : 310 + 6 * i] = True
+        image = background.copy()
+        image[still] = still_face[still]
+        image[moving] = np.roll(moving_face, 6 * i, axis=1)[moving]
+        shown = {m.instance_id: m.mask for m in tracker.predict(i, image)}
+        if i == 0:
+            tracker.update(0, image, [
+                TrackedMask(instance_id=k, class_id=1, score=1.0, mask=m, source_frame=0,
+                            method="edge")
+                for k, m in ((moving_id, moving), (still_id, still))
+            ])  # fmt: skip
+    visible = still & ~moving
+    assert tracker.support[still_id].method != "vo" and tracker.support[moving_id].method != "vo"
+    assert iou(shown[still_id], visible) > 0.9
+    assert iou(shown[moving_id], moving) > 0.9

@@ -15,11 +15,15 @@ the first of these strategies that can carry it:
 * the sparse fallback (``sparse``): a loose homography of the object's tracks, else their
   median ``shift``, else ``hold``.
 
-Objects are drawn far to near so a nearer one hides a farther one.
+Objects are drawn far to near so a nearer one hides a farther one. Where two masks whose depth
+order is unknown overlap (objects carried in 2D have no depth), the overlap goes to the object
+whose own tracks lie there: the tracks of an object moving behind another are lost or hidden,
+those of the one in front are carried into the overlap with it.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import replace
@@ -60,6 +64,10 @@ OBJECT_FEATURE_SPACING_PX = 5
 VO_CONFIDENT_POINTS = 12  # in-mask points with depth at which a 3D transfer is fully trusted
 NEW_CONTENT_RADIUS_PX = 16  # a new feature this close to a labelled one is not new content
 CORE_TRACKS = 8  # the 2D fits use the tracks well inside the mask when there are this many
+# An overlap of two masks of unknown depth order goes to one object when at least this many
+# tracks it was labelled with lie in the overlap, OVERLAP_TRACK_RATIO times the other's.
+OVERLAP_MIN_TRACKS = 3
+OVERLAP_TRACK_RATIO = 3.0
 # Object corners are looked for in the object's box grown by this (>= the LK border margin plus
 # FAST's radius, so the corners are those a whole-image search finds).
 OBJECT_CROP_PAD_PX = 8
@@ -175,6 +183,8 @@ class VoMaskTracker:
         results = [carried[i] for i in range(len(self._sources))]
         with self.stages.stage("masks"):
             occluded = self._occlude(results)
+            if frame is not None and frame.index != self._source_index:
+                occluded = self._resolve_overlaps(frame, results, occluded)
             masks = [
                 replace(obj, mask=mask, method=c.method)
                 for obj, c, mask in zip(self._sources, results, occluded, strict=True)
@@ -322,6 +332,50 @@ class VoMaskTracker:
         if core is None:
             core = self._cores[obj.instance_id] = core_mask(obj.mask)
         return core
+
+    def _resolve_overlaps(
+        self, frame: VoFrame, carried: Sequence[Carried], masks: list[np.ndarray]
+    ) -> list[np.ndarray]:
+        """``masks`` (in the sources' order) with each overlap of two objects whose depth order
+        is unknown (one or both have no depth) given to the one whose tracks, labelled by the
+        last result, lie in it (``OVERLAP_MIN_TRACKS``, ``OVERLAP_TRACK_RATIO``); overlaps
+        without such evidence stay in both masks."""
+        if len(masks) < 2 or all(math.isfinite(c.depth) for c in carried):
+            return masks
+        valid = self.vo.map.valid(frame.rows, frame.uids)
+        rows = frame.rows[valid]
+        labelled = self.vo.map.first_frame[rows] <= self._source_index
+        labels = self.vo.map.label[rows[labelled]]
+        if not len(labels):
+            return masks
+        px = pixel_indices(frame.xy[valid][labelled], masks[0].shape)
+        boxes = [padded_box(m, 0) for m in masks]
+        ids = [obj.instance_id for obj in self._sources]
+        out = list(masks)
+        for i, j in itertools.combinations(range(len(masks)), 2):
+            a, b = boxes[i], boxes[j]
+            if a is None or b is None or all(math.isfinite(carried[k].depth) for k in (i, j)):
+                continue
+            x0, y0, x1, y1 = max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])
+            if x0 >= x1 or y0 >= y1:
+                continue
+            overlap = out[i][y0:y1, x0:x1] & out[j][y0:y1, x0:x1]
+            if not overlap.any():
+                continue
+            near = (px[:, 0] >= x0) & (px[:, 0] < x1) & (px[:, 1] >= y0) & (px[:, 1] < y1)
+            inside = np.zeros(len(px), bool)
+            inside[near] = overlap[px[near, 1] - y0, px[near, 0] - x0]
+            count_i = int(np.count_nonzero(labels[inside] == ids[i]))
+            count_j = int(np.count_nonzero(labels[inside] == ids[j]))
+            if count_i >= OVERLAP_MIN_TRACKS and count_i >= OVERLAP_TRACK_RATIO * count_j:
+                behind = j
+            elif count_j >= OVERLAP_MIN_TRACKS and count_j >= OVERLAP_TRACK_RATIO * count_i:
+                behind = i
+            else:
+                continue
+            out[behind] = out[behind].copy()
+            out[behind][y0:y1, x0:x1] &= ~overlap
+        return out
 
     @staticmethod
     def _occlude(carried: Sequence[Carried]) -> list[np.ndarray]:
