@@ -271,6 +271,27 @@ def test_contour_projection_of_a_plane_is_exact() -> None:
     assert projected.depth == pytest.approx(4.0)
 
 
+def test_contour_depths_follow_a_slanted_face_beyond_its_features() -> None:
+    """A face whose inverse depth rises steeply across the image (a near wall seen at a slant):
+    its features lie up to 10 px inside the contour, whose depths come from the plane through
+    their inverse depths, within 3 % of the truth, where the mean of the five nearest (the
+    rule before) is 6-7 % off at the face's left and right edges."""
+    from edgeis.client.transfer.mask_prediction import contour_depths, k_nearest
+
+    def depth(xy: np.ndarray) -> np.ndarray:
+        return 1.0 / (0.02 + 0.6 * xy[:, 0] / 640)
+
+    rng = np.random.default_rng(3)
+    features = np.column_stack([rng.uniform(310, 410, 60), rng.uniform(150, 330, 60)])
+    edges = np.array([[300.0, 240.0], [300.0, 200.0], [420.0, 240.0], [360.0, 140.0]])
+    truth = depth(edges)
+    assert contour_depths(edges, features, depth(features)) == pytest.approx(truth, rel=0.03)
+    nearest_mean = depth(features)[k_nearest(features, 5, edges)].mean(1)
+    assert (abs(nearest_mean - truth) / truth)[:3].min() > 0.05
+    few = contour_depths(edges, features[:3], depth(features[:3]))
+    assert few == pytest.approx(np.full(4, depth(features[:3]).mean()))
+
+
 def test_homography_fallback_and_hold() -> None:
     mask = np.zeros((100, 100), bool)
     mask[20:40, 20:40] = True

@@ -1,7 +1,8 @@
 """Mask prediction (III-C): an object's contour carried to a new view through 3D.
 
 The contour of the source mask (``cv2.findContours``) is lifted to 3D: each contour pixel takes
-the mean depth of its k = 5 nearest in-mask features (which have 3D points); it is back-projected
+its depth from its k = 12 nearest in-mask features (which have 3D points), by a plane fitted to
+their inverse depths (``contour_depths``); it is back-projected
 with the source pose, moved by the object's motion (identity for a static object), projected into
 the current view and filled. Holes are contours of their own and are cut out again.
 """
@@ -15,7 +16,11 @@ import numpy as np
 
 from edgeis.client.vo.pinhole import PinholeCamera, invert, transform
 
-NEAREST_FEATURES = 5
+NEAREST_FEATURES = 12
+# The slope penalty of the local inverse-depth plane, per px^2 of the neighbours' mean squared
+# distance to the contour pixel: larger pulls the fit towards the neighbours' mean.
+DEPTH_SLOPE_RIDGE = 0.3
+MIN_PLANE_FEATURES = 4  # fewer neighbours with depth: their mean depth
 CONTOUR_STEP = 2  # use every 2nd contour pixel ...
 MAX_CONTOUR_POINTS = 800  # ... or fewer: a long contour is sampled at most this many times
 MAX_DEPTH_FEATURES = 128  # contour depths come from at most this many features
@@ -48,9 +53,35 @@ def k_nearest(points: np.ndarray, k: int, queries: np.ndarray | None = None) -> 
 def contour_depths(
     contour_xy: np.ndarray, feature_xy: np.ndarray, feature_depth: np.ndarray
 ) -> np.ndarray:
-    """(C,) mean depth of the k nearest of (F, 2) features for each of (C, 2) contour pixels."""
-    nearest = k_nearest(feature_xy, min(NEAREST_FEATURES, len(feature_xy)), contour_xy)
-    return feature_depth[nearest].mean(1)
+    """(C,) depth of each of (C, 2) contour pixels from the k nearest of (F, 2) features with
+    (F,) depths.
+
+    The contour lies outside the features (they are found some pixels inside the mask), and on
+    a near, slanted face the depth changes across it, so the neighbours' mean puts the contour
+    at the depth of the face's middle and its projection lags behind the true edge. The
+    neighbours' inverse depths are therefore fitted by a plane in the image (a planar face's
+    inverse depth is affine in its pixels), its slope held towards zero by a ridge
+    (``DEPTH_SLOPE_RIDGE``: collinear or noisy neighbours fall back to their mean), evaluated at
+    the contour pixel and kept within half the neighbours' range beyond it (and at most twice
+    the farthest one's depth). With fewer than
+    ``MIN_PLANE_FEATURES`` features, the mean depth of all of them."""
+    k = min(NEAREST_FEATURES, len(feature_xy))
+    nearest = k_nearest(feature_xy, k, contour_xy)
+    if k < MIN_PLANE_FEATURES:
+        return feature_depth[nearest].mean(1)
+    offsets = feature_xy[nearest].astype(np.float64) - contour_xy[:, None, :]  # (C, k, 2)
+    inverse = 1.0 / np.maximum(feature_depth[nearest], MIN_DEPTH)  # (C, k)
+    design = np.concatenate([offsets, np.ones((*offsets.shape[:2], 1))], axis=2)  # (C, k, 3)
+    normal = np.einsum("cki,ckj->cij", design, design)
+    ridge = DEPTH_SLOPE_RIDGE * (offsets**2).sum(2).mean(1)
+    normal[:, 0, 0] += ridge
+    normal[:, 1, 1] += ridge
+    rhs = np.einsum("cki,ck->ci", design, inverse)
+    at_contour = np.linalg.solve(normal, rhs[..., None])[:, 2, 0]  # the plane at offset 0
+    low, high = inverse.min(1), inverse.max(1)
+    margin = 0.5 * (high - low)
+    # At most twice the farthest neighbour's depth: the plane must not reach past infinity.
+    return 1.0 / np.clip(at_contour, np.maximum(low - margin, 0.5 * low), high + margin)
 
 
 def _contour_canvas(mask: np.ndarray, border_px: int) -> tuple[np.ndarray | None, np.ndarray]:
