@@ -21,6 +21,9 @@ NEAREST_FEATURES = 12
 # distance to the contour pixel: larger pulls the fit towards the neighbours' mean.
 DEPTH_SLOPE_RIDGE = 0.3
 MIN_PLANE_FEATURES = 4  # fewer neighbours with depth: their mean depth
+# How far beyond the neighbours' inverse depths the plane may reach at the contour, a share of
+# their range.
+DEPTH_EXTRAPOLATION = 0.5
 CONTOUR_STEP = 2  # use every 2nd contour pixel ...
 MAX_CONTOUR_POINTS = 800  # ... or fewer: a long contour is sampled at most this many times
 MAX_DEPTH_FEATURES = 128  # contour depths come from at most this many features
@@ -62,9 +65,9 @@ def contour_depths(
     neighbours' inverse depths are therefore fitted by a plane in the image (a planar face's
     inverse depth is affine in its pixels), its slope held towards zero by a ridge
     (``DEPTH_SLOPE_RIDGE``: collinear or noisy neighbours fall back to their mean), evaluated at
-    the contour pixel and kept within half the neighbours' range beyond it (and at most twice
-    the farthest one's depth). With fewer than
-    ``MIN_PLANE_FEATURES`` features, the mean depth of all of them."""
+    the contour pixel and kept within ``DEPTH_EXTRAPOLATION`` of the neighbours' range beyond
+    them (and at most twice the farthest one's depth). With fewer than ``MIN_PLANE_FEATURES``
+    features, the mean depth of all of them."""
     k = min(NEAREST_FEATURES, len(feature_xy))
     nearest = k_nearest(feature_xy, k, contour_xy)
     if k < MIN_PLANE_FEATURES:
@@ -79,7 +82,7 @@ def contour_depths(
     rhs = np.einsum("cki,ck->ci", design, inverse)
     at_contour = np.linalg.solve(normal, rhs[..., None])[:, 2, 0]  # the plane at offset 0
     low, high = inverse.min(1), inverse.max(1)
-    margin = 0.5 * (high - low)
+    margin = DEPTH_EXTRAPOLATION * (high - low)
     # At most twice the farthest neighbour's depth: the plane must not reach past infinity.
     return 1.0 / np.clip(at_contour, np.maximum(low - margin, 0.5 * low), high + margin)
 
