@@ -571,9 +571,9 @@ def _texture(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
     return cv2.resize(blocks, None, fx=6, fy=6, interpolation=cv2.INTER_NEAREST)[:height, :width]
 
 
-@pytest.mark.parametrize("front", ["left", "right"])
+@pytest.mark.parametrize(("moving_id", "still_id"), [(1, 2), (2, 1)])
 def test_an_overlap_of_masks_without_depth_goes_to_the_object_whose_tracks_lie_there(
-    front: str,
+    moving_id: int, still_id: int
 ) -> None:
     """A static camera gives the VO no depth, so both objects are carried in 2D. One square
     slides 6 px a frame over its still neighbour; where the carried masks overlap, the tracks
@@ -584,7 +584,6 @@ def test_an_overlap_of_masks_without_depth_goes_to_the_object_whose_tracks_lie_t
     still = np.zeros((480, 640), bool)
     still[180:300, 320:440] = True
     tracker = VoMaskTracker(K_SMALL)
-    moving_id, still_id = (1, 2) if front == "left" else (2, 1)  # either id order
     for i in range(9):
         moving = np.zeros((480, 640), bool)
         moving[170:310, 170 + 6 * i : 310 + 6 * i] = True
