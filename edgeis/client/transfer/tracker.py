@@ -218,7 +218,7 @@ class VoMaskTracker:
         valid = self.vo.map.valid(frame.rows, frame.uids)
         new = valid.copy()
         if has_result:
-            labelled = valid & (self.vo.map.first_frame[frame.rows] <= self._source_index)
+            labelled = self._labelled_by_result(frame, valid)
             new &= ~labelled
             new[new] = self._far_from(frame, labelled, new)
         vo = {k: s for k, s in self.support.items() if s.method == TransferMethod.VO}
@@ -273,6 +273,11 @@ class VoMaskTracker:
             fit_dst_xy=frame.xy[fit_dst].reshape(-1, 2), core=core,
             shown=self._shown.get(obj.instance_id), colour=self._colours.get(obj.instance_id),
         )  # fmt: skip
+
+    def _labelled_by_result(self, frame: VoFrame, valid: np.ndarray) -> np.ndarray:
+        """(N,) bool: ``frame``'s live features (``valid``, an (N,) bool) whose tracks the last
+        edge result labelled (they started on its frame or before)."""
+        return valid & (self.vo.map.first_frame[frame.rows] <= self._source_index)
 
     @staticmethod
     def _far_from(frame: VoFrame, anchors: np.ndarray, picks: np.ndarray) -> np.ndarray:
@@ -342,13 +347,11 @@ class VoMaskTracker:
         without such evidence stay in both masks."""
         if len(masks) < 2 or all(math.isfinite(c.depth) for c in carried):
             return masks
-        valid = self.vo.map.valid(frame.rows, frame.uids)
-        rows = frame.rows[valid]
-        labelled = self.vo.map.first_frame[rows] <= self._source_index
-        labels = self.vo.map.label[rows[labelled]]
+        labelled = self._labelled_by_result(frame, self.vo.map.valid(frame.rows, frame.uids))
+        labels = self.vo.map.label[frame.rows[labelled]]
         if not len(labels):
             return masks
-        px = pixel_indices(frame.xy[valid][labelled], masks[0].shape)
+        px = pixel_indices(frame.xy[labelled], masks[0].shape)
         boxes = [padded_box(m, 0) for m in masks]
         ids = [obj.instance_id for obj in self._sources]
         out = list(masks)
