@@ -154,6 +154,21 @@ async def test_a_slow_model_keeps_every_queue_bounded_and_drops_expired_requests
     assert server.batcher.queue_depth == 0 and not server._unanswered and not server._answering
 
 
+async def test_the_need_order_serves_a_waiting_client_before_the_one_just_answered():
+    segmenter = SlowSegmenter(delay_s=0.3)
+    async with running(
+        segmenter, max_batch=1, queue_capacity=8, rate_limit_per_s=None, scheduling="need"
+    ) as (_, client, _):
+        stub = EdgeStub(client, timeout_s=5.0)
+        first = asyncio.create_task(outcome(stub, request(1, "a")))
+        await asyncio.sleep(0.1)  # a's first frame is on the model
+        again = asyncio.create_task(outcome(stub, request(2, "a")))
+        await asyncio.sleep(0.05)
+        other = asyncio.create_task(outcome(stub, request(3, "b")))  # arrives after a's second
+        assert await asyncio.gather(first, again, other) == ["OK", "OK", "OK"]
+    assert [batch[0] for batch in segmenter.batches] == [1, 3, 2]
+
+
 async def test_pending_queries_beyond_the_bound_are_refused_at_once():
     async with running(
         SlowSegmenter(delay_s=0.3),

@@ -78,9 +78,9 @@ class Batcher(Generic[T, R]):
     def queue_capacity(self) -> int:
         return self.scheduler.queue_capacity
 
-    async def submit(self, item: T, *, timeout_s: float, client: str = "") -> tuple[R, BatchInfo]:
-        """Queue ``item`` (of ``client``) and await its result; its deadline is ``timeout_s``
-        from now.
+    async def submit(self, item: T, *, client: str, timeout_s: float) -> tuple[R, BatchInfo]:
+        """Queue ``item`` of ``client`` (the identity it is charged to, which the ``need`` order
+        ranks by) and await its result; its deadline is ``timeout_s`` from now.
 
         Raises QueueFull (at once), DeadlineExceeded, or the exception ``run_batch`` gave for it.
         """

@@ -385,7 +385,9 @@ class SegmentationServer:
         with self.admission.working_for(identity):
             decoded = await self.intake.take(request, identity, deadline)
             remaining_s = deadline - time.monotonic()
-            result, info = await self.batcher.submit(decoded, timeout_s=remaining_s)
+            result, info = await self.batcher.submit(
+                decoded, timeout_s=remaining_s, client=identity
+            )
         self.metrics.queued.observe(info.queued_ms / 1e3)
         self._model_ms.append(result.model_ms)
         return infer_reply(
