@@ -528,8 +528,11 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
                     f"requests/s, p99 {_number(top['latency_ms_p99'], 0)} ms)" if top
                     else "no stage answered everything")  # fmt: skip
         elif title == "System evaluation":
-            mode = doc.get("config", {}).get("mode", "eval")
-            text = f"mean IoU ({mode}) " + ", ".join(
+            config = doc.get("config", {})
+            run = [config.get("mode", "eval"), config.get("network")]
+            if config.get("ciia_factor") is not None:
+                run.append(f"CIIA x {_number(config['ciia_factor'], 2)}")
+            text = f"mean IoU ({', '.join(str(x) for x in run if x)}) " + ", ".join(
                 f"{r['name']} {_number(r.get('mean_iou'), 3)}" for r in doc["systems"]
             )
         elif title == "Device per-frame cost":

@@ -119,6 +119,19 @@ def test_the_readme_row_of_a_transfer_table_names_its_datasets_and_cores_read_in
     assert "(1 core, load average 0.5" in provenance_line(doc, "transfer.json")
 
 
+def test_the_readme_row_of_a_system_evaluation_names_its_network_and_acceleration():
+    from edgeis.report import SECTIONS, headline_rows
+
+    kind = next(k for k, section in enumerate(SECTIONS) if section[0] == "System evaluation")
+    doc = {"provenance": PROVENANCE, "systems": [{"name": "edgeis", "mean_iou": 0.8}],
+           "config": {"mode": "sim", "network": "lte", "ciia_factor": 0.9517}}  # fmt: skip
+    ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
+    assert text.startswith("[mean IoU (sim, lte, CIIA x 0.95) edgeis 0.800]")
+    del doc["config"]
+    ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
+    assert text.startswith("[mean IoU (eval) edgeis 0.800]")
+
+
 def test_the_device_cost_table_gives_each_source_and_all_frames(tmp_path):
     from edgeis.report import headline_rows
 
