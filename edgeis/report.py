@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -487,12 +488,17 @@ def _anchor(title: str) -> str:
 
 
 def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
-    """(what, figure, where) rows of the README's results table, one per kind present, each
-    figure linking to its section of results.md (``docs/`` relative)."""
+    """(what, figure, where) rows of the README's results table, one per results file, each
+    figure linking to its own section of results.md (``docs/`` relative; ``documents`` in the
+    order ``render`` gives the sections, whose repeated titles take the anchors -1, -2, ... as
+    Markdown renderers number them)."""
     rows = []
+    seen: Counter[str] = Counter()
     for kind, doc in documents:
         title = SECTIONS[kind][0]
-        link = f"docs/{_anchor(title)}"
+        repeat = seen[title]
+        seen[title] += 1
+        link = f"docs/{_anchor(title)}" + (f"-{repeat}" if repeat else "")
         if title.startswith("Bundled model"):
             false = _number(doc["false_rate_75"], 3)
             text = f"mean IoU {_number(doc['mean_iou'], 3)}, false@0.75 {false}"

@@ -119,7 +119,7 @@ def test_the_readme_row_of_a_transfer_table_names_its_datasets_and_cores_read_in
     assert "(1 core, load average 0.5" in provenance_line(doc, "transfer.json")
 
 
-def test_the_readme_row_of_a_system_evaluation_names_its_network_and_acceleration():
+def test_the_readme_row_of_a_system_evaluation_names_its_run_and_links_its_own_section():
     from edgeis.report import SECTIONS, headline_rows
 
     kind = next(k for k, section in enumerate(SECTIONS) if section[0] == "System evaluation")
@@ -130,6 +130,8 @@ def test_the_readme_row_of_a_system_evaluation_names_its_network_and_acceleratio
     del doc["config"]
     ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
     assert text.startswith("[mean IoU (eval) edgeis 0.800]")
+    links = [row[1].rsplit("(", 1)[1] for row in headline_rows([(kind, doc)] * 3)]
+    assert links == [f"docs/results.md#system-evaluation{n})" for n in ("", "-1", "-2")]
 
 
 def test_the_device_cost_table_gives_each_source_and_all_frames(tmp_path):
