@@ -93,9 +93,14 @@ EVAL_COLUMNS: tuple[Column, ...] = (
 )  # fmt: skip
 
 
+def _setting(value: Any) -> str:
+    """A run setting as the page shows it: floats to four significant digits."""
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
 def _run_note(config: Mapping[str, Any], keys: Sequence[str] | None = None) -> str:
     shown = [k for k in (keys if keys is not None else config) if k in config]
-    parts = [f"{k} {config[k]}" for k in shown]
+    parts = [f"{k} {_setting(config[k])}" for k in shown]
     timing = config.get("device_timing")
     if isinstance(timing, Mapping) and timing.get("measured") is False:
         steps = ", ".join(

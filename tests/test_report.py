@@ -154,3 +154,10 @@ def test_the_device_cost_table_gives_each_source_and_all_frames(tmp_path):
     ((title, row),) = [r[:2] for r in headline_rows([(7, doc)])]
     assert title == "Device per-frame cost"
     assert "median 20.0 ms, 0.40 x one DIS-medium call (p95 0.80 x)" in row
+
+
+def test_a_run_note_rounds_its_float_settings():
+    from edgeis.report import _run_note
+
+    note = _run_note({"ciia_factor": 0.9517942166316771, "seconds": 10.0, "seeds": 2})
+    assert note == "Run: ciia_factor 0.9518, seconds 10, seeds 2.\n\n"
