@@ -168,23 +168,6 @@ def test_edgeis_2d_carries_every_object_in_2d() -> None:
     assert flat.mean_iou > full.mean_iou - 0.05
 
 
-def test_masks_carried_through_3d_are_refined_by_colour_and_edges() -> None:
-    """The boxes and cylinders of a synthetic scene carried through 3D: their projected
-    outlines are a few pixels off where the surface turns away from the camera, and the
-    object's colours and the image's edges pull them back (0.926 -> 0.934 over 40 frames)."""
-    from edgeis.client.transfer.tracker import VoMaskTracker
-    from edgeis.datasets import SyntheticSource
-    from edgeis.evaluation.transfer_eval import evaluate_transfer
-
-    source = SyntheticSource("hard", seed=0, motion="medium", frames=40)
-    refined = evaluate_transfer(source, VoMaskTracker(source.intrinsics), interval=10)
-    projected = evaluate_transfer(
-        source, VoMaskTracker(source.intrinsics, refine_projected=False), interval=10
-    )
-    assert refined.methods.get("vo", 0) >= 30
-    assert refined.mean_iou > projected.mean_iou + 0.005
-
-
 def _reference_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     """(x0, y0, x1, y1), end exclusive, of ``mask``'s true pixels, from numpy."""
     ys, xs = np.nonzero(mask)

@@ -6,11 +6,7 @@ motion (median error <= STATIC_REPROJECTION_PX) it is static and its contour is 
 that motion (``vo``); when they do not but >= MIN_OBJECT_PNP_POINTS of them fit one rigid motion
 of their own (the object PnP, ``edgeis.client.vo.pose.solve_object_pose``) it is projected by
 that (``vo-object``). The contour is extended beyond the image border where the source mask
-touched it (``mask_prediction``). The projected mask is then refined near its contour by the
-object's colour model and the image's edges (``appearance``), as a flow-carried one is: where an
-object's outline is where its surface turns away from the camera (a cylinder, a rounded box),
-the outline slides over the surface as the camera moves, and the last result's contour points,
-projected, put it a few pixels off.
+touched it (``mask_prediction``).
 """
 
 from __future__ import annotations
@@ -21,7 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from edgeis.client.interfaces import TrackedMask, TransferMethod
-from edgeis.client.transfer.appearance import edge_aware
 from edgeis.client.transfer.labels import pixel_indices, touches_border
 from edgeis.client.transfer.mask_prediction import (
     SourceContours,
@@ -80,17 +75,9 @@ class RigidPlan:
 class RigidTransfer:
     """The 3D strategy over ``vo``'s map, seen through ``camera``."""
 
-    def __init__(
-        self, vo: VisualOdometry, camera: PinholeCamera, *, refine: bool = True,
-        edge_aware: bool = True,
-    ) -> None:  # fmt: skip
-        """``refine``: the projected mask is refined near its contour by the object's colour
-        model (when it has one) and, with ``edge_aware``, filtered by the frame's intensities
-        (``appearance``)."""
+    def __init__(self, vo: VisualOdometry, camera: PinholeCamera) -> None:
         self.vo = vo
         self.camera = camera
-        self.refine = refine
-        self.edge_aware = edge_aware
         self._contours: dict[int, SourceContours | None] = {}
         self._not_rigid: set[int] = set()  # objects whose own PnP failed since the edge result
 
@@ -128,13 +115,7 @@ class RigidTransfer:
         support = ObjectSupport(
             points=len(plan.z), method=method, reprojection_px=plan.reprojection_px
         )
-        mask = projected.mask
-        if self.refine and view.colour is not None and view.image.ndim == 3:
-            soft = view.colour.refine(view.image, mask)
-            if self.edge_aware:
-                soft = edge_aware(view.frame.gray, soft)
-            mask = soft >= 0.5
-        return Carried(mask=mask, method=method, support=support, depth=projected.depth)
+        return Carried(mask=projected.mask, method=method, support=support, depth=projected.depth)
 
     def _source_contours(self, obj: TrackedMask) -> SourceContours | None:
         """The source object's contours (traced once per edge result), extended beyond the

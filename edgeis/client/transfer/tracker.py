@@ -6,8 +6,7 @@ and each object keeps frame k as its source. On every frame each object's mask i
 the first of these strategies that can carry it:
 
 * ``vo`` / ``vo-object`` (``rigid``): the source contour projected through 3D by the camera's
-  motion (a static object) or by the object's own rigid motion (paper Eq. 6), refined near its
-  contour by the object's colours and the image's edges;
+  motion (a static object) or by the object's own rigid motion (paper Eq. 6);
 * ``homography`` (``homography``): a homography of the object's own tracked features when 90 %
   of those well inside it fit one within 1 px (a rigid object moving, or a far one);
 * ``flow`` (``flow``): the mask shown on the previous frame carried by dense DIS flow around the
@@ -89,7 +88,6 @@ class VoMaskTracker:
         appearance: bool = True,
         forward_backward: bool = True,
         edge_aware: bool = True,
-        refine_projected: bool = True,
         stages: StageObserver | None = None,
     ) -> None:
         """``flow_fallback``: objects the VO cannot carry take dense flow around them (else the
@@ -100,10 +98,8 @@ class VoMaskTracker:
         only). ``forward_backward``: that refinement trusts the flow less where its
         forward-backward check fails (a second flow call per object). ``edge_aware``: a
         flow-carried mask is last filtered by the frame's intensities (``appearance.edge_aware``).
-        ``refine_projected``: a mask carried through 3D is refined the same way (its colour
-        model, then with ``edge_aware`` the filter). ``stages``: times the tracker's "objects"
-        (motion) and "masks" stages (default: the VO's own clock, so one ``take`` gives the
-        whole frame's breakdown)."""
+        ``stages``: times the tracker's "objects" (motion) and "masks" stages (default: the VO's
+        own clock, so one ``take`` gives the whole frame's breakdown)."""
         self.camera = PinholeCamera(intrinsics)
         self.vo = VisualOdometry(self.camera, params)
         self.stages: StageObserver = self.vo.clock if stages is None else stages
@@ -115,11 +111,7 @@ class VoMaskTracker:
         self._colours: dict[int, ColourModel | None] = {}
         self._appearance = appearance
         self.support: dict[int, ObjectSupport] = {}
-        self._rigid = (
-            RigidTransfer(self.vo, self.camera, refine=refine_projected, edge_aware=edge_aware)
-            if transfer_3d
-            else None
-        )
+        self._rigid = RigidTransfer(self.vo, self.camera) if transfer_3d else None
         self._homography = HomographyTransfer()
         self._flow = (
             FlowTransfer(
