@@ -79,6 +79,19 @@ def rings_to_mask(rings: Sequence[np.ndarray], height: int, width: int) -> np.nd
     return mask.astype(bool)
 
 
+def resized_mask(mask: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(height, width) bool mask of (H, W) ``mask`` resampled to that size: each pixel inside
+    when over half of what it covers is (area-averaged down, bilinear up)."""
+    if mask.shape[:2] == (height, width):
+        return mask.astype(bool, copy=False)
+    shrinking = width * height < mask.shape[0] * mask.shape[1]
+    level = cv2.resize(
+        (mask != 0).view(np.uint8) * np.uint8(255), (width, height),
+        interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR,
+    )  # fmt: skip
+    return level > 127
+
+
 def mask_box(mask: np.ndarray) -> tuple[float, float, float, float] | None:
     """Tight box (x0, y0, x1, y1) in pixels, exclusive of x1/y1, or None for an empty mask."""
     x, y, w, h = cv2.boundingRect(np.ascontiguousarray(mask, dtype=np.uint8))

@@ -21,6 +21,7 @@ class CornerSquareSegmenter:
 
     name = "square"
     class_names = ("background", "box")
+    input_sides = (0, 0)
 
     def segment(self, tasks):
         out = []

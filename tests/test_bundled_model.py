@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 
 from edgeis.server.config import SegmenterConfig
+from edgeis.server.models.resize import BUNDLED_INPUT_SIDES
 from edgeis.server.segmenters import build_segmenter
 from edgeis.server.segmenters.maskrcnn import default_weights_path, read_checkpoint
 from edgeis.training.evaluate import score_segmenter
@@ -16,11 +17,14 @@ def test_the_bundled_checkpoint_is_small_and_names_its_architecture():
     checkpoint = read_checkpoint(path, None)
     assert checkpoint.arch == "compact-fpn"
     assert checkpoint.class_names == SegmenterConfig().oracle_class_names
+    # what the oracle, standing for this model, and the simulated edges say they resize to
+    assert (checkpoint.min_size, checkpoint.max_size) == BUNDLED_INPUT_SIDES
 
 
 def test_the_default_segmenter_segments_held_out_scenes():
     torch.set_num_threads(1)
     segmenter = build_segmenter(SegmenterConfig())  # no weights given: the bundled model
+    assert segmenter.input_sides == BUNDLED_INPUT_SIDES  # what its HelloReply says
     specs = [f"synthetic:easy:seed={seed}" for seed in (11, 12)]  # held out (below 1000)
     summary = score_segmenter(segmenter, specs, (100, 400))
     assert summary["objects"] >= 4

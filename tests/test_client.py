@@ -18,6 +18,7 @@ from edgeis.client.interfaces import TrackedMask
 from edgeis.client.keyframes import BestEffortPolicy
 from edgeis.client.trackers.hold import HoldLastMask
 from edgeis.datasets import Frame, GroundTruth
+from edgeis.masks import resized_mask
 from edgeis.server.config import SegmenterConfig, ServerConfig
 from edgeis.server.segmenters import Detection
 from edgeis.server.service import SegmentationServer
@@ -57,19 +58,25 @@ class SceneTruthSegmenter:
 
     name = "scene-truth"
     class_names = SquareScene.class_names
+    input_sides = (0, 0)
 
-    def __init__(self, delay_s: float) -> None:
+    def __init__(self, delay_s: float, input_sides: tuple[int, int] = (0, 0)) -> None:
         self.delay_s = delay_s
+        self.input_sides = input_sides
         self.frames: list[int] = []
+        self.sizes: set[tuple[int, int]] = set()  # (width, height) of the images it was given
 
     def segment(self, tasks):
         time.sleep(self.delay_s)
         self.frames += [t.frame_id for t in tasks]
         scene = SquareScene()
-        return [
-            [Detection(class_id=1, score=1.0, mask=scene.frame(t.frame_id).truth.mask(1))]
-            for t in tasks
-        ]
+        found = []
+        for t in tasks:
+            h, w = t.image.shape[:2]
+            self.sizes.add((w, h))
+            truth = resized_mask(scene.frame(t.frame_id).truth.mask(1), w, h)
+            found.append([Detection(class_id=1, score=1.0, mask=truth)])
+        return found
 
 
 def test_best_effort_policy_allows_only_max_in_flight():
@@ -114,22 +121,26 @@ async def test_capture_is_paced_at_source_rate_without_a_server():
     assert report.mean_iou == 0.0  # nothing to show, every object missed
 
 
-@pytest.mark.parametrize("transport", ["memory", "zenoh"])
-async def test_offloads_one_at_a_time_and_shows_the_replies(transport: str):
+async def run_against(segmenter, connector, seconds: float, **client):
+    """A SquareScene device's report after ``seconds`` against a server of ``segmenter``."""
     endpoint = free_endpoint()
-    segmenter = SceneTruthSegmenter(delay_s=0.1)
-    connector = AsyncZenoh.open if transport == "zenoh" else MemoryNetwork().open
     server = SegmentationServer(
         ServerConfig(server_id="edge-t", zenoh=ZenohSettings.for_server(endpoint)), segmenter,
         connector=connector,
     )  # fmt: skip
     await server.start()
     try:
-        config = ClientConfig(client_id="dev-1", zenoh=ZenohSettings.for_client(endpoint))
-        device = DeviceClient(config, source=SquareScene(), connector=connector)
-        report = await device.run(1.5)
+        config = ClientConfig(client_id="dev-1", zenoh=ZenohSettings.for_client(endpoint), **client)
+        return await DeviceClient(config, source=SquareScene(), connector=connector).run(seconds)
     finally:
         await server.close()
+
+
+@pytest.mark.parametrize("transport", ["memory", "zenoh"])
+async def test_offloads_one_at_a_time_and_shows_the_replies(transport: str):
+    segmenter = SceneTruthSegmenter(delay_s=0.1)
+    connector = AsyncZenoh.open if transport == "zenoh" else MemoryNetwork().open
+    report = await run_against(segmenter, connector, 1.5)
     assert report.server_id == "edge-t"
     # one request at a time, each >= 100 ms of model time: at most 15 in 1.5 s
     assert 5 <= report.offloads_answered <= 15
@@ -140,6 +151,16 @@ async def test_offloads_one_at_a_time_and_shows_the_replies(transport: str):
     assert 0.5 < report.mean_iou < 1.0
     assert report.mask_age_ms_p50 >= 100
     assert report.bytes_up > 0 and report.bytes_down > 0
+
+
+@pytest.mark.parametrize(
+    ("send_size", "sent"), [("model", (64, 48)), ("captured", (W, H))]
+)  # fmt: skip
+async def test_frames_go_at_the_size_the_servers_model_takes(send_size, sent):
+    segmenter = SceneTruthSegmenter(delay_s=0.05, input_sides=(48, 64))
+    report = await run_against(segmenter, MemoryNetwork().open, 1.0, send_size=send_size)
+    assert segmenter.sizes == {sent} and report.offloads_answered >= 3
+    assert report.mean_iou > 0.7  # the replies' contours, drawn back at the camera's size
 
 
 async def test_mobile_only_runs_the_model_on_the_device_and_sends_nothing():

@@ -119,6 +119,7 @@ class TimedSegmenter:
 
     name = "timed"
     class_names = ("background", "box")
+    input_sides = (0, 0)
 
     def __init__(self) -> None:
         self.threads: set[str] = set()

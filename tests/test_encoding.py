@@ -87,6 +87,7 @@ def test_server_batch_decodes_region_codecs_by_name():
 
     class Recording:
         name, class_names = "recording", ("background", "box")
+        input_sides = (0, 0)
 
         def segment(self, tasks):
             seen.extend(t.image for t in tasks)

@@ -24,6 +24,10 @@ def test_bench_encode_writes_codec_rows_and_reply_sizes(tmp_path):
         assert row["bytes"] > 0 and 0.0 <= row["iou"] <= 1.0
     by_name = {row["name"]: row for row in result["codecs"]}
     assert by_name["jpeg-tiles"]["bytes"] < by_name["jpeg-q90"]["bytes"]
+    # the frame at the model's input size (0.44 x the pixels of a 640 x 480 one) costs fewer
+    # bytes, and its masks, scaled back, are scored at the captured size
+    assert by_name["jpeg-tiles-model"]["bytes"] < 0.8 * by_name["jpeg-tiles"]["bytes"]
+    assert by_name["jpeg-tiles-model"]["iou"] > 0.5
     assert result["weights"] is None and result["iou_measure"].startswith("GrabCut")
     assert result["verdict"]["jpeg-tiles"]["bytes_ratio"] < 1.0
     sizes = {r["epsilon_px"]: r["bytes"] for r in result["replies"]}

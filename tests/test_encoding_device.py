@@ -54,6 +54,7 @@ class TruthSegmenter:
 
     name = "truth"
     class_names = TexturedSquare.class_names
+    input_sides = (0, 0)
 
     def __init__(self) -> None:
         self.priors: list[tuple] = []

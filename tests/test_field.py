@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -41,9 +42,10 @@ def test_a_run_with_fixed_costs_is_deterministic():
     summary, (server,) = first
     assert [d["network"] for d in summary["devices"]] == ["wifi-5ghz", "lte"]
     assert all(d["results_per_s"] > 0 for d in summary["devices"])
-    assert server["statuses"]["OK"] == sum(
-        round(d["results_per_s"] * 1.0) for d in summary["devices"]
-    )
+    received = sum(round(d["results_per_s"] * 1.0) for d in summary["devices"])
+    # every result a device got was answered OK; a reply still on its way at the end was not got
+    # (one request in flight a device at most)
+    assert received <= server["statuses"]["OK"] <= received + len(summary["devices"])
     assert 0.0 < server["utilisation"] <= 1.0
 
 
@@ -161,17 +163,24 @@ def test_the_field_oracle_answers_what_the_servers_oracle_answers():
 
     source = open_source("synthetic:medium:seed=3:frames=20")
     frame = source.frame(12)
-    task = SegmentationTask(image=frame.image, frame_id=12, source_ref=source.ref)
     names = ("background", "box", "cylinder", "pipe", "tank")
-    (served,) = OracleSegmenter(class_names=names).segment([task])
-    oracle = TruthOracle(names)
-    oracle.expect(source.ref, 12, frame.truth)
-    (field,) = oracle.segment([task])
-    assert len(field) == len(served) > 0
-    for a, b in zip(field, served, strict=True):
-        assert a.class_id == b.class_id and np.array_equal(a.mask, b.mask)
-    with pytest.raises(SegmenterError, match="not open"):
-        oracle.segment([task])  # each expected request is answered once
+    sides = (320, 428)  # a 640 x 480 frame reaches the model as 426 x 320
+    small = cv2.resize(frame.image, (426, 320), interpolation=cv2.INTER_AREA)
+    for image in (frame.image, small):  # as captured, and as sent at the model's input size
+        task = SegmentationTask(image=image, frame_id=12, source_ref=source.ref)
+        (served,) = OracleSegmenter(class_names=names, input_sides=sides).segment([task])
+        oracle = TruthOracle(names, sides)
+        oracle.expect(source.ref, 12, frame.truth)
+        (field,) = oracle.segment([task])
+        assert len(field) == len(served) > 0
+        for a, b in zip(field, served, strict=True):
+            assert a.class_id == b.class_id and np.array_equal(a.mask, b.mask)
+            assert a.mask.shape == image.shape[:2]
+        with pytest.raises(SegmenterError, match="not open"):
+            oracle.segment([task])  # each expected request is answered once
+    odd = SegmentationTask(image=small[:300], frame_id=12, source_ref=source.ref)
+    with pytest.raises(SegmenterError, match="426x300, the source's frame is 640x480 or 426x320"):
+        OracleSegmenter(class_names=names, input_sides=sides).segment([odd])
 
 
 def test_kept_frames_are_the_sources_frames_and_the_bound_sees_no_difference():

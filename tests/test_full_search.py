@@ -84,6 +84,7 @@ def test_the_batch_hands_the_segmenter_no_regions_for_a_full_search():
 
     class Recording:
         name, class_names = "recording", ("background", "box")
+        input_sides = (0, 0)
 
         def segment(self, tasks):
             seen.extend((len(t.priors), len(t.new_content_boxes)) for t in tasks)
@@ -106,7 +107,7 @@ def test_the_device_marks_its_first_frame_and_a_lost_track_as_new_content_whole(
     pipeline.begin_offload()
     request = pipeline.encode(first, capture_time_s=0.0, now_s=0.0).request
     assert request.new_content_boxes == (full_frame_box(128, 96),) and request.asks_full_search()
-    pipeline.accept_reply(first, _reply_for(_frame(0)))
+    pipeline.accept_reply(first, _reply_for(_frame(0)), request)
     pipeline.end_offload()
     later = pipeline.process(_frame(2))
     assert later.shown  # the object is carried: only its region is asked for

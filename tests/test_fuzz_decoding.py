@@ -35,6 +35,7 @@ STILL = {"jpeg": ".jpg", "png": ".png", "webp": ".webp"}
 class OneSquare:
     name = "square"
     class_names = ("background", "box")
+    input_sides = (0, 0)
 
     def segment(self, tasks):
         out = []

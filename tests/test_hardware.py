@@ -82,6 +82,7 @@ def test_the_cache_keeps_figures_by_key_and_refuses_a_foreign_file(tmp_path):
 class Named:
     def __init__(self, name: str) -> None:
         self.name, self.class_names, self.arch = name, ("background", "box"), "compact-fpn"
+        self.input_sides = (0, 0)
         self.batches: list[int] = []
 
     def segment(self, tasks):

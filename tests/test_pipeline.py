@@ -23,8 +23,8 @@ from edgeis.client.pipeline import (
     ResultApplied,
 )
 from edgeis.datasets import Frame, GroundTruth
-from edgeis.masks import mask_to_rings
-from edgeis.protocol import InferReply, Instance, ServerTimings
+from edgeis.masks import mask_to_rings, resized_mask
+from edgeis.protocol import InferReply, Instance, ServerTimings, full_frame_box
 
 H, W = 96, 128
 K = CameraIntrinsics(fx=100, fy=100, cx=64, cy=48, width=W, height=H)
@@ -55,7 +55,7 @@ class Log(PipelineObserver):
 
 def _pipeline(**config) -> tuple[DevicePipeline, Log]:
     log = Log()
-    client = ClientConfig(client_id="dev-t", tracker="hold", codec="jpeg", **config)
+    client = ClientConfig(client_id="dev-t", **({"tracker": "hold", "codec": "jpeg"} | config))
     pipeline = DevicePipeline.from_config(
         client, fps=30.0, source_ref="test:square", intrinsics=K,
         cost=FixedCost(process_ms=7.0, prepare_ms=4.0, accept_ms=2.0),
@@ -82,7 +82,7 @@ def test_a_frame_a_request_and_a_reply_drive_the_tracker_with_stated_costs():
     built = pipeline.encode(first, capture_time_s=100.0, now_s=0.04)
     assert built.prepare_ms == 4.0 and built.request.frame_id == 0
     assert built.request.client_id == "dev-t" and built.request.source_ref == "test:square"
-    assert pipeline.accept_reply(first, _reply_for(_frame(0))) == 2.0
+    assert pipeline.accept_reply(first, _reply_for(_frame(0)), built.request) == 2.0
     pipeline.answered(rtt_ms=50.0, bytes_up=built.request.image.data.__len__(), bytes_down=99)
     pipeline.end_offload()
     later = pipeline.process(_frame(3))
@@ -132,18 +132,62 @@ def test_pacing_waits_out_the_servers_queue_before_the_next_send():
     pipeline, _ = _pipeline(pacing=1.0)
     step = pipeline.process(_frame(0))
     pipeline.begin_offload()
+    sent = pipeline.encode(step, capture_time_s=0.0, now_s=0.0).request
     reply = _reply_for(_frame(0))
     queued = dataclasses.replace(reply, timings=dataclasses.replace(reply.timings,
                                                                     queued_ms=100.0))  # fmt: skip
-    pipeline.accept_reply(step, queued)  # 100 ms queued: 3 frames at 30 fps
+    pipeline.accept_reply(step, queued, sent)  # 100 ms queued: 3 frames at 30 fps
     pipeline.end_offload()
     sends = [pipeline.process(_frame(i)).send for i in range(1, 6)]
     assert sends == [False, False, False, True, True]  # frames 1-3 held, 4 goes
     unpaced, _ = _pipeline(pacing=0.0)
     step = unpaced.process(_frame(0))
     unpaced.begin_offload()
-    unpaced.accept_reply(step, queued)
+    unpaced.accept_reply(step, queued, sent)
     unpaced.end_offload()
     assert unpaced.process(_frame(1)).send
     with pytest.raises(ValueError, match="pacing must be >= 0"):
         ClientConfig(pacing=-1.0)
+
+
+def _reply_at(frame: Frame, width: int, height: int) -> InferReply:
+    """A model's reply to ``frame`` sent at width x height: the truth drawn at that size."""
+    small = resized_mask(frame.truth.mask(1), width, height)
+    instance = Instance(class_id=1, score=0.9, box=(0.0, 0.0, 1.0, 1.0),
+                        rings=mask_to_rings(small))  # fmt: skip
+    return dataclasses.replace(_reply_for(frame), instances=(instance,))
+
+
+@pytest.mark.parametrize(
+    ("send_size", "sent"), [("model", (64, 48)), ("captured", (W, H))]
+)  # fmt: skip
+def test_a_frame_goes_at_the_models_input_size_and_its_reply_comes_back_at_the_cameras(
+    send_size, sent
+):
+    pipeline, _ = _pipeline(tracker="hold", send_size=send_size)
+    first = pipeline.process(_frame(0))
+    pipeline.begin_offload()
+    request = pipeline.encode(first, capture_time_s=0.0, now_s=0.0, model_input=(48, 64)).request
+    assert (request.image.width, request.image.height) == sent
+    assert request.image.regions.tiles.shape == (-(-sent[1] // 32), -(-sent[0] // 32))
+    assert request.new_content_boxes == (full_frame_box(*sent),)  # the first frame: all of it
+    pipeline.accept_reply(first, _reply_at(_frame(0), *sent), request)
+    pipeline.end_offload()
+    later = pipeline.process(_frame(1))
+    (shown,) = later.shown
+    assert shown.mask.shape == (H, W)
+    truth = _frame(0).truth.mask(1)
+    assert (shown.mask & truth).sum() / (shown.mask | truth).sum() > 0.95
+    again = pipeline.encode(later, capture_time_s=0.0, now_s=0.0, model_input=(48, 64)).request
+    (prior,) = again.priors  # the shown mask, drawn at the size sent
+    x0, y0, x1, y1 = prior.box
+    scale = sent[0] / W
+    assert (x0, y0) == pytest.approx((20 * scale, 30 * scale), abs=1)
+    assert (x1, y1) == pytest.approx((50 * scale, 60 * scale), abs=1)
+
+
+def test_a_server_that_says_no_input_size_gets_the_frame_as_captured():
+    pipeline, _ = _pipeline(send_size="model")
+    step = pipeline.process(_frame(0))
+    request = pipeline.encode(step, capture_time_s=0.0, now_s=0.0).request
+    assert (request.image.width, request.image.height) == (W, H)

@@ -73,6 +73,8 @@ HELLO_REPLY = HelloReply(
     codecs=("jpeg", "png"),
     batch_source="measured",
     accelerated=True,
+    input_min_side=320,
+    input_max_side=428,
 )
 REGION_LAYOUT = RegionLayout(tile_size=32, tiles=[[0, 1], [2, 3]])
 IMAGE_PAYLOAD = ImagePayload(
@@ -246,12 +248,15 @@ def test_bytes_of_the_revision_before_the_batch_fields_still_decode_to_the_defau
     bytes of this revision carry the new fields under new keys only (what an older peer, which
     ignores unknown keys, skips)."""
     older = decode_message(stored("hello_reply_older.bin"), HelloReply)
-    assert older == dataclasses.replace(HELLO_REPLY, batch_source="configured", accelerated=False)
+    assert older == dataclasses.replace(
+        HELLO_REPLY, batch_source="configured", accelerated=False, input_min_side=0,
+        input_max_side=0,
+    )  # fmt: skip
     older_stats = decode_stats(stored("stats_older.bin"))
     assert older_stats == dataclasses.replace(
         STATS, max_batch=0, batch_source="", accelerated=False
     )
-    new_keys = set(msgpack.unpackb(stored("hello_reply.bin"))) - set(
+    new_keys = set(msgpack.unpackb(stored("hello_reply_before_input.bin"))) - set(
         msgpack.unpackb(stored("hello_reply_older.bin"))
     )
     assert new_keys == {"bsrc", "accel"}
@@ -261,10 +266,22 @@ def test_bytes_of_the_revision_before_the_batch_fields_still_decode_to_the_defau
     assert stats_keys == {"mb", "bsrc", "accel"}
 
 
+def test_a_hello_reply_without_input_sides_decodes_to_any_size() -> None:
+    """A server of the revision before the input sides said nothing of its model's resize: a
+    client reads (0, 0), "any size", and sends its frames as captured."""
+    before = decode_message(stored("hello_reply_before_input.bin"), HelloReply)
+    assert before == dataclasses.replace(HELLO_REPLY, input_min_side=0, input_max_side=0)
+    new_keys = set(msgpack.unpackb(stored("hello_reply.bin"))) - set(
+        msgpack.unpackb(stored("hello_reply_before_input.bin"))
+    )
+    assert new_keys == {"in_min", "in_max"}
+
+
 def test_every_stored_file_is_checked() -> None:
     names = {path.name for path in FIXTURES.glob("*.bin")}
     checked = set(MESSAGE_FIXTURES) | {
         "hello_reply_older.bin",
+        "hello_reply_before_input.bin",
         "stats_older.bin",
         "stats.bin",
         "request_hello.bin",

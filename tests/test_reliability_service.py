@@ -50,6 +50,7 @@ class SlowSegmenter:
 
     name = "slow"
     class_names = ("background", "box")
+    input_sides = (0, 0)
 
     def __init__(self, delay_s: float) -> None:
         self.delay_s = delay_s

@@ -41,6 +41,7 @@ class SquareSegmenter:
 
     name = "square"
     class_names = ("background", "box")
+    input_sides = (0, 0)
 
     def __init__(self, delay_s: float = 0.0) -> None:
         self.calls: list[int] = []
@@ -99,10 +100,12 @@ async def square_server(request):
 async def test_concurrent_requests_are_batched_and_answered(square_server):
     _, client, segmenter = square_server
     stub = EdgeStub(client, timeout_s=5)
+    segmenter.input_sides = (32, 40)  # what its model resizes frames to
     hello = await stub.hello(
         SERVER, Hello(client_id="dev-1", fx=500, fy=500, cx=40, cy=32, width=80, height=64, fps=30)
     )
     assert hello.model_name == "square" and hello.class_names == ("background", "box")
+    assert (hello.input_min_side, hello.input_max_side) == (32, 40)
     assert "jpeg" in hello.codecs and hello.max_batch == 4
     exchanges = await asyncio.gather(*(stub.infer(SERVER, frame_request(i)) for i in range(8)))
     assert sum(segmenter.calls) == 8

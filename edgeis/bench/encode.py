@@ -4,9 +4,12 @@ Rows: ``uncompressed`` (the reference the losses are taken from: raw BGR bytes, 
 ``jpeg-q90`` (whole frame, the baseline), ``jpeg-q<low>`` (whole frame at the background's
 quality), ``hevc-crf<crf>`` (whole frame at the high tiles' CRF), and the region-quality
 candidates ``jpeg-lowpass``, ``jpeg-tiles``, ``webp-tiles``, ``hevc-roi`` (see
-``edgeis.encoding.encoders``). Each frame is partitioned from its ground truth (objects'
-masks dilated by ``margin_px``; an object is dynamic when its ground-truth pose moved since the
-previous frame, and always on sources without poses), as a device with exact transfer would.
+``edgeis.encoding.encoders``), and ``jpeg-tiles-model``: ``jpeg-tiles`` of the frame scaled to
+the model's input size (what ``edgeis-client`` sends by default, ``--send-size``), its masks
+scaled back to the captured size before they are scored. Each frame is partitioned from its
+ground truth (objects' masks dilated by ``margin_px``; an object is dynamic when its
+ground-truth pose moved since the previous frame, and always on sources without poses), as a
+device with exact transfer would.
 ``bytes`` is the encoded ImagePayload message (region layout included where it travels),
 ``encode_ms`` / ``decode_ms`` the means per frame (decode through
 ``edgeis.encoding.decoders.decode_image``, the server's path). IoU: see
@@ -30,6 +33,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from edgeis.bench.encode_accuracy import GrabCutAgreement, ModelAccuracy, Tally
@@ -39,7 +43,8 @@ from edgeis.encoding.decoders import decode_image
 from edgeis.encoding.encoders import FrameEncoder, build_encoder
 from edgeis.encoding.partition import RegionObject, class_shares, partition_tiles
 from edgeis.encoding.replies import prior_for, priors_bytes, reply_bytes, reply_for, ring_iou
-from edgeis.protocol import RegionLayout, encode_message
+from edgeis.masks import resized_mask
+from edgeis.protocol import RegionLayout, encode_message, input_size
 
 BASELINE = "jpeg-q90"
 DEFAULT_SOURCE = "synthetic:medium:seed=7"
@@ -51,6 +56,7 @@ MIN_OBJECT_PX = 64
 MOVED_M = 1e-4  # ground-truth object translation (m) between frames that makes it dynamic
 DEFAULT_DAVIS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "davis2016"
 DEFAULT_DAVIS_SEQUENCES = ("car-roundabout", "blackswan")
+MODEL_SIZE_ROW = "jpeg-tiles-model"
 
 
 @dataclass(frozen=True)
@@ -86,15 +92,22 @@ def _moved(truth: GroundTruth, previous: GroundTruth | None, instance_id: int) -
 
 
 def truth_layout(
-    truth: GroundTruth, previous: GroundTruth | None, config: EncodingConfig
+    truth: GroundTruth,
+    previous: GroundTruth | None,
+    config: EncodingConfig,
+    size: tuple[int, int] | None = None,
 ) -> RegionLayout:
-    """The region layout of a frame partitioned from its ground truth (module docstring)."""
+    """The region layout of a frame partitioned from its ground truth (module docstring), of
+    the frame scaled to ``size`` (width, height) when given."""
+    width, height = size if size is not None else truth.shape[::-1]
     objects = [
-        RegionObject(mask=truth.mask(k), dynamic=_moved(truth, previous, k))
+        RegionObject(
+            mask=resized_mask(truth.mask(k), width, height), dynamic=_moved(truth, previous, k)
+        )
         for k in truth.visible_ids(MIN_OBJECT_PX)
     ]
     tiles = partition_tiles(
-        truth.shape, objects, tile_size=config.tile_size, margin_px=config.margin_px
+        (height, width), objects, tile_size=config.tile_size, margin_px=config.margin_px
     )
     return RegionLayout(tile_size=config.tile_size, tiles=tiles)
 
@@ -144,6 +157,8 @@ def bench_source(
     ``second`` adds its IoU as ``iou_grabcut``."""
     rows = [Row("uncompressed"), *(Row(c.name) for c in candidates(config))]
     encoders = candidates(config)
+    at_input = Row(MODEL_SIZE_ROW)
+    tiles = build_encoder("jpeg-tiles", config)
     shares, layout_sizes, prior_sizes = [], [], []
     for index in indices:
         frame = source.frame(index)
@@ -173,6 +188,15 @@ def bench_source(
             measure.score(row.tally, decoded, frame.truth, reference)
             if second is not None:
                 second.score(row.grabcut, decoded, frame.truth, seconds)
+        height, width = frame.image.shape[:2]
+        size = input_size(width, height, *measure.input_sides)
+        small = cv2.resize(frame.image, size, interpolation=cv2.INTER_AREA)
+        decoded = _code(at_input, Candidate(MODEL_SIZE_ROW, tiles), small,
+                        truth_layout(frame.truth, previous, config, size=size))  # fmt: skip
+        measure.score(at_input.tally, decoded, frame.truth, reference, shape=(height, width))
+        if second is not None:
+            second.score(at_input.grabcut, decoded, frame.truth, seconds, shape=(height, width))
+    rows.append(at_input)
     stats = {
         "tile_shares": {k: float(np.mean([s[k] for s in shares])) for k in shares[0]}
         if shares

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from edgeis.datasets import GroundTruth
+from edgeis.masks import resized_mask
 from edgeis.scoring import (
     MetricAccumulator,
     Prediction,
@@ -29,6 +30,7 @@ from edgeis.scoring import (
     iou,
     match_instances,
 )
+from edgeis.server.models.resize import BUNDLED_INPUT_SIDES
 
 GRABCUT_MIN_PX = 400
 GRABCUT_BAND_PX = 6
@@ -60,12 +62,18 @@ class ModelAccuracy:
         self.segmenter = MaskRCNNSegmenter(MaskRCNNConfig(weights=weights, device=device))
         self.name = f"mask IoU vs ground truth of Mask R-CNN {weights} on the decoded frame"
 
-    def predict(self, image: np.ndarray) -> list[Prediction]:
-        """Detections on an (H, W, 3) uint8 BGR image."""
+    @property
+    def input_sides(self) -> tuple[int, int]:
+        """The model's input resize (``HelloReply.input_min_side``, ``input_max_side``)."""
+        return self.segmenter.input_sides
+
+    def predict(self, image: np.ndarray, shape: tuple[int, int] | None = None) -> list[Prediction]:
+        """Detections on an (H, W, 3) uint8 BGR image, their masks scaled to ``shape`` (H, W)
+        when given (a frame sent smaller than captured)."""
         from edgeis.server.segmenters import SegmentationTask
 
         found = self.segmenter.segment([SegmentationTask(image=image, frame_id=0)])[0]
-        return [Prediction(class_id=d.class_id, mask=d.mask) for d in found]
+        return [Prediction(class_id=d.class_id, mask=_at(d.mask, shape)) for d in found]
 
     def reference(self, image: np.ndarray, truth: GroundTruth | None) -> list[Prediction]:
         """What is compared against on the uncompressed frame."""
@@ -77,9 +85,11 @@ class ModelAccuracy:
         decoded: np.ndarray,
         truth: GroundTruth | None,
         reference: list[Prediction],
+        shape: tuple[int, int] | None = None,
     ) -> None:
-        """Add one decoded frame's samples to ``tally``."""
-        predictions = self.predict(decoded)
+        """Add one decoded frame's samples to ``tally`` (``shape``: the captured (H, W) its
+        masks are scaled to first, for a frame sent smaller)."""
+        predictions = self.predict(decoded, shape)
         if truth is not None:
             tally.vs_truth.add(match_instances(predictions, truth))
         tally.vs_uncompressed += agreement(reference, predictions)
@@ -123,8 +133,14 @@ def grabcut_objects(truth: GroundTruth) -> list[np.ndarray]:
     return [truth.mask(k) for k in ids[:GRABCUT_MAX_OBJECTS]]
 
 
+def _at(mask: np.ndarray, shape: tuple[int, int] | None) -> np.ndarray:
+    return mask if shape is None else resized_mask(mask, shape[1], shape[0])
+
+
 class GrabCutAgreement:
     """Model-free stand-in (see the module docstring); needs ground-truth boxes."""
+
+    input_sides = BUNDLED_INPUT_SIDES  # frames sent at the model's size: the bundled model's
 
     name = (
         "GrabCut agreement: IoU of GrabCut (seeded by the ground-truth mask, 6 px band) on the "
@@ -143,11 +159,14 @@ class GrabCutAgreement:
         decoded: np.ndarray,
         truth: GroundTruth | None,
         reference: list[Prediction],
+        shape: tuple[int, int] | None = None,
     ) -> None:
         if truth is None:
             return
+        height, width = decoded.shape[:2]
         for ref, seed in zip(reference, grabcut_objects(truth), strict=True):
-            tally.vs_uncompressed.append(iou(ref.mask, grabcut_refine(decoded, seed)))
+            found = grabcut_refine(decoded, resized_mask(seed, width, height))
+            tally.vs_uncompressed.append(iou(ref.mask, _at(found, shape)))
 
     @staticmethod
     def summary(tally: Tally) -> dict[str, float]:

@@ -24,6 +24,10 @@ from edgeis.protocol.limits import MAX_FPS
 from edgeis.server.config import SegmenterConfig
 from edgeis.transport import ZenohSettings
 
+SEND_MODEL, SEND_CAPTURED = "model", "captured"
+SEND_SIZES = (SEND_MODEL, SEND_CAPTURED)
+"""``ClientConfig.send_size``: frames at the server model's input size, or as captured."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class ClientConfig:
@@ -78,6 +82,12 @@ class ClientConfig:
     codec: str = setting(
         "jpeg-tiles", choices=ENCODERS,
         help="frame encoder (edgeis.encoding.encoders; knobs in [encoding])",
+    )  # fmt: skip
+    send_size: str = setting(
+        "model", choices=SEND_SIZES,
+        help="model: frames are sent scaled down to the size the server's model resizes them "
+        "to (its HelloReply), so no pixel it would discard crosses the network; captured: as "
+        "the camera gives them",
     )  # fmt: skip
     encoding: EncodingConfig = setting(
         factory=EncodingConfig, flag="encoding-", help="tiles and per-region qualities"

@@ -84,6 +84,7 @@ class DeviceClient:
             else ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{config.client_id}-model")
         )
         self._greeted: dict[str, int] = {}  # server id -> directory epoch of its Hello
+        self._model_input: dict[str, tuple[int, int]] = {}  # server id -> its HelloReply's sides
         self._t0 = 0.0
 
     async def run(self, seconds: float) -> ClientReport:
@@ -217,21 +218,25 @@ class DeviceClient:
             timeout_s = None
             epoch = directory.epoch(server_id)
             if self._greeted.get(server_id) != epoch:  # new, or restarted since its Hello
-                await stub.hello(server_id, self._hello())
+                greeting = await stub.hello(server_id, self._hello())
                 self._greeted[server_id] = epoch
+                self._model_input[server_id] = (greeting.input_min_side, greeting.input_max_side)
                 timeout_s = max(self.config.warmup_timeout_s, self.config.request_timeout_s)
             capture_time_s = time.time() - (loop.time() - self.capture_time(frame.index))
             built = await loop.run_in_executor(
                 self._executor,
                 lambda: self.pipeline.encode(
-                    step, capture_time_s=capture_time_s, now_s=loop.time() - self._t0
+                    step,
+                    capture_time_s=capture_time_s,
+                    now_s=loop.time() - self._t0,
+                    model_input=self._model_input[server_id],
                 ),
             )
             sent_at = loop.time()
             exchange = await stub.infer(server_id, built.request, timeout_s=timeout_s)
             rtt_ms = (loop.time() - sent_at) * 1e3
             await loop.run_in_executor(
-                self._executor, self.pipeline.accept_reply, step, exchange.reply
+                self._executor, self.pipeline.accept_reply, step, exchange.reply, built.request
             )
             self.recorder.server_id = server_id
             self.pipeline.answered(

@@ -16,10 +16,13 @@ The steps, in the order a driver calls them:
    observers see the frame (``FrameShown``): scoring against ground truth, the per-frame trace,
    the overlay are observers, not steps.
 2. ``begin_offload(step)``: the driver is sending the frame (the policy's slot is taken).
-3. ``encode(step, capture_time_s=..., now_s=...)``: region partition, frame encoding and priors
-   (paper V), as the ``InferRequest`` to send; observers see it (``RequestBuilt``).
-4. ``accept_reply(step, reply)`` (or ``accept_masks`` for a model run on the device): stable
-   instance ids, then the tracker's update; observers see it (``ResultApplied``).
+3. ``encode(step, capture_time_s=..., now_s=..., model_input=...)``: region partition, frame
+   encoding and priors (paper V), as the ``InferRequest`` to send; observers see it
+   (``RequestBuilt``). With ``send_size`` "model" the frame goes at the size the server's model
+   resizes it to (``model_input``, from its HelloReply): the partition, priors and boxes are
+   drawn at that size, and the reply's contours are scaled back to the camera's.
+4. ``accept_reply(step, reply, request)`` (or ``accept_masks`` for a model run on the device):
+   stable instance ids, then the tracker's update; observers see it (``ResultApplied``).
 5. ``answered(...)`` or ``failed(reason)``, then ``end_offload()`` (the slot is given back).
 
 Pacing (``pacing`` > 0): a reply says how long its request waited in the server's queue
@@ -37,10 +40,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol, TypeVar
 
+import cv2
 import numpy as np
 
 from edgeis.camera import CameraIntrinsics
-from edgeis.client.config import ClientConfig
+from edgeis.client.config import SEND_MODEL, SEND_SIZES, ClientConfig
 from edgeis.client.identity import InstanceIdentity
 from edgeis.client.interfaces import MaskTracker, TrackedMask, TransferMethod
 from edgeis.client.keyframes import KeyframeSignals, OffloadPolicy, build_policy, frame_signals
@@ -52,8 +56,15 @@ from edgeis.encoding.config import EncodingConfig
 from edgeis.encoding.encoders import FrameEncoder, build_encoder
 from edgeis.encoding.partition import RegionObject, new_content_boxes, partition_tiles
 from edgeis.encoding.replies import prior_for
-from edgeis.masks import rings_to_mask
-from edgeis.protocol import Hello, InferReply, InferRequest, RegionLayout, full_frame_box
+from edgeis.masks import resized_mask, rings_to_mask
+from edgeis.protocol import (
+    Hello,
+    InferReply,
+    InferRequest,
+    RegionLayout,
+    full_frame_box,
+    input_size,
+)
 from edgeis.protocol.limits import MAX_INSTANCES
 
 T = TypeVar("T")
@@ -186,9 +197,13 @@ class DevicePipeline:
         on_device: OnDeviceModel | None = None,
         observers: Sequence[PipelineObserver] = (),
         pacing: float = 0.0,
+        send_size: str = SEND_MODEL,
     ) -> None:
         if pacing < 0:
             raise ValueError(f"pacing must be >= 0, got {pacing}")
+        if send_size not in SEND_SIZES:
+            raise ValueError(f"send_size must be one of {SEND_SIZES}, got {send_size!r}")
+        self.send_size = send_size
         self.client_id = client_id
         self.pacing = pacing
         self._hold_until = 0  # no frame before this one is sent (pacing)
@@ -242,6 +257,7 @@ class DevicePipeline:
             ),
             observers=observers,
             pacing=config.pacing,
+            send_size=config.send_size,
         )
 
     @property
@@ -291,15 +307,23 @@ class DevicePipeline:
         """The offload begun last is over, answered or not: give the slot back."""
         self.policy.finished()
 
-    def encode(self, step: FrameStep, *, capture_time_s: float, now_s: float) -> RequestBuilt:
+    def encode(
+        self,
+        step: FrameStep,
+        *,
+        capture_time_s: float,
+        now_s: float,
+        model_input: tuple[int, int] = (0, 0),
+    ) -> RequestBuilt:
         """The request for ``step``'s frame: its region layout (tiles classed from the shown
         masks and the new-content features), the encoded frame, one prior per shown object
         and the new-content boxes; a frame without an edge result to build on (the first, or
         one on which the tracker shows none of the last result's objects: tracking was lost)
         is marked new content whole, which asks the server for a full-frame search.
-        ``capture_time_s``: the frame's capture, wall-clock s."""
+        ``capture_time_s``: the frame's capture, wall-clock s; ``model_input``: the server's
+        (input_min_side, input_max_side) from its HelloReply, (0, 0) where it said none."""
         (image, priors, boxes), prepare_ms = self.cost.run(
-            STEP_PREPARE, lambda: self._prepare(step)
+            STEP_PREPARE, lambda: self._prepare(step, model_input)
         )
         request = InferRequest(
             client_id=self.client_id,
@@ -315,21 +339,30 @@ class DevicePipeline:
             observer.request_built(event)
         return event
 
-    def _prepare(self, step: FrameStep) -> tuple:
+    def _prepare(self, step: FrameStep, model_input: tuple[int, int]) -> tuple:
         frame, signals, config = step.frame, step.signals, self.encoding
-        shape = frame.image.shape[:2]
+        height, width = frame.image.shape[:2]
+        sides = model_input if self.send_size == SEND_MODEL else (0, 0)
+        size = input_size(width, height, *sides)
+        image, masks, new_xy = frame.image, [m.mask for m in step.shown], signals.new_content_xy
+        if size != (width, height):  # everything below is drawn at the size sent
+            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+            masks = [resized_mask(mask, *size) for mask in masks]
+            scale = np.array([size[0] / width, size[1] / height])
+            new_xy = (np.asarray(new_xy, dtype=np.float64) + 0.5) * scale - 0.5
+        shape = size[::-1]
         objects = [
-            RegionObject(mask=m.mask, dynamic=not signals.is_static(m.instance_id))
-            for m in step.shown
+            RegionObject(mask=mask, dynamic=not signals.is_static(m.instance_id))
+            for m, mask in zip(step.shown, masks, strict=True)
         ]
         tiles = partition_tiles(
             shape, objects, tile_size=config.tile_size, margin_px=config.margin_px,
-            new_content_xy=signals.new_content_xy, min_new_points=config.min_new_points,
+            new_content_xy=new_xy, min_new_points=config.min_new_points,
         )  # fmt: skip
         layout = RegionLayout(tile_size=config.tile_size, tiles=tiles)
         priors = [
-            prior_for(m.instance_id, m.class_id, m.mask, config.prior_epsilon_px)
-            for m in step.shown[:MAX_INSTANCES]
+            prior_for(m.instance_id, m.class_id, mask, config.prior_epsilon_px)
+            for m, mask in zip(step.shown[:MAX_INSTANCES], masks, strict=False)
         ]
         lost = bool(self._edge_masks) and not step.shown  # the tracker lost every object
         if signals.has_edge_result and not lost:
@@ -337,21 +370,24 @@ class DevicePipeline:
         else:  # the first frame, or tracking was lost: all of it is new
             boxes = [full_frame_box(shape[1], shape[0])]
         return (
-            self.encoder.encode(frame.image, layout),
+            self.encoder.encode(image, layout),
             tuple(p for p in priors if p is not None),
             tuple(boxes),
         )
 
-    def accept_reply(self, step: FrameStep, reply: InferReply) -> float:
-        """Rasterise the reply's contours and hand them to the tracker (``accept_masks``);
-        the device time it took, ms."""
+    def accept_reply(self, step: FrameStep, reply: InferReply, request: InferRequest) -> float:
+        """Rasterise the reply's contours (drawn on ``request``'s image, the one ``reply``
+        answers: at its size, then scaled to the camera's) and hand them to the tracker
+        (``accept_masks``); the device time it took, ms."""
         height, width = step.frame.image.shape[:2]
+        sent_w, sent_h = request.image.width, request.image.height
 
         def work() -> None:
             found = [
-                (instance.class_id, instance.score, rings_to_mask(instance.rings, height, width))
+                (instance.class_id, instance.score,
+                 resized_mask(rings_to_mask(instance.rings, sent_h, sent_w), width, height))
                 for instance in reply.instances
-            ]
+            ]  # fmt: skip
             self._apply(step, found)
 
         _, accept_ms = self.cost.run(STEP_ACCEPT, work)

@@ -157,6 +157,7 @@ def run_sequence(
         if index % interval:
             continue
         pipeline.begin_offload()
+        # Frames go at the captured size: the runs compare model variants on the same input.
         request = pipeline.encode(step, capture_time_s=frame.time_s, now_s=frame.time_s).request
         result, baseline = _serve(served, reference, request, first=run.requests % 2 == 0)
         shape = frame.image.shape[:2]
@@ -177,7 +178,7 @@ def run_sequence(
             run.reference_ms += result.model_ms
             reference_appearances.result(frame.truth, found)
         appearances.result(frame.truth, found)
-        pipeline.accept_reply(step, _reply(request, result))
+        pipeline.accept_reply(step, _reply(request, result), request)
         pipeline.end_offload()
     run.appeared, run.found = appearances.appeared, appearances.found
     run.reference_found = reference_appearances.found

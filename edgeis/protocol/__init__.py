@@ -73,6 +73,8 @@ from .messages import (
     ServerTimings,
     Stats,
     full_frame_box,
+    input_scale,
+    input_size,
 )
 
 __all__ = [
@@ -122,6 +124,8 @@ __all__ = [
     "encode_request",
     "encode_stats",
     "full_frame_box",
+    "input_scale",
+    "input_size",
     "parse_query_key",
     "parse_request_key",
     "peek_request_id",

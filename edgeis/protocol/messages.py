@@ -86,6 +86,10 @@ class HelloReply(Message):
     "cached" (timed there before) or "configured"; accelerated: whether the model uses the
     requests' priors (contour-instructed inference). Both came in a later revision: an older
     server's reply decodes with the defaults.
+    input_min_side/input_max_side: the model's input resize, pixels (``input_scale``): it scales
+    a frame so that its shorter side is input_min_side unless its longer side would pass
+    input_max_side, so a frame sent larger than that carries pixels the model discards; 0: it
+    takes any size as it comes (an oracle, or a server of an earlier revision).
     """
 
     server_id: Annotated[str, Wire("sid", Name())]
@@ -100,6 +104,41 @@ class HelloReply(Message):
     codecs: Annotated[tuple[str, ...], Wire("codecs", _TOKENS)]
     batch_source: Annotated[str, Wire("bsrc", Token())] = "configured"
     accelerated: Annotated[bool, Wire("accel", Flag())] = False
+    input_min_side: Annotated[int, Wire("in_min", IntRange(0, MAX_IMAGE_SIDE))] = 0
+    input_max_side: Annotated[int, Wire("in_max", IntRange(0, MAX_IMAGE_SIDE))] = 0
+
+    def _check(self) -> None:
+        if (self.input_min_side == 0) != (self.input_max_side == 0):
+            raise FieldError(
+                "input sides are both 0 (any size) or both set, got "
+                f"{self.input_min_side} and {self.input_max_side}",
+                "input_min_side",
+            )
+        if self.input_max_side < self.input_min_side:
+            raise FieldError(
+                f"input_max_side {self.input_max_side} is below input_min_side "
+                f"{self.input_min_side}",
+                "input_max_side",
+            )
+
+
+def input_scale(width: int, height: int, min_side: int, max_side: int) -> float:
+    """The factor by which a model whose input resize is (``min_side``, ``max_side``) (see
+    ``HelloReply``; torchvision's ``GeneralizedRCNNTransform`` rule) scales a ``width`` x
+    ``height`` frame, capped at 1: a frame sent at ``input_size`` reaches the model as the full
+    one would, less the pixels the resize throws away. 1.0 when the sides are 0."""
+    if min_side == 0:
+        return 1.0
+    return min(1.0, min_side / min(width, height), max_side / max(width, height))
+
+
+def input_size(width: int, height: int, min_side: int, max_side: int) -> tuple[int, int]:
+    """(width, height) of a ``width`` x ``height`` frame scaled by ``input_scale`` (rounded
+    down, as torchvision's resize rounds, and at least 1)."""
+    scale = input_scale(width, height, min_side, max_side)
+    if scale >= 1.0:
+        return width, height
+    return max(1, int(width * scale + 1e-9)), max(1, int(height * scale + 1e-9))
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

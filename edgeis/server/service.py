@@ -376,6 +376,8 @@ class SegmentationServer:
             codecs=decodable_codecs(),
             batch_source=self.batch_source,
             accelerated=self.accelerated,
+            input_min_side=self.segmenter.input_sides[0],
+            input_max_side=self.segmenter.input_sides[1],
         )
 
     async def _infer(self, request: InferRequest, identity: str, deadline: float) -> InferReply:

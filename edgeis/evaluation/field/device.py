@@ -28,7 +28,13 @@ from edgeis.datasets.recent import RecentFrames
 from edgeis.evaluation.field.clock import DELIVER, DEVICE, SimLink
 from edgeis.evaluation.transfer_bound import BOUNDS, TruthLabelled
 from edgeis.netem import NetworkProfile
-from edgeis.protocol import METHOD_INFER, SERVICE_SEGMENTATION, InferReply, encode_request
+from edgeis.protocol import (
+    METHOD_INFER,
+    SERVICE_SEGMENTATION,
+    InferReply,
+    InferRequest,
+    encode_request,
+)
 from edgeis.server.config import SegmenterConfig
 
 if TYPE_CHECKING:
@@ -77,9 +83,11 @@ class DeviceSpec:
 
 @dataclass(eq=False)
 class Pending:
-    """A request out: when it left, its deadline, its bytes, and whether it was settled."""
+    """A request out: what was sent, when it left, its deadline, its bytes, and whether it was
+    settled."""
 
     step: FrameStep
+    request: InferRequest | None  # None: the device's own model ran it
     sent_s: float
     deadline_s: float
     bytes_up: int
@@ -130,8 +138,8 @@ class FieldDevice:
         device_tracker = {} if bound is not None else {"tracker": system.tracker}
         client = ClientConfig(
             client_id=spec.name, source=spec.source, **device_tracker,
-            policy=system.policy, codec=system.codec, request_timeout_s=config.request_timeout_s,
-            on_device=on_device, pacing=config.pacing,
+            policy=system.policy, codec=system.codec, send_size=system.send_size,
+            request_timeout_s=config.request_timeout_s, on_device=on_device, pacing=config.pacing,
         )  # fmt: skip
         self.fps = self.source.fps
         self.pipeline = DevicePipeline.from_config(
@@ -219,7 +227,10 @@ class FieldDevice:
                 accept_ms = pipeline.accept_masks(entry.pending.step, entry.masks)
             else:
                 assert entry.reply is not None
-                accept_ms = pipeline.accept_reply(entry.pending.step, entry.reply)
+                assert entry.pending.request is not None
+                accept_ms = pipeline.accept_reply(
+                    entry.pending.step, entry.reply, entry.pending.request
+                )
             self.recorder.busy(start, accept_ms / 1e3)
             self._free_s = start + accept_ms / 1e3
             self.recorder.server_id = "on-device" if entry.reply is None else entry.reply.server_id
@@ -253,9 +264,10 @@ class FieldDevice:
             self.recorder.no_server += 1
             return
         pipeline.begin_offload()
+        edge = self.world.edges[server_id]
         built = pipeline.encode(
             step, capture_time_s=WALL_CLOCK_BASE_S + step.frame.index / self.fps,
-            now_s=self._free_s,
+            now_s=self._free_s, model_input=edge.input_sides,
         )  # fmt: skip
         self.recorder.busy(self._free_s, built.prepare_ms / 1e3)
         self._free_s += built.prepare_ms / 1e3
@@ -269,8 +281,9 @@ class FieldDevice:
             timeout_ms=self.config.request_timeout_s * 1e3, message=built.request,
         )  # fmt: skip
         arrived_s = self.link.send(self.link.up, at_s, len(payload))
-        pending = Pending(step, sent_s, sent_s + self.config.request_timeout_s, len(payload))
-        edge = self.world.edges[server_id]
+        pending = Pending(
+            step, built.request, sent_s, sent_s + self.config.request_timeout_s, len(payload)
+        )
         clock = self.world.clock
         clock.at(arrived_s, DELIVER, lambda: edge.arrive(self, pending, built.request))
         clock.at(
@@ -287,5 +300,5 @@ class FieldDevice:
         start_s = max(sent_s, self._accelerator_free_s)
         self._accelerator_free_s = start_s + self.config.mobile_ms / 1e3
         masks = on_device.segment(step.frame).found
-        pending = Pending(step, sent_s, float("inf"), 0)
+        pending = Pending(step, None, sent_s, float("inf"), 0)
         self.receive(self._accelerator_free_s, pending, masks=masks)

@@ -15,9 +15,11 @@ from edgeis.protocol import InferRequest, StatusCode, encode_reply
 from edgeis.server.config import SegmenterConfig, ServerConfig
 from edgeis.server.imageguard import ImageHeaderError, check_image_header
 from edgeis.server.inference import BatchInference, InferenceResult, RequestFailed, infer_reply
+from edgeis.server.models.resize import BUNDLED_INPUT_SIDES
 from edgeis.server.ratelimit import RateLimiter
 from edgeis.server.scheduling import ORDERS, BatchScheduler, QueueFull, Ticket
 from edgeis.server.segmenters import Detection, SegmentationTask, SegmenterError
+from edgeis.server.segmenters.oracle import truth_masks
 
 if TYPE_CHECKING:
     from edgeis.evaluation.field.engine import FieldConfig, FieldWorld
@@ -74,7 +76,8 @@ def build_scheduler(spec: EdgeSpec) -> BatchScheduler[Queued]:
 class EdgeSpec:
     """The edge servers' settings, by ``ServerConfig``'s names and with its defaults: batching,
     queue, order, the per-client rate limit (None = off), how often servers publish their
-    load, s."""
+    load, s, and the model's input resize they say they have (HelloReply), the bundled
+    model's."""
 
     max_batch: int = ServerConfig.max_batch
     max_wait_ms: float = ServerConfig.max_wait_ms
@@ -83,6 +86,7 @@ class EdgeSpec:
     rate_limit_per_s: float | None = ServerConfig.rate_limit_per_s
     rate_limit_burst: float = ServerConfig.rate_limit_burst
     stats_period_s: float = ServerConfig.stats_period_s
+    input_sides: tuple[int, int] = BUNDLED_INPUT_SIDES
 
 
 @dataclass
@@ -104,8 +108,9 @@ class TruthOracle:
 
     name = "oracle"
 
-    def __init__(self, class_names: tuple[str, ...]) -> None:
+    def __init__(self, class_names: tuple[str, ...], input_sides: tuple[int, int]) -> None:
         self.class_names = class_names
+        self.input_sides = input_sides
         # (source, frame) -> its truth and the requests expecting it (devices may share a scene)
         self._truths: dict[tuple[str, int], tuple[GroundTruth, int]] = {}
 
@@ -135,10 +140,8 @@ class TruthOracle:
             truth = self._take((task.source_ref, task.frame_id))
             if truth is None:
                 raise SegmenterError("source_ref: is not open on this server")
-            results.append([
-                Detection(class_id=int(truth.classes[i]), score=1.0, mask=truth.mask(i))
-                for i in sorted(truth.classes) if truth.mask(i).any()
-            ])  # fmt: skip
+            captured = truth.instance_map.shape[:2]
+            results.append(truth_masks(truth, captured, task.image.shape[:2], self.input_sides))
         return results
 
 
@@ -160,12 +163,17 @@ class FieldEdge:
                 clock=lambda: world.clock.now,
             )
         )
-        self.oracle = TruthOracle(SegmenterConfig().oracle_class_names)
+        self.oracle = TruthOracle(SegmenterConfig().oracle_class_names, spec.input_sides)
         self.inference = BatchInference(self.oracle, contour_epsilon_px=1.0)
         self.counters = EdgeCounters()
         self.in_flight = 0
         self._close_token = 0
         self._close_at: float | None = None
+
+    @property
+    def input_sides(self) -> tuple[int, int]:
+        """The model's input resize this server says it has (its HelloReply's)."""
+        return self.config.server.input_sides
 
     @property
     def load(self) -> float:

@@ -14,6 +14,7 @@ from edgeis.server.segmenters.base import Detection, SegmentationTask, Segmenter
 def build_segmenter(config: SegmenterConfig) -> Segmenter:
     """The segmenter ``config`` names (imports torch only for maskrcnn)."""
     if config.name == "oracle":
+        from edgeis.server.models.resize import input_sides
         from edgeis.server.segmenters.oracle import OracleSegmenter
 
         return OracleSegmenter(
@@ -22,6 +23,7 @@ def build_segmenter(config: SegmenterConfig) -> Segmenter:
             per_image_ms=config.oracle_per_image_ms,
             cache_bytes=config.oracle_cache_bytes,
             open_on_segment=False,  # the server opens sources in prepare(), off the model thread
+            input_sides=input_sides(config.min_size, config.max_size),
         )
     import torch
 

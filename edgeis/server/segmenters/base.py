@@ -53,6 +53,8 @@ class Segmenter(Protocol):
 
     name: str
     class_names: tuple[str, ...]
+    input_sides: tuple[int, int]
+    """(min, max) of the input resize (``HelloReply.input_min_side``), pixels; (0, 0): any size."""
 
     def segment(self, tasks: Sequence[SegmentationTask]) -> list[list[Detection]]:
         """Detections for each task, in task order. Raises SegmenterError for a task's bad input."""

@@ -197,11 +197,15 @@ class MaskRCNNSegmenter:
         self.class_names = checkpoint.class_names
         self.arch = checkpoint.arch
         self._config = config
+        self.input_sides = (
+            config.min_size or checkpoint.min_size,
+            config.max_size or checkpoint.max_size,
+        )
         model = build_maskrcnn(
             checkpoint.arch,
             len(checkpoint.class_names),
-            min_size=config.min_size or checkpoint.min_size,
-            max_size=config.max_size or checkpoint.max_size,
+            min_size=self.input_sides[0],
+            max_size=self.input_sides[1],
         )
         load_state(model, checkpoint.state_dict, str(weights))
         self._device = torch.device(config.device)

@@ -11,6 +11,11 @@ is not open, so opening a source never costs model-thread time. The open sources
 ``cache_bytes`` of arrays (measured by walking each source's attributes for numpy arrays); past
 it the least recently used are closed. Errors name the field and a fixed reason, never the
 source's files (the server sends them to the device).
+
+Like the model it stands for, the oracle takes a frame at its captured size or scaled down to
+its ``input_sides`` (as a device sends it to a server that says it resizes so), and answers at
+the size it was given: the truth is scaled to it (``truth_masks``), as the model's masks come
+at the size of the image it was given.
 """
 
 from __future__ import annotations
@@ -23,7 +28,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from edgeis.datasets import FrameSource, open_source
+from edgeis.datasets import FrameSource, GroundTruth, open_source
+from edgeis.masks import resized_mask
+from edgeis.protocol import input_size
 from edgeis.server.segmenters.base import Detection, SegmentationTask, SegmenterError
 
 log = logging.getLogger(__name__)
@@ -61,8 +68,35 @@ def footprint_bytes(root: object) -> int:
     return total
 
 
+def truth_masks(
+    truth: GroundTruth, captured: tuple[int, int], image: tuple[int, int], sides: tuple[int, int]
+) -> list[Detection]:
+    """The instances of ``truth`` (a frame captured ``captured`` (H, W)) as detections at the
+    ``image`` (H, W) the segmenter was given: the captured size, or that size scaled to the
+    input ``sides`` (each mask area-averaged down: ``resized_mask``); SegmenterError for
+    any other size."""
+    h, w = captured
+    scaled = input_size(w, h, *sides)[::-1]
+    if image not in (captured, scaled):
+        raise SegmenterError(
+            f"image: is {image[1]}x{image[0]}, the source's frame is {w}x{h}"
+            + (f" or {scaled[1]}x{scaled[0]} scaled to the model's input" if scaled != captured
+               else "")
+        )  # fmt: skip
+    found = []
+    for instance_id in sorted(truth.classes):
+        mask = truth.mask(instance_id)
+        if not mask.any():
+            continue
+        if image != captured:
+            mask = resized_mask(mask, image[1], image[0])
+        found.append(Detection(class_id=int(truth.classes[instance_id]), score=1.0, mask=mask))
+    return found
+
+
 class OracleSegmenter:
-    """Ground truth of the named frame; ``latency_ms`` per batch plus ``per_image_ms`` per frame."""
+    """Ground truth of the named frame; ``latency_ms`` per batch plus ``per_image_ms`` per frame;
+    ``input_sides``: the input resize it says it has (see the module docstring)."""
 
     name = "oracle"
 
@@ -74,6 +108,7 @@ class OracleSegmenter:
         per_image_ms: float = 0.0,
         cache_bytes: int = DEFAULT_CACHE_BYTES,
         open_on_segment: bool = True,
+        input_sides: tuple[int, int] = (0, 0),
     ) -> None:
         """open_on_segment: let ``segment`` open a source itself (for callers without a
         ``prepare`` step, such as the simulator); the server's oracle has it off."""
@@ -82,6 +117,7 @@ class OracleSegmenter:
         if cache_bytes < 1:
             raise ValueError(f"cache_bytes must be >= 1, got {cache_bytes}")
         self.class_names = class_names
+        self.input_sides = input_sides
         self._latency_ms = latency_ms
         self._per_image_ms = per_image_ms
         self._cache_bytes = cache_bytes
@@ -125,19 +161,9 @@ class OracleSegmenter:
         frame = source.frame(task.frame_id)
         if frame.truth is None:
             raise SegmenterError("source_ref: has no ground truth")
-        if frame.image.shape[:2] != task.image.shape[:2]:
-            raise SegmenterError(
-                f"image: is {task.image.shape[1]}x{task.image.shape[0]}, the source's frame is "
-                f"{frame.image.shape[1]}x{frame.image.shape[0]}"
-            )
-        truth = frame.truth
-        return [
-            Detection(
-                class_id=int(truth.classes[instance_id]), score=1.0, mask=truth.mask(instance_id)
-            )
-            for instance_id in sorted(truth.classes)
-            if truth.mask(instance_id).any()
-        ]
+        return truth_masks(
+            frame.truth, frame.image.shape[:2], task.image.shape[:2], self.input_sides
+        )
 
     def _source(self, ref: str, *, open_missing: bool) -> FrameSource:
         """The open source ``ref``; with ``open_missing`` opened here if it is not yet (one
