@@ -190,7 +190,7 @@ def bench_source(
                 second.score(row.grabcut, decoded, frame.truth, seconds)
         height, width = frame.image.shape[:2]
         size = input_size(width, height, *measure.input_sides)
-        small = cv2.resize(frame.image, size, interpolation=cv2.INTER_AREA)
+        small = cv2.resize(frame.image, size, interpolation=cv2.INTER_LINEAR)  # as the device
         decoded = _code(at_input, Candidate(MODEL_SIZE_ROW, tiles), small,
                         truth_layout(frame.truth, previous, config, size=size))  # fmt: skip
         measure.score(at_input.tally, decoded, frame.truth, reference, shape=(height, width))

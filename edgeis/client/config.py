@@ -84,10 +84,10 @@ class ClientConfig:
         help="frame encoder (edgeis.encoding.encoders; knobs in [encoding])",
     )  # fmt: skip
     send_size: str = setting(
-        "model", choices=SEND_SIZES,
-        help="model: frames are sent scaled down to the size the server's model resizes them "
-        "to (its HelloReply), so no pixel it would discard crosses the network; captured: as "
-        "the camera gives them",
+        "captured", choices=SEND_SIZES,
+        help="captured: frames go as the camera gives them; model: scaled down to the size the "
+        "server's model resizes them to (its HelloReply), about half the bytes up, at a cost "
+        "in mask accuracy (docs/design-notes.md)",
     )  # fmt: skip
     encoding: EncodingConfig = setting(
         factory=EncodingConfig, flag="encoding-", help="tiles and per-region qualities"

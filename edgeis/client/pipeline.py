@@ -44,7 +44,7 @@ import cv2
 import numpy as np
 
 from edgeis.camera import CameraIntrinsics
-from edgeis.client.config import SEND_MODEL, SEND_SIZES, ClientConfig
+from edgeis.client.config import SEND_CAPTURED, SEND_MODEL, SEND_SIZES, ClientConfig
 from edgeis.client.identity import InstanceIdentity
 from edgeis.client.interfaces import MaskTracker, TrackedMask, TransferMethod
 from edgeis.client.keyframes import KeyframeSignals, OffloadPolicy, build_policy, frame_signals
@@ -197,7 +197,7 @@ class DevicePipeline:
         on_device: OnDeviceModel | None = None,
         observers: Sequence[PipelineObserver] = (),
         pacing: float = 0.0,
-        send_size: str = SEND_MODEL,
+        send_size: str = SEND_CAPTURED,
     ) -> None:
         if pacing < 0:
             raise ValueError(f"pacing must be >= 0, got {pacing}")
@@ -346,7 +346,9 @@ class DevicePipeline:
         size = input_size(width, height, *sides)
         image, masks, new_xy = frame.image, [m.mask for m in step.shown], signals.new_content_xy
         if size != (width, height):  # everything below is drawn at the size sent
-            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+            # bilinear, as the model's own resize (what it was trained on): area averaging
+            # smooths the frame and costs the model accuracy
+            image = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
             masks = [resized_mask(mask, *size) for mask in masks]
             scale = np.array([size[0] / width, size[1] / height])
             new_xy = (np.asarray(new_xy, dtype=np.float64) + 0.5) * scale - 0.5

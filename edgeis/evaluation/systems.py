@@ -9,10 +9,8 @@ contour-instructed acceleration (CIIA). What each approximates:
 * ``edgeduet``: KCF box tracker, send when idle, whole-frame JPEG (EdgeDuet's tile offloading
   of small objects is not implemented: an approximation).
 * ``best-effort``: send every frame when idle, motion-vector tracking (the paper's baseline).
-* ``edgeis-old-default``: VO mask transfer, send every frame when idle, region-quality tiles
-  of the frame as captured, the full model time: the reference the default system
-  (``edgeis``) is measured against. Every other system sends its frames at the model's input
-  size (``edgeis-client --send-size``).
+* ``edgeis-old-default``: VO mask transfer, send every frame when idle, region-quality tiles,
+  the full model time: the reference the default system (``edgeis``) is measured against.
 * ``edgeis-best-effort``: ``edgeis-old-default`` with CIIA: what ``edgeis-client`` and
   ``edgeis-server`` run by default while the keyframe policy does not beat sending whenever
   idle on accuracy.
@@ -36,7 +34,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from edgeis.client.config import SEND_CAPTURED, SEND_MODEL
+from edgeis.client.config import ClientConfig
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -50,7 +48,7 @@ class SystemSpec:
     accelerated: bool
     on_device: bool = False
     sim_only: bool = False  # an evaluation tool (the bound): no edgeis-client runs it
-    send_size: str = SEND_MODEL
+    send_size: str = ClientConfig.send_size  # the client's default: frames as captured
 
     def client_flags(self, *, on_device_ms: float = 0.0) -> list[str]:
         """The ``edgeis-client`` flags of this system (``on_device_ms``: the modelled time of
@@ -68,7 +66,7 @@ SYSTEMS: dict[str, SystemSpec] = {
         SystemSpec(name="edgeis", tracker="edgeis", policy="keyframe", codec="jpeg-tiles",
                    accelerated=True),
         SystemSpec(name="edgeis-old-default", tracker="edgeis", policy="best-effort",
-                   codec="jpeg-tiles", accelerated=False, send_size=SEND_CAPTURED),
+                   codec="jpeg-tiles", accelerated=False),
         SystemSpec(name="edgeis-best-effort", tracker="edgeis", policy="best-effort",
                    codec="jpeg-tiles", accelerated=True),
         SystemSpec(name="eaar", tracker="eaar", policy="best-effort", codec="jpeg",
