@@ -30,6 +30,8 @@ from edgeis.protocol import (
     TileClass,
     decode_message,
     encode_message,
+    input_scale,
+    input_size,
 )
 
 SQUARE = np.array([[0, 0], [8, 0], [8, 6], [0, 6]], dtype=np.int32)
@@ -430,6 +432,16 @@ CONSTRUCTION_REJECTIONS: list[tuple[Any, dict[str, Any], str]] = [
         {"server_id": "edge a"},
         f"InferReply.server_id: 'edge a' is not a valid name {NAME_RULE}",
     ),
+    (
+        hello_reply,
+        {"input_min_side": 320},
+        "HelloReply.input_min_side: input sides are both 0 (any size) or both set, got 320 and 0",
+    ),
+    (
+        hello_reply,
+        {"input_min_side": 320, "input_max_side": 300},
+        "HelloReply.input_max_side: input_max_side 300 is below input_min_side 320",
+    ),
     (stats, {"queue_depth": -1}, "Stats.queue_depth: -1 is out of range 0..9223372036854775807"),
     (stats, {"mean_batch_size": NAN}, "Stats.mean_batch_size: must be finite, got nan"),
     (stats, {"model_ms_p50": INF}, "Stats.model_ms_p50: must be finite, got inf"),
@@ -692,3 +704,10 @@ def test_the_protocol_package_imports_no_io() -> None:
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_the_input_size_is_the_models_own_resize_never_larger() -> None:
+    assert input_size(640, 480, 320, 428) == (426, 320)  # as torchvision resizes it
+    assert input_size(1280, 480, 320, 428) == (428, 160)  # the long side's limit binds
+    assert input_size(320, 240, 320, 428) == (320, 240)  # never scaled up
+    assert input_size(640, 480, 0, 0) == (640, 480) and input_scale(640, 480, 0, 0) == 1.0

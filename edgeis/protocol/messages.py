@@ -89,7 +89,7 @@ class HelloReply(Message):
     input_min_side/input_max_side: the model's input resize, pixels (``input_scale``): it scales
     a frame so that its shorter side is input_min_side unless its longer side would pass
     input_max_side, so a frame sent larger than that carries pixels the model discards; 0: it
-    takes any size as it comes (an oracle, or a server of an earlier revision).
+    said nothing of it (a server of an earlier revision), the device sends as captured.
     """
 
     server_id: Annotated[str, Wire("sid", Name())]
