@@ -72,8 +72,8 @@ class SceneTruthSegmenter:
         scene = SquareScene()
         found = []
         for t in tasks:
-            h, w = t.image.shape[:2]
-            self.sizes.add((w, h))
+            self.sizes.add((t.image.shape[1], t.image.shape[0]))
+            h, w = t.mask_shape  # the captured size, for a frame sent smaller
             truth = resized_mask(scene.frame(t.frame_id).truth.mask(1), w, h)
             found.append([Detection(class_id=1, score=1.0, mask=truth)])
         return found

@@ -166,8 +166,10 @@ def test_the_field_oracle_answers_what_the_servers_oracle_answers():
     names = ("background", "box", "cylinder", "pipe", "tank")
     sides = (320, 428)  # a 640 x 480 frame reaches the model as 426 x 320
     small = cv2.resize(frame.image, (426, 320), interpolation=cv2.INTER_AREA)
-    for image in (frame.image, small):  # as captured, and as sent at the model's input size
-        task = SegmentationTask(image=image, frame_id=12, source_ref=source.ref)
+    # as captured; sent at the model's input size, answered there or at the captured size
+    for image, result in ((frame.image, None), (small, None), (small, (480, 640))):
+        task = SegmentationTask(image=image, frame_id=12, source_ref=source.ref,
+                                result_size=result)  # fmt: skip
         (served,) = OracleSegmenter(class_names=names, input_sides=sides).segment([task])
         oracle = TruthOracle(names, sides)
         oracle.expect(source.ref, 12, frame.truth)
@@ -175,7 +177,10 @@ def test_the_field_oracle_answers_what_the_servers_oracle_answers():
         assert len(field) == len(served) > 0
         for a, b in zip(field, served, strict=True):
             assert a.class_id == b.class_id and np.array_equal(a.mask, b.mask)
-            assert a.mask.shape == image.shape[:2]
+            assert a.mask.shape == task.mask_shape
+        if task.mask_shape == (480, 640):  # the truth itself
+            assert all(np.array_equal(d.mask, frame.truth.mask(k)) for d, k in
+                       zip(field, sorted(frame.truth.classes), strict=False))  # fmt: skip
         with pytest.raises(SegmenterError, match="not open"):
             oracle.segment([task])  # each expected request is answered once
     odd = SegmentationTask(image=small[:300], frame_id=12, source_ref=source.ref)

@@ -124,3 +124,28 @@ def test_accelerated_priors_add_the_border_strips_only_to_requests_with_regions(
     # No region at all: the whole frame is searched, no strip narrows that.
     bare = segmenter.priors(SegmentationTask(image=image, frame_id=0))
     assert bare["boxes"].shape == (0, 4)
+
+
+def test_a_frame_sent_at_the_models_input_size_is_answered_as_the_captured_one():
+    """The bundled model on a synthetic frame, as captured and scaled down (bilinear, as its own
+    resize) to its input size with the result asked at the captured size: the same objects,
+    with the same masks but for the odd pixel."""
+    import cv2
+
+    from edgeis.datasets import open_source
+    from edgeis.protocol import input_size
+
+    torch.set_num_threads(1)
+    segmenter = MaskRCNNSegmenter(MaskRCNNConfig())
+    frame = open_source("synthetic:medium:seed=7:frames=4").frame(3)
+    h, w = frame.image.shape[:2]
+    size = input_size(w, h, *segmenter.input_sides)
+    assert size == (426, 320)
+    small = cv2.resize(frame.image, size, interpolation=cv2.INTER_LINEAR)
+    (captured,) = segmenter.segment([SegmentationTask(image=frame.image, frame_id=0)])
+    (sent,) = segmenter.segment([SegmentationTask(image=small, frame_id=0, result_size=(h, w))])
+    assert len(sent) == len(captured) > 0
+    for a, b in zip(sorted(captured, key=lambda d: -d.score), sorted(sent, key=lambda d: -d.score),
+                    strict=True):  # fmt: skip
+        assert a.class_id == b.class_id and b.mask.shape == (h, w)
+        assert (a.mask & b.mask).sum() / (a.mask | b.mask).sum() > 0.97

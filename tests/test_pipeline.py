@@ -151,7 +151,7 @@ def test_pacing_waits_out_the_servers_queue_before_the_next_send():
 
 
 def _reply_at(frame: Frame, width: int, height: int) -> InferReply:
-    """A model's reply to ``frame`` sent at width x height: the truth drawn at that size."""
+    """A model's reply to ``frame``, drawn at width x height: the truth at that size."""
     small = resized_mask(frame.truth.mask(1), width, height)
     instance = Instance(class_id=1, score=0.9, box=(0.0, 0.0, 1.0, 1.0),
                         rings=mask_to_rings(small))  # fmt: skip
@@ -171,7 +171,9 @@ def test_a_frame_goes_at_the_models_input_size_and_its_reply_comes_back_at_the_c
     assert (request.image.width, request.image.height) == sent
     assert request.image.regions.tiles.shape == (-(-sent[1] // 32), -(-sent[0] // 32))
     assert request.new_content_boxes == (full_frame_box(*sent),)  # the first frame: all of it
-    pipeline.accept_reply(first, _reply_at(_frame(0), *sent), request)
+    assert request.result_size() == (W, H)  # the reply comes at the camera's size
+    assert request.result_width == (W if sent != (W, H) else 0)
+    pipeline.accept_reply(first, _reply_at(_frame(0), W, H), request)
     pipeline.end_offload()
     later = pipeline.process(_frame(1))
     (shown,) = later.shown

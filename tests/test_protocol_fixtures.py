@@ -93,6 +93,8 @@ INFER_REQUEST = InferRequest(
     priors=(PRIOR,),
     new_content_boxes=((0.0, 0.0, 16.5, 12.25),),
     source_ref="synthetic/easy/seed-3",
+    result_width=128,
+    result_height=96,
 )
 INSTANCE = Instance(class_id=1, score=0.75, box=BOX, rings=(RING,))
 SERVER_TIMINGS = ServerTimings(
@@ -277,11 +279,24 @@ def test_a_hello_reply_without_input_sides_decodes_to_any_size() -> None:
     assert new_keys == {"in_min", "in_max"}
 
 
+def test_an_infer_request_without_a_result_size_is_answered_at_its_images() -> None:
+    """A device of the revision before the result size sent none: the server reads (0, 0) and
+    draws the reply at the image's own size."""
+    before = decode_message(stored("infer_request_before_result.bin"), InferRequest)
+    assert before == dataclasses.replace(INFER_REQUEST, result_width=0, result_height=0)
+    assert before.result_size() == (64, 48)
+    new_keys = set(msgpack.unpackb(stored("infer_request.bin"))) - set(
+        msgpack.unpackb(stored("infer_request_before_result.bin"))
+    )
+    assert new_keys == {"rw", "rh"}
+
+
 def test_every_stored_file_is_checked() -> None:
     names = {path.name for path in FIXTURES.glob("*.bin")}
     checked = set(MESSAGE_FIXTURES) | {
         "hello_reply_older.bin",
         "hello_reply_before_input.bin",
+        "infer_request_before_result.bin",
         "stats_older.bin",
         "stats.bin",
         "request_hello.bin",

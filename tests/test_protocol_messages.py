@@ -442,6 +442,17 @@ CONSTRUCTION_REJECTIONS: list[tuple[Any, dict[str, Any], str]] = [
         {"input_min_side": 320, "input_max_side": 300},
         "HelloReply.input_max_side: input_max_side 300 is below input_min_side 320",
     ),
+    (
+        infer_request,
+        {"result_width": 128},
+        "InferRequest.result_width: result sides are both 0 (the image's size) or both set, "
+        "got 128 and 0",
+    ),
+    (
+        infer_request,
+        {"result_width": 320, "result_height": 240},
+        "InferRequest.result_width: result size 320x240 is smaller than the 640x480 image",
+    ),
     (stats, {"queue_depth": -1}, "Stats.queue_depth: -1 is out of range 0..9223372036854775807"),
     (stats, {"mean_batch_size": NAN}, "Stats.mean_batch_size: must be finite, got nan"),
     (stats, {"model_ms_p50": INF}, "Stats.model_ms_p50: must be finite, got inf"),
@@ -685,7 +696,7 @@ def test_byte_string_map_keys_do_not_stand_in_for_str_keys() -> None:
 def test_wire_keys_and_order_are_the_documented_ones() -> None:
     assert list(wire_of(hello())) == ["cid", "fx", "fy", "cx", "cy", "w", "h", "fps", "caps"]
     assert list(wire_of(infer_request())) == [
-        "cid", "fid", "t_cap", "img", "priors", "ncb", "src"
+        "cid", "fid", "t_cap", "img", "priors", "ncb", "src", "rw", "rh"
     ]  # fmt: skip
     assert list(wire_of(infer_reply())) == ["fid", "sid", "inst", "tim"]
     rings = wire_of(instance())["rings"]

@@ -4,6 +4,7 @@ of a model."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import threading
 import time
@@ -189,6 +190,9 @@ async def test_bad_requests_get_clear_errors_and_the_server_keeps_serving(square
             SERVER,
             InferRequest(client_id="dev-1", frame_id=1, capture_time_s=0.0, image=wrong_size),
         )
+    huge = dataclasses.replace(frame_request(1), result_width=8000, result_height=6400)
+    with pytest.raises(EdgeError, match="result size is 8000x6400, the limit is 1920x1080"):
+        await stub.infer(SERVER, huge)  # masks that large would cost the server as such a frame
     ok = await stub.infer(SERVER, frame_request(5))
     assert ok.reply.frame_id == 5
 

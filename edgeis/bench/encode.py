@@ -5,8 +5,8 @@ Rows: ``uncompressed`` (the reference the losses are taken from: raw BGR bytes, 
 quality), ``hevc-crf<crf>`` (whole frame at the high tiles' CRF), and the region-quality
 candidates ``jpeg-lowpass``, ``jpeg-tiles``, ``webp-tiles``, ``hevc-roi`` (see
 ``edgeis.encoding.encoders``), and ``jpeg-tiles-model``: ``jpeg-tiles`` of the frame scaled to
-the model's input size (what ``edgeis-client --send-size model`` sends), its masks
-scaled back to the captured size before they are scored. Each frame is partitioned from its
+the model's input size (what ``edgeis-client --send-size model`` sends), its result asked at
+the captured size (GrabCut's scaled up to it). Each frame is partitioned from its
 ground truth (objects' masks dilated by ``margin_px``; an object is dynamic when its
 ground-truth pose moved since the previous frame, and always on sources without poses), as a
 device with exact transfer would.

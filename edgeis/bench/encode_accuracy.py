@@ -68,12 +68,13 @@ class ModelAccuracy:
         return self.segmenter.input_sides
 
     def predict(self, image: np.ndarray, shape: tuple[int, int] | None = None) -> list[Prediction]:
-        """Detections on an (H, W, 3) uint8 BGR image, their masks scaled to ``shape`` (H, W)
-        when given (a frame sent smaller than captured)."""
+        """Detections on an (H, W, 3) uint8 BGR image, their masks drawn at ``shape`` (H, W)
+        when given (a frame sent smaller than captured asks for its result at that size)."""
         from edgeis.server.segmenters import SegmentationTask
 
-        found = self.segmenter.segment([SegmentationTask(image=image, frame_id=0)])[0]
-        return [Prediction(class_id=d.class_id, mask=_at(d.mask, shape)) for d in found]
+        task = SegmentationTask(image=image, frame_id=0, result_size=shape)
+        found = self.segmenter.segment([task])[0]
+        return [Prediction(class_id=d.class_id, mask=d.mask) for d in found]
 
     def reference(self, image: np.ndarray, truth: GroundTruth | None) -> list[Prediction]:
         """What is compared against on the uncompressed frame."""
@@ -88,7 +89,7 @@ class ModelAccuracy:
         shape: tuple[int, int] | None = None,
     ) -> None:
         """Add one decoded frame's samples to ``tally`` (``shape``: the captured (H, W) its
-        masks are scaled to first, for a frame sent smaller)."""
+        masks are drawn at, for a frame sent smaller)."""
         predictions = self.predict(decoded, shape)
         if truth is not None:
             tally.vs_truth.add(match_instances(predictions, truth))

@@ -20,7 +20,8 @@ The steps, in the order a driver calls them:
    encoding and priors (paper V), as the ``InferRequest`` to send; observers see it
    (``RequestBuilt``). With ``send_size`` "model" the frame goes at the size the server's model
    resizes it to (``model_input``, from its HelloReply): the partition, priors and boxes are
-   drawn at that size, and the reply's contours are scaled back to the camera's.
+   drawn at that size, and the request asks for the reply at the camera's
+   (``InferRequest.result_width``), which the model draws as precisely as on the captured frame.
 4. ``accept_reply(step, reply, request)`` (or ``accept_masks`` for a model run on the device):
    stable instance ids, then the tracker's update; observers see it (``ResultApplied``).
 5. ``answered(...)`` or ``failed(reason)``, then ``end_offload()`` (the slot is given back).
@@ -325,6 +326,8 @@ class DevicePipeline:
         (image, priors, boxes), prepare_ms = self.cost.run(
             STEP_PREPARE, lambda: self._prepare(step, model_input)
         )
+        height, width = step.frame.image.shape[:2]
+        scaled = (image.width, image.height) != (width, height)
         request = InferRequest(
             client_id=self.client_id,
             frame_id=step.frame.index,
@@ -333,6 +336,8 @@ class DevicePipeline:
             priors=priors,
             new_content_boxes=boxes,
             source_ref=self.source_ref,
+            result_width=width if scaled else 0,  # a scaled frame's reply: at the camera's size
+            result_height=height if scaled else 0,
         )
         event = RequestBuilt(request=request, now_s=now_s, prepare_ms=prepare_ms)
         for observer in self.observers:
@@ -378,11 +383,11 @@ class DevicePipeline:
         )
 
     def accept_reply(self, step: FrameStep, reply: InferReply, request: InferRequest) -> float:
-        """Rasterise the reply's contours (drawn on ``request``'s image, the one ``reply``
-        answers: at its size, then scaled to the camera's) and hand them to the tracker
+        """Rasterise the reply's contours (drawn at ``request``'s result size, the request
+        ``reply`` answers; scaled to the camera's should it differ) and hand them to the tracker
         (``accept_masks``); the device time it took, ms."""
         height, width = step.frame.image.shape[:2]
-        sent_w, sent_h = request.image.width, request.image.height
+        sent_w, sent_h = request.result_size()
 
         def work() -> None:
             found = [

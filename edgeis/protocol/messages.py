@@ -203,7 +203,10 @@ class InferRequest(Message):
     new_content_boxes: regions the device could not explain by transfer, pixels; a box that
     covers the whole frame (``full_frame_box``) asks for a full-frame search, as does a request
     with neither priors nor new-content boxes (``asks_full_search``);
-    source_ref: names a dataset sequence for the ground-truth "oracle" segmenter, "" when none.
+    source_ref: names a dataset sequence for the ground-truth "oracle" segmenter, "" when none;
+    result_width/result_height: the size the device shows results at, pixels, when it sent its
+    frame scaled down to it (``input_size``): the reply's boxes and contours are drawn at that
+    size, as the model would draw them on the captured frame; 0: at the image's own size.
     """
 
     client_id: Annotated[str, Wire("cid", Name())]
@@ -217,6 +220,29 @@ class InferRequest(Message):
         tuple[Box, ...], Wire("ncb", TupleOf(BoxValue(), MAX_INSTANCES))
     ] = ()
     source_ref: Annotated[str, Wire("src", Text(0, MAX_TEXT_CHARS))] = ""
+    result_width: Annotated[int, Wire("rw", IntRange(0, MAX_IMAGE_SIDE))] = 0
+    result_height: Annotated[int, Wire("rh", IntRange(0, MAX_IMAGE_SIDE))] = 0
+
+    def _check(self) -> None:
+        if (self.result_width == 0) != (self.result_height == 0):
+            raise FieldError(
+                "result sides are both 0 (the image's size) or both set, got "
+                f"{self.result_width} and {self.result_height}",
+                "result_width",
+            )
+        w, h = self.image.width, self.image.height
+        if self.result_width and (self.result_width < w or self.result_height < h):
+            raise FieldError(
+                f"result size {self.result_width}x{self.result_height} is smaller than the "
+                f"{w}x{h} image",
+                "result_width",
+            )
+
+    def result_size(self) -> tuple[int, int]:
+        """(width, height) the reply is drawn at: the result sides, or the image's."""
+        if self.result_width:
+            return self.result_width, self.result_height
+        return self.image.width, self.image.height
 
     def asks_full_search(self) -> bool:
         """Whether the device asks for the whole frame to be searched: it names no region, or

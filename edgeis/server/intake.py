@@ -61,6 +61,12 @@ class FrameIntake:
                 StatusCode.INVALID_ARGUMENT,
                 f"image is {image.width}x{image.height}, the limit is {limits[0]}x{limits[1]}",
             )
+        result_w, result_h = request.result_size()  # the masks drawn cost as an image that big
+        if result_w > limits[0] or result_h > limits[1]:
+            raise RequestFailed(
+                StatusCode.INVALID_ARGUMENT,
+                f"result size is {result_w}x{result_h}, the limit is {limits[0]}x{limits[1]}",
+            )
         try:
             cost_px = check_image_header(image)
         except ImageTooCostly:

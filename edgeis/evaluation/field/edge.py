@@ -141,7 +141,7 @@ class TruthOracle:
             if truth is None:
                 raise SegmenterError("source_ref: is not open on this server")
             captured = truth.instance_map.shape[:2]
-            results.append(truth_masks(truth, captured, task.image.shape[:2], self.input_sides))
+            results.append(truth_masks(truth, captured, task, self.input_sides))
         return results
 
 

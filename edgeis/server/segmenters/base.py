@@ -20,6 +20,9 @@ class SegmentationTask:
     image: (H, W, 3) uint8 BGR. priors: objects the device transferred (class, box, contour).
     new_content_boxes: (x0, y0, x1, y1) pixel boxes of content the device has not seen labelled.
     source_ref / frame_id: name the dataset frame (used by the ground-truth oracle only).
+    result_size: (H, W) the detections' masks are drawn at, when ``image`` is the device's
+    frame scaled down to the model's input size (the masks at the captured size, as the model
+    would give them on that frame); None: at the image's size.
     """
 
     image: np.ndarray
@@ -27,6 +30,12 @@ class SegmentationTask:
     source_ref: str = ""
     priors: tuple[Prior, ...] = ()
     new_content_boxes: tuple[Box, ...] = ()
+    result_size: tuple[int, int] | None = None
+
+    @property
+    def mask_shape(self) -> tuple[int, int]:
+        """(H, W) of the masks this task's detections carry."""
+        return self.result_size if self.result_size is not None else self.image.shape[:2]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -57,5 +66,6 @@ class Segmenter(Protocol):
     """(min, max) of the input resize (``HelloReply.input_min_side``), pixels; (0, 0): any size."""
 
     def segment(self, tasks: Sequence[SegmentationTask]) -> list[list[Detection]]:
-        """Detections for each task, in task order. Raises SegmenterError for a task's bad input."""
+        """Detections for each task, in task order, their masks of the task's ``mask_shape``.
+        Raises SegmenterError for a task's bad input."""
         ...

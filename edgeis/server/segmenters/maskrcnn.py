@@ -220,6 +220,18 @@ class MaskRCNNSegmenter:
             backbone_bf16=config.backbone_bf16,
         )
         drop_scores_below(self._model, config.score_threshold)  # the same detections, sooner
+        # While raw_outputs sets _paste_sizes, the transform draws the detections at those
+        # sizes: torchvision scales the boxes from its input to them and pastes each mask there
+        # from the mask head's 28 x 28, so a frame sent at the model's input size is answered
+        # at the captured size as precisely as the captured frame would be.
+        self._paste_sizes: list[tuple[int, int]] | None = None
+        stock_postprocess = self._model.transform.postprocess
+
+        def postprocess(result, image_shapes, original_image_sizes):
+            sizes = original_image_sizes if self._paste_sizes is None else self._paste_sizes
+            return stock_postprocess(result, image_shapes, sizes)
+
+        self._model.transform.postprocess = postprocess
 
     @property
     def model(self) -> torch.nn.Module:
@@ -228,7 +240,9 @@ class MaskRCNNSegmenter:
 
     def segment(self, tasks: Sequence[SegmentationTask]) -> list[list[Detection]]:
         priors = [self.priors(task) for task in tasks] if self._config.accelerate else None
-        outputs = self.raw_outputs([task.image for task in tasks], priors)
+        outputs = self.raw_outputs(
+            [task.image for task in tasks], priors, [task.mask_shape for task in tasks]
+        )
         return [self._detections(output) for output in outputs]
 
     def priors(self, task: SegmentationTask) -> Priors:
@@ -243,16 +257,23 @@ class MaskRCNNSegmenter:
 
     @torch.inference_mode()
     def raw_outputs(
-        self, images: Sequence[np.ndarray], priors: Sequence[Priors] | None = None
+        self,
+        images: Sequence[np.ndarray],
+        priors: Sequence[Priors] | None = None,
+        mask_shapes: Sequence[tuple[int, int]] | None = None,
     ) -> list[dict[str, torch.Tensor]]:
         """torchvision's output dicts for (H, W, 3) uint8 BGR ``images``: every detection the
         model keeps (those scoring at least the configured threshold: ``drop_scores_below``),
         before the mask threshold (``priors``: one dict per image, used by the accelerated model
-        only)."""
+        only), boxes and masks at ``mask_shapes`` (H, W) when given, else at each image's size."""
         tensors = [image_tensor(image, self._device, self._dtype) for image in images]
-        if self._config.accelerate and priors is not None:
-            return self._model(tensors, list(priors))
-        return self._model(tensors)
+        self._paste_sizes = None if mask_shapes is None else list(mask_shapes)
+        try:
+            if self._config.accelerate and priors is not None:
+                return self._model(tensors, list(priors))
+            return self._model(tensors)
+        finally:
+            self._paste_sizes = None
 
     def _detections(self, output: dict[str, torch.Tensor]) -> list[Detection]:
         kept = threshold_output(

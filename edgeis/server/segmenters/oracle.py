@@ -14,8 +14,8 @@ source's files (the server sends them to the device).
 
 Like the model it stands for, the oracle takes a frame at its captured size or scaled down to
 its ``input_sides`` (as a device sends it to a server that says it resizes so), and answers at
-the size it was given: the truth is scaled to it (``truth_masks``), as the model's masks come
-at the size of the image it was given.
+the size the task asks for (``truth_masks``): the captured size, or the image's, to which the
+truth is scaled.
 """
 
 from __future__ import annotations
@@ -69,13 +69,14 @@ def footprint_bytes(root: object) -> int:
 
 
 def truth_masks(
-    truth: GroundTruth, captured: tuple[int, int], image: tuple[int, int], sides: tuple[int, int]
+    truth: GroundTruth, captured: tuple[int, int], task: SegmentationTask, sides: tuple[int, int]
 ) -> list[Detection]:
-    """The instances of ``truth`` (a frame captured ``captured`` (H, W)) as detections at the
-    ``image`` (H, W) the segmenter was given: the captured size, or that size scaled to the
-    input ``sides`` (each mask area-averaged down: ``resized_mask``); SegmenterError for
-    any other size."""
+    """The instances of ``truth`` (a frame captured ``captured`` (H, W)) as ``task``'s
+    detections: its image is the captured frame or that frame scaled to the input ``sides``,
+    and the masks are drawn at its ``mask_shape`` (the captured size, or the image's: each mask
+    area-averaged down, ``resized_mask``); SegmenterError for any other size."""
     h, w = captured
+    image = task.image.shape[:2]
     scaled = input_size(w, h, *sides)[::-1]
     if image not in (captured, scaled):
         raise SegmenterError(
@@ -83,14 +84,19 @@ def truth_masks(
             + (f" or {scaled[1]}x{scaled[0]} scaled to the model's input" if scaled != captured
                else "")
         )  # fmt: skip
+    shape = task.mask_shape
+    if shape not in (captured, image):
+        raise SegmenterError(
+            f"result_width: the result size {shape[1]}x{shape[0]} is neither the source's "
+            f"frame ({w}x{h}) nor the image's"
+        )
     found = []
     for instance_id in sorted(truth.classes):
         mask = truth.mask(instance_id)
         if not mask.any():
             continue
-        if image != captured:
-            mask = resized_mask(mask, image[1], image[0])
-        found.append(Detection(class_id=int(truth.classes[instance_id]), score=1.0, mask=mask))
+        found.append(Detection(class_id=int(truth.classes[instance_id]), score=1.0,
+                               mask=resized_mask(mask, shape[1], shape[0])))  # fmt: skip
     return found
 
 
@@ -161,9 +167,7 @@ class OracleSegmenter:
         frame = source.frame(task.frame_id)
         if frame.truth is None:
             raise SegmenterError("source_ref: has no ground truth")
-        return truth_masks(
-            frame.truth, frame.image.shape[:2], task.image.shape[:2], self.input_sides
-        )
+        return truth_masks(frame.truth, frame.image.shape[:2], task, self.input_sides)
 
     def _source(self, ref: str, *, open_missing: bool) -> FrameSource:
         """The open source ``ref``; with ``open_missing`` opened here if it is not yet (one
