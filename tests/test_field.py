@@ -272,3 +272,15 @@ def test_signal_analysis_finds_the_signal_that_predicts_iou() -> None:
     assert result["correlation"]["new_content_share"] < -0.95
     assert abs(result["correlation"]["confidence"]) < 0.3
     assert result["device_fit_r2"] > 0.95
+
+
+def test_frames_sent_at_the_models_input_size_cost_fewer_bytes_up():
+    import dataclasses
+
+    captured = run_field(_config(1))[0]["devices"][0]
+    model_size = dataclasses.replace(SYSTEMS["bound"], send_size="model")
+    scaled = run_field(_config(1, system=model_size))[0]["devices"][0]
+    assert scaled["offloads"] >= captured["offloads"] > 0
+    per_frame = scaled["bytes_up"] / scaled["offloads"]
+    assert per_frame < 0.7 * captured["bytes_up"] / captured["offloads"]  # 0.44 x the pixels
+    assert scaled["mean_iou"] > 0.5  # the truth, answered at the captured size

@@ -3,7 +3,7 @@
     edgeis field --devices 8 --mix wifi-5ghz:5,lte:3 --edge-profile agx-xavier --seconds 60
                  --systems edgeis,eaar,edgeduet,bound [--servers 2] [--ramp 1,2,4,8,16]
                  [--order arrival|need|oracle|new-content|new-content-age]
-                 [--device-ms 15,9,5] [--lte-traces DIR]
+                 [--device-ms 15,9,5] [--lte-traces DIR] [--send-size captured|model]
                  --json out.json [--plots DIR]
 
 Device ``i`` watches its own scene (``<dataset>:seed=i``) over its own seeded link; the mix is
@@ -27,7 +27,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from edgeis.client.config import ClientConfig
+from edgeis.client.config import SEND_SIZES, ClientConfig
 from edgeis.evaluation.field.costs import EdgeCostModel, resolve_cost_model
 from edgeis.evaluation.field.edge import FIELD_ORDERS
 from edgeis.evaluation.field.engine import (
@@ -139,6 +139,10 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the servers' batch limit, or 'auto': the size up to "
                         f"{server.max_batch} with the best throughput in the edge's cost "
                         "model (default auto)")  # fmt: skip
+    parser.add_argument("--send-size", choices=SEND_SIZES, default=None,
+                        help="frames as captured or at the model's input size, for "
+                        "every system (edgeis-client --send-size; default: each system's "
+                        "own)")  # fmt: skip
     pacing = ClientConfig().pacing
     parser.add_argument("--pacing", type=float, default=pacing,
                         help="devices pause this share of their last request's queue wait "
@@ -203,6 +207,8 @@ def field_command(args: argparse.Namespace) -> int:
             raise ValueError("--devices and --servers must be >= 1 and --seconds > 0")
         mix = parse_mix(args.mix)
         systems = resolve_systems(args.systems)
+        if args.send_size is not None:
+            systems = [dataclasses.replace(s, send_size=args.send_size) for s in systems]
         edge = resolve_cost_model(args.edge_profile, ciia=args.ciia)
         timing = _timing(args.device_ms)
         ramp = _counts(args.ramp)
