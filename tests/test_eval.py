@@ -9,7 +9,7 @@ import json
 import pytest
 
 from edgeis.cli import build_parser, main
-from edgeis.evaluation.eval_command import plan_from_args, system_row
+from edgeis.evaluation.eval_command import config_from_args, plan_from_args, system_row
 from edgeis.evaluation.runs import summed_histogram
 from tests.test_loadtest import _report
 
@@ -84,3 +84,11 @@ def test_paper_plan_adds_mobile_only_when_a_mobile_profile_is_given(tmp_path):
     with_mobile = plan("--mobile-profile", "ms:300", "--networks", "lte", "--seconds", "2")
     assert with_mobile.systems[-1] == "mobile-only" and with_mobile.mobile.model_ms == 300.0
     assert with_mobile.networks == ("lte",) and with_mobile.seconds == 2.0
+
+
+def test_send_size_overrides_every_systems_and_is_refused_with_paper(tmp_path, capsys):
+    argv = ["eval", "--systems", "edgeis,eaar", "--send-size", "model", "--seconds", "1"]
+    config = config_from_args(build_parser(argv).parse_args(argv))
+    assert [s.send_size for s in config.systems] == ["model", "model"]
+    code = main(["eval", "--paper", str(tmp_path), "--send-size", "model"])
+    assert code == 2 and "drop --send-size" in capsys.readouterr().err

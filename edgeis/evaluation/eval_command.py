@@ -2,7 +2,8 @@
 
     edgeis eval --systems edgeis,eaar,edgeduet,best-effort --dataset synthetic:medium
                 --network wifi-5ghz --mode sim|live [--motion medium] [--edge-profile agx-xavier]
-                [--seconds 10] [--seeds 2] [--mobile-profile ms:N] --json PATH [--plots DIR]
+                [--seconds 10] [--seeds 2] [--mobile-profile ms:N] [--send-size captured|model]
+                --json PATH [--plots DIR]
     edgeis eval --paper DIR [--mode sim] [--seconds 10] [--seeds 1] [--systems ...]
                 [--networks wifi-2.4ghz,wifi-5ghz,lte] [--mobile-profile ms:N]
                 [--edge-bench PATH | --edge-bench-weights W --edge-bench-frames N]
@@ -19,12 +20,14 @@ processes over zenoh and netem). One JSON row per system: ``{"systems": [{"name"
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+from edgeis.client.config import SEND_SIZES
 from edgeis.evaluation import plots
 from edgeis.evaluation.edge_profiles import EdgeProfile, resolve_edge_profile, with_ciia
 from edgeis.evaluation.paper import PAPER_NETWORKS, PAPER_SYSTEMS, PaperPlan, run_paper
@@ -51,6 +54,11 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"comma-separated (default {EVAL_SYSTEMS}; --paper: all seven); sim mode also "
         "takes 'bound' and 'bound-all', the ground-truth transfer bounds on edgeis's timing",
     )
+    parser.add_argument(
+        "--send-size", choices=SEND_SIZES, default=None,
+        help="frames as captured or at the model's input size, for every system "
+        "(edgeis-client --send-size; default: each system's own; not with --paper)",
+    )  # fmt: skip
     parser.add_argument(
         "--dataset", help="synthetic:PRESET | davis:ROOT:SEQ (default synthetic:medium)"
     )
@@ -133,6 +141,8 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
     _check_counts(args)
     chosen = {k: getattr(args, k) or default for k, default in EVAL_DEFAULTS.items()}
     systems = tuple(resolve_systems(args.systems or EVAL_SYSTEMS))
+    if args.send_size is not None:
+        systems = tuple(dataclasses.replace(s, send_size=args.send_size) for s in systems)
     return EvalConfig(
         systems=systems, mode=args.mode,
         edge=_edge(args), seconds=args.seconds, seeds=args.seeds,
@@ -146,6 +156,8 @@ def plan_from_args(args: argparse.Namespace) -> PaperPlan:
     clashing = [f"--{k}" for k in ("dataset", "json", "plots") if getattr(args, k) is not None]
     if clashing:
         raise ValueError(f"--paper writes its own datasets, JSON and plots; drop {clashing}")
+    if args.send_size is not None:
+        raise ValueError("--paper runs each system as it is; drop --send-size")
     default = (*PAPER_SYSTEMS, "mobile-only") if args.mobile_profile else PAPER_SYSTEMS
     systems = tuple(s.strip() for s in (args.systems or ",".join(default)).split(","))
     mobile = _mobile(args, resolve_systems(",".join(systems)))  # unknown names: ValueError
