@@ -259,6 +259,15 @@ def vo_section(doc: Document) -> str:
     )  # fmt: skip
 
 
+def _send_size(config: Mapping[str, Any]) -> str:
+    """ ", frames at the model's input size" (or "as captured") where a field run set every
+    system's send size; "" where each system sent as it does."""
+    size = config.get("send_size")
+    if size is None:
+        return ""
+    return ", frames at the model's input size" if size == "model" else ", frames as captured"
+
+
 def _device_costs(timing: object) -> str:
     if isinstance(timing, Mapping):
         return (f"fixed, {timing['process_ms']:g} / {timing['prepare_ms']:g} / "
@@ -296,7 +305,8 @@ def field_section(doc: Document) -> str:
         f"{config['seconds']:g} s, {config['servers']} server(s) `{edge['name']}` "
         f"({_number(edge['frame_ms'], 0)} ms a frame, CIIA x {_number(edge['ciia_factor'], 2)}), "
         f"batch limit {config['server']['max_batch']}, order {config['server']['order']}, "
-        f"pacing {config.get('pacing', 0)}; device costs {_device_costs(config['device_timing'])}."
+        f"pacing {config.get('pacing', 0)}{_send_size(config)}; device costs "
+        f"{_device_costs(config['device_timing'])}."
         " A server's utilisation is its model's busy share of the run (a call still running at "
         "the end counts whole).\n\n"
     )
@@ -527,8 +537,9 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
             servers = (
                 "one edge server" if config["servers"] == 1 else f"{config['servers']} servers"
             )
-            text = (f"{config['devices']} devices on {servers} (order {config['server']['order']}, "
-                    f"pacing {config.get('pacing', 0):g}): mean IoU ") + ", ".join(
+            setting = (f"order {config['server']['order']}, pacing {config.get('pacing', 0):g}"
+                       f"{_send_size(config)}")  # fmt: skip
+            text = f"{config['devices']} devices on {servers} ({setting}): mean IoU " + ", ".join(
                 f"{r['name']} {_number(r['mean_iou'], 3)} ({_number(single.get(r['name']), 3)}"
                 " alone)" for r in doc["systems"]
             )  # fmt: skip

@@ -161,3 +161,17 @@ def test_a_run_note_rounds_its_float_settings():
 
     note = _run_note({"ciia_factor": 0.9517942166316771, "seconds": 10.0, "seeds": 2})
     assert note == "Run: ciia_factor 0.9518, seconds 10, seeds 2.\n\n"
+
+
+def test_the_readme_row_of_a_field_run_says_when_every_system_sent_at_the_models_size():
+    from edgeis.report import SECTIONS, headline_rows
+
+    kind = next(k for k, section in enumerate(SECTIONS) if section[0] == "Field deployment")
+    config = {"devices": 8, "servers": 1, "server": {"order": "need"}, "pacing": 1.0}
+    doc = {"provenance": PROVENANCE, "systems": [{"name": "edgeis", "mean_iou": 0.7}],
+           "single_device": {"edgeis": 0.88}, "config": config}  # fmt: skip
+    ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
+    assert text.startswith("[8 devices on one edge server (order need, pacing 1): mean IoU")
+    config["send_size"] = "model"
+    ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
+    assert "(order need, pacing 1, frames at the model's input size): mean IoU edgeis 0.700" in text

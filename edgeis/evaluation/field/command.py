@@ -299,7 +299,7 @@ def run_document(
             "seconds": args.seconds, "servers": args.servers, "edge": edge.to_dict(),
             "server": dataclasses.asdict(server),
             "device_timing": "measured" if timing.measured else dataclasses.asdict(timing),
-            "pacing": args.pacing, "order": args.order,
+            "pacing": args.pacing, "order": args.order, "send_size": args.send_size,
             "lte_traces": None if args.lte_traces is None else str(args.lte_traces),
         },
     }  # fmt: skip
