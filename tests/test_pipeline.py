@@ -193,3 +193,12 @@ def test_a_server_that_says_no_input_size_gets_the_frame_as_captured():
     step = pipeline.process(_frame(0))
     request = pipeline.encode(step, capture_time_s=0.0, now_s=0.0).request
     assert (request.image.width, request.image.height) == (W, H)
+
+
+def test_a_reply_drawn_at_another_size_than_the_cameras_is_refused():
+    pipeline, _ = _pipeline(send_size="model")
+    step = pipeline.process(_frame(0))
+    request = pipeline.encode(step, capture_time_s=0.0, now_s=0.0, model_input=(48, 64)).request
+    unscaled = dataclasses.replace(request, result_width=0, result_height=0)  # 64 x 48
+    with pytest.raises(ValueError, match="frame 0's reply is drawn at 64x48, the camera's frame"):
+        pipeline.accept_reply(step, _reply_at(_frame(0), 64, 48), unscaled)

@@ -383,18 +383,23 @@ class DevicePipeline:
         )
 
     def accept_reply(self, step: FrameStep, reply: InferReply, request: InferRequest) -> float:
-        """Rasterise the reply's contours (drawn at ``request``'s result size, the request
-        ``reply`` answers; scaled to the camera's should it differ) and hand them to the tracker
-        (``accept_masks``); the device time it took, ms."""
+        """Rasterise the reply's contours and hand them to the tracker (``accept_masks``); the
+        device time it took, ms. ``request``, the one ``reply`` answers, asked for the reply at
+        the camera's size (a frame sent smaller asks for it by its result size); ValueError
+        for one that did not (a driver pairing a reply with another frame's request)."""
         height, width = step.frame.image.shape[:2]
-        sent_w, sent_h = request.result_size()
+        if request.result_size() != (width, height):
+            drawn = "x".join(map(str, request.result_size()))
+            raise ValueError(
+                f"frame {request.frame_id}'s reply is drawn at {drawn}, the camera's frame is "
+                f"{width}x{height}"
+            )
 
         def work() -> None:
             found = [
-                (instance.class_id, instance.score,
-                 resized_mask(rings_to_mask(instance.rings, sent_h, sent_w), width, height))
+                (instance.class_id, instance.score, rings_to_mask(instance.rings, height, width))
                 for instance in reply.instances
-            ]  # fmt: skip
+            ]
             self._apply(step, found)
 
         _, accept_ms = self.cost.run(STEP_ACCEPT, work)
