@@ -158,7 +158,7 @@ def bench_source(
     rows = [Row("uncompressed"), *(Row(c.name) for c in candidates(config))]
     encoders = candidates(config)
     at_input = Row(MODEL_SIZE_ROW)
-    tiles = build_encoder("jpeg-tiles", config)
+    tiles = next(c for c in encoders if c.name == "jpeg-tiles")  # its encoder, on the small frame
     shares, layout_sizes, prior_sizes = [], [], []
     for index in indices:
         frame = source.frame(index)
@@ -191,7 +191,7 @@ def bench_source(
         height, width = frame.image.shape[:2]
         size = input_size(width, height, *measure.input_sides)
         small = cv2.resize(frame.image, size, interpolation=cv2.INTER_LINEAR)  # as the device
-        decoded = _code(at_input, Candidate(MODEL_SIZE_ROW, tiles), small,
+        decoded = _code(at_input, tiles, small,
                         truth_layout(frame.truth, previous, config, size=size))  # fmt: skip
         measure.score(at_input.tally, decoded, frame.truth, reference, shape=(height, width))
         if second is not None:

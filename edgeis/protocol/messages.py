@@ -61,6 +61,15 @@ _TOKENS = TupleOf(Token(), MAX_NAMES)
 _RINGS = RingList(MAX_RINGS)
 
 
+def _both_or_neither(first: int, second: int, path: str, what: str, meaning: str) -> None:
+    """FieldError on ``path`` (the pair's first field) unless the pair of ``what`` sides are
+    both 0 (``meaning``) or both set."""
+    if (first == 0) != (second == 0):
+        raise FieldError(
+            f"{what} sides are both 0 ({meaning}) or both set, got {first} and {second}", path
+        )
+
+
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Hello(Message):
     """A client introduces itself and its camera (pinhole intrinsics in pixels)."""
@@ -108,12 +117,9 @@ class HelloReply(Message):
     input_max_side: Annotated[int, Wire("in_max", IntRange(0, MAX_IMAGE_SIDE))] = 0
 
     def _check(self) -> None:
-        if (self.input_min_side == 0) != (self.input_max_side == 0):
-            raise FieldError(
-                "input sides are both 0 (any size) or both set, got "
-                f"{self.input_min_side} and {self.input_max_side}",
-                "input_min_side",
-            )
+        _both_or_neither(
+            self.input_min_side, self.input_max_side, "input_min_side", "input", "any size"
+        )
         if self.input_max_side < self.input_min_side:
             raise FieldError(
                 f"input_max_side {self.input_max_side} is below input_min_side "
@@ -224,12 +230,9 @@ class InferRequest(Message):
     result_height: Annotated[int, Wire("rh", IntRange(0, MAX_IMAGE_SIDE))] = 0
 
     def _check(self) -> None:
-        if (self.result_width == 0) != (self.result_height == 0):
-            raise FieldError(
-                "result sides are both 0 (the image's size) or both set, got "
-                f"{self.result_width} and {self.result_height}",
-                "result_width",
-            )
+        _both_or_neither(
+            self.result_width, self.result_height, "result_width", "result", "the image's size"
+        )
         w, h = self.image.width, self.image.height
         if self.result_width and (self.result_width < w or self.result_height < h):
             raise FieldError(

@@ -125,14 +125,15 @@ class BatchInference:
             why = full_search[index] = (
                 None if self._full_search is None else self._full_search.reason(request)
             )
-            result = request.result_size()
             tasks[index] = SegmentationTask(
                 image=image,
                 frame_id=request.frame_id,
                 source_ref=request.source_ref,
                 priors=request.priors if why is None else (),
                 new_content_boxes=request.new_content_boxes if why is None else (),
-                result_size=None if request.result_width == 0 else (result[1], result[0]),
+                result_size=(
+                    (request.result_height, request.result_width) if request.result_width else None
+                ),
             )
         started = time.perf_counter()
         detections = self._segment(tasks)

@@ -140,8 +140,7 @@ class TruthOracle:
             truth = self._take((task.source_ref, task.frame_id))
             if truth is None:
                 raise SegmenterError("source_ref: is not open on this server")
-            captured = truth.instance_map.shape[:2]
-            results.append(truth_masks(truth, captured, task, self.input_sides))
+            results.append(truth_masks(truth, task, self.input_sides))
         return results
 
 

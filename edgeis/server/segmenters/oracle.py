@@ -69,12 +69,13 @@ def footprint_bytes(root: object) -> int:
 
 
 def truth_masks(
-    truth: GroundTruth, captured: tuple[int, int], task: SegmentationTask, sides: tuple[int, int]
+    truth: GroundTruth, task: SegmentationTask, sides: tuple[int, int]
 ) -> list[Detection]:
-    """The instances of ``truth`` (a frame captured ``captured`` (H, W)) as ``task``'s
-    detections: its image is the captured frame or that frame scaled to the input ``sides``,
-    and the masks are drawn at its ``mask_shape`` (the captured size, or the image's: each mask
-    area-averaged down, ``resized_mask``); SegmenterError for any other size."""
+    """The instances of ``truth`` (of the captured frame) as ``task``'s detections: its image
+    is the captured frame or that frame scaled to the input ``sides``, and the masks are drawn
+    at its ``mask_shape`` (the captured size, or the image's: each mask area-averaged down,
+    ``resized_mask``); SegmenterError for any other size."""
+    captured = truth.shape
     h, w = captured
     image = task.image.shape[:2]
     scaled = input_size(w, h, *sides)[::-1]
@@ -167,7 +168,7 @@ class OracleSegmenter:
         frame = source.frame(task.frame_id)
         if frame.truth is None:
             raise SegmenterError("source_ref: has no ground truth")
-        return truth_masks(frame.truth, frame.image.shape[:2], task, self.input_sides)
+        return truth_masks(frame.truth, task, self.input_sides)
 
     def _source(self, ref: str, *, open_missing: bool) -> FrameSource:
         """The open source ``ref``; with ``open_missing`` opened here if it is not yet (one
