@@ -155,7 +155,7 @@ def transfer_section(doc: Document) -> str:
 def eval_section(doc: Document) -> str:
     """``edgeis eval``: one row per system."""
     keys = ("mode", "dataset", "network", "motion", "edge_profile", "edge_model_ms", "ciia_factor",
-            "seconds", "seeds")  # fmt: skip
+            "seconds", "seeds", "segmenter")  # fmt: skip
     return _run_note(doc.get("config", {}), keys) + _columns_table(EVAL_COLUMNS, doc["systems"])
 
 
@@ -268,6 +268,13 @@ def _send_size(config: Mapping[str, Any]) -> str:
     return ", frames at the model's input size" if size == "model" else ", frames as captured"
 
 
+def _segmenter(config: Mapping[str, Any]) -> str:
+    """ ", the edge running maskrcnn:..." where the edge ran a model on the frames; "" where
+    the oracle answered."""
+    segmenter = config.get("segmenter", "oracle")
+    return "" if segmenter == "oracle" else f", the edge running `{segmenter}` on the frames"
+
+
 def _device_costs(timing: object) -> str:
     if isinstance(timing, Mapping):
         return (f"fixed, {timing['process_ms']:g} / {timing['prepare_ms']:g} / "
@@ -305,7 +312,7 @@ def field_section(doc: Document) -> str:
         f"{config['seconds']:g} s, {config['servers']} server(s) `{edge['name']}` "
         f"({_number(edge['frame_ms'], 0)} ms a frame, CIIA x {_number(edge['ciia_factor'], 2)}), "
         f"batch limit {config['server']['max_batch']}, order {config['server']['order']}, "
-        f"pacing {config.get('pacing', 0)}{_send_size(config)}; device costs "
+        f"pacing {config.get('pacing', 0)}{_send_size(config)}{_segmenter(config)}; device costs "
         f"{_device_costs(config['device_timing'])}."
         " A server's utilisation is its model's busy share of the run (a call still running at "
         "the end counts whole).\n\n"
@@ -538,7 +545,7 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
                 "one edge server" if config["servers"] == 1 else f"{config['servers']} servers"
             )
             setting = (f"order {config['server']['order']}, pacing {config.get('pacing', 0):g}"
-                       f"{_send_size(config)}")  # fmt: skip
+                       f"{_send_size(config)}{_segmenter(config)}")  # fmt: skip
             text = f"{config['devices']} devices on {servers} ({setting}): mean IoU " + ", ".join(
                 f"{r['name']} {_number(r['mean_iou'], 3)} ({_number(single.get(r['name']), 3)}"
                 " alone)" for r in doc["systems"]
@@ -554,6 +561,8 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
             run = [config.get("mode", "eval"), config.get("network")]
             if config.get("ciia_factor") is not None:
                 run.append(f"CIIA x {_number(config['ciia_factor'], 2)}")
+            if config.get("segmenter", "oracle") != "oracle":
+                run.append(f"the edge running `{config['segmenter']}`")
             text = f"mean IoU ({', '.join(str(x) for x in run if x)}) " + ", ".join(
                 f"{r['name']} {_number(r.get('mean_iou'), 3)}" for r in doc["systems"]
             )

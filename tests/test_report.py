@@ -175,3 +175,22 @@ def test_the_readme_row_of_a_field_run_says_when_every_system_sent_at_the_models
     config["send_size"] = "model"
     ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
     assert "(order need, pacing 1, frames at the model's input size): mean IoU edgeis 0.700" in text
+    config["segmenter"] = "maskrcnn:bundled"
+    ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
+    assert "input size, the edge running `maskrcnn:bundled` on the frames): mean IoU" in text
+
+
+def test_an_eval_run_on_the_edge_model_says_so_where_the_oracle_is_left_unsaid():
+    from edgeis.report import EVAL_COLUMNS, SECTIONS, eval_section, headline_rows
+
+    kind = next(k for k, section in enumerate(SECTIONS) if section[0] == "System evaluation")
+    config = {"mode": "sim", "network": "lte", "segmenter": "oracle"}
+    row = {"name": "edgeis", "mean_iou": 0.7}
+    doc = {"provenance": PROVENANCE, "systems": [row], "config": config}
+    ((_, text),) = [r[:2] for r in headline_rows([(kind, doc)])]
+    assert text.startswith("[mean IoU (sim, lte) edgeis 0.700")
+    config["segmenter"] = "maskrcnn:bundled"
+    ((_, text),) = [r[:2] for r in headline_rows([(kind, doc)])]
+    assert text.startswith("[mean IoU (sim, lte, the edge running `maskrcnn:bundled`) edgeis")
+    row.update({key: 0.5 for _, key, _ in EVAL_COLUMNS if key != "name"})
+    assert "segmenter maskrcnn:bundled" in eval_section(doc)

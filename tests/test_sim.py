@@ -13,9 +13,12 @@ from edgeis.evaluation.edge_profiles import (
     resolve_edge_profile,
     with_ciia,
 )
+from edgeis.evaluation.field import edge as edge_module
 from edgeis.evaluation.runs import EvalConfig, run_one
-from edgeis.evaluation.sim import DeviceTiming, SimConfig, simulate
+from edgeis.evaluation.sim import DeviceTiming, EdgeModel, SimConfig, simulate
 from edgeis.evaluation.systems import SYSTEMS, resolve_systems
+from edgeis.server.config import SegmenterConfig
+from edgeis.server.segmenters import SegmentationTask
 
 FIXED = DeviceTiming(measured=False, process_ms=10.0, prepare_ms=5.0, accept_ms=3.0)
 
@@ -115,3 +118,62 @@ def test_the_bound_system_beats_a_tracker_on_the_same_timing_and_is_sim_only(tmp
     )  # fmt: skip
     with pytest.raises(ValueError, match="sim mode only"):
         run_one(live, bound_system, 0, tmp_path)
+
+
+class _RecordingModel:
+    """A segmenter that keeps the tasks it is given and finds nothing."""
+
+    name = "maskrcnn"
+    input_sides = (240, 320)
+
+    def __init__(self) -> None:
+        self.tasks: list[SegmentationTask] = []
+
+    def segment(self, tasks):
+        self.tasks += tasks
+        return [[] for _ in tasks]
+
+
+def test_an_edge_model_is_given_the_frames_as_the_device_encoded_them(monkeypatch):
+    """With an ``EdgeModel`` the edge decodes each request and hands the frame, its priors and
+    the size to answer at to the model, which says its input size in the HelloReply: a device
+    sending at the model's size sends 320 x 240 frames of its 640 x 480 camera and asks for the
+    answer at 640 x 480; an accelerated system gets the accelerated model."""
+    fake = _RecordingModel()
+    built = []
+
+    def load(config):
+        built.append(config.accelerate)
+        return fake
+
+    monkeypatch.setattr(edge_module, "_load_model", load)
+    system = dataclasses.replace(SYSTEMS["edgeis-best-effort"], send_size="model")
+    report = simulate(dataclasses.replace(_config(), system=system, model=EdgeModel()))
+    assert built == [True]
+    # The last request's reply may land after the run's end.
+    assert report.offloads_answered <= len(fake.tasks) <= report.offloads_answered + 1
+    assert report.offloads_answered >= 2
+    assert {task.image.shape for task in fake.tasks} == {(240, 320, 3)}
+    assert {task.result_size for task in fake.tasks} == {(480, 640)}
+    assert report.mean_iou == 0.0  # nothing found: nothing shown
+    with pytest.raises(ValueError, match="a Mask R-CNN, not 'oracle'"):
+        EdgeModel(segmenter=SegmenterConfig(name="oracle"))
+
+
+def test_the_bundled_model_at_the_edge_scores_below_the_ground_truth_on_the_same_sends():
+    """The bundled Mask R-CNN on the encoded frames, in place of the oracle: the same requests
+    are answered (best-effort sends on fixed device costs), its masks score above nothing and
+    below the truth's."""
+    oracle = simulate(_config())
+    model = simulate(dataclasses.replace(_config(), model=EdgeModel()))
+    assert model.offloads_answered == oracle.offloads_answered >= 2
+    assert 0.3 < model.mean_iou < oracle.mean_iou
+
+
+def test_the_edge_model_runs_in_sim_mode_only(tmp_path):
+    with pytest.raises(ValueError, match="runs in sim mode"):
+        EvalConfig(
+            systems=(SYSTEMS["edgeis"],), mode="live", edge=PUBLISHED["agx-xavier"],
+            seconds=1.0, seeds=1, timing=FIXED, dataset="synthetic:easy", network="lte",
+            motion="medium", model=EdgeModel(),
+        )  # fmt: skip

@@ -172,3 +172,26 @@ def test_a_mistyped_flag_is_one_line_not_the_usage_text(module, argv, words, cap
     assert err.count("\n") == 1 and "usage:" not in err, err
     for word in words:
         assert word in err, err
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["eval", "--weights", "w.pt"], ["edgeis eval", "--weights needs --segmenter maskrcnn"]),
+        (["eval", "--segmenter", "maskrcnn", "--weights", "missing.pt"],
+         ["edgeis eval", "missing.pt: no such file"]),
+        (["eval", "--segmenter", "maskrcnn", "--mode", "live"],
+         ["edgeis eval", "runs in sim mode"]),
+        (["field", "--segmenter", "maskrcnn", "--weights", "corrupt.pt", "--devices", "1",
+          "--seconds", "1", "--systems", "edgeis", "--json", "f.json"],
+         ["edgeis field", "corrupt.pt is not a readable torch checkpoint"]),
+    ],
+)  # fmt: skip
+def test_a_simulated_edge_model_that_cannot_run_is_one_line(tmp_path, argv, words):
+    (tmp_path / "corrupt.pt").write_bytes(b"not a checkpoint" * 100)
+    result = subprocess.run(
+        [PY, "-m", "edgeis.cli", *argv], capture_output=True, text=True, timeout=120,
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert_one_line_error(result, *words)
+    assert not (tmp_path / "f.json").exists()

@@ -3,13 +3,15 @@
     edgeis eval --systems edgeis,eaar,edgeduet,best-effort --dataset synthetic:medium
                 --network wifi-5ghz --mode sim|live [--motion medium] [--edge-profile agx-xavier]
                 [--seconds 10] [--seeds 2] [--mobile-profile ms:N] [--send-size captured|model]
-                --json PATH [--plots DIR]
+                [--segmenter oracle|maskrcnn [--weights PATH]] --json PATH [--plots DIR]
     edgeis eval --paper DIR [--mode sim] [--seconds 10] [--seeds 1] [--systems ...]
                 [--networks wifi-2.4ghz,wifi-5ghz,lte] [--mobile-profile ms:N]
                 [--edge-bench PATH | --edge-bench-weights W --edge-bench-frames N]
 
 The runs are ``edgeis.evaluation.runs`` (sim: virtual clock; live: real server and client
-processes over zenoh and netem). One JSON row per system: ``{"systems": [{"name", "mean_iou",
+processes over zenoh and netem). In sim mode the edge answers with the ground truth, or with
+``--segmenter maskrcnn`` runs the server's Mask R-CNN on each frame as the device encoded it.
+One JSON row per system: ``{"systems": [{"name", "mean_iou",
 "false_rate_05", "false_rate_075", "device_ms_p50", "device_ms_p95", "mask_age_ms_p50",
 "mask_age_ms_p95", "offloads", "bytes_up", "bytes_down", "fps", "runs", "iou_histogram",
 "resources"}], "config": {...}}``. ``--plots DIR`` draws the figures one evaluation supports
@@ -30,6 +32,7 @@ from pathlib import Path
 from edgeis.client.config import SEND_SIZES
 from edgeis.evaluation import plots
 from edgeis.evaluation.edge_profiles import EdgeProfile, resolve_edge_profile, with_ciia
+from edgeis.evaluation.field.command import add_segmenter_arguments, edge_model_from_args
 from edgeis.evaluation.paper import PAPER_NETWORKS, PAPER_SYSTEMS, PaperPlan, run_paper
 from edgeis.evaluation.progress import Progress
 from edgeis.evaluation.runs import (
@@ -88,6 +91,7 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
         "--device-ms",
         help="fixed device step costs PROCESS,PREPARE,ACCEPT ms (sim; default: measured)",
     )
+    add_segmenter_arguments(parser)
     parser.add_argument("--json", type=Path, help="write the results here")
     parser.add_argument("--plots", type=Path, help="write the figures (PNG) into this folder")
     paper = parser.add_argument_group("the paper's experiment set (--paper)")
@@ -146,7 +150,8 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
     return EvalConfig(
         systems=systems, mode=args.mode,
         edge=_edge(args), seconds=args.seconds, seeds=args.seeds,
-        timing=_timing(args), mobile=_mobile(args, systems), **chosen,
+        timing=_timing(args), mobile=_mobile(args, systems), model=edge_model_from_args(args),
+        **chosen,
     )  # fmt: skip
 
 
@@ -158,6 +163,8 @@ def plan_from_args(args: argparse.Namespace) -> PaperPlan:
         raise ValueError(f"--paper writes its own datasets, JSON and plots; drop {clashing}")
     if args.send_size is not None:
         raise ValueError("--paper runs each system as it is; drop --send-size")
+    if edge_model_from_args(args) is not None:
+        raise ValueError("--paper runs the oracle edge; drop --segmenter")
     default = (*PAPER_SYSTEMS, "mobile-only") if args.mobile_profile else PAPER_SYSTEMS
     systems = tuple(s.strip() for s in (args.systems or ",".join(default)).split(","))
     mobile = _mobile(args, resolve_systems(",".join(systems)))  # unknown names: ValueError

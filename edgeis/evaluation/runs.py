@@ -1,7 +1,8 @@
 """The runs behind ``edgeis eval``: one system on one source, simulated or live, and the JSON
 row that aggregates a system's runs.
 
-``sim`` runs ``edgeis.evaluation.sim`` (virtual clock, deterministic with fixed device costs);
+``sim`` runs ``edgeis.evaluation.sim`` (virtual clock, deterministic with fixed device costs;
+the edge answers with the ground truth, or with the server's Mask R-CNN on the encoded frames);
 ``live`` runs the real ``edgeis-server`` (the oracle, whose modelled latency is the edge
 profile's figure) and one ``edgeis-client`` process per run, over real zenoh and netem. Both
 score the masks shown on every processed frame against the ground truth.
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from edgeis.client.report import ClientReport
 from edgeis.evaluation.edge_profiles import EdgeProfile
-from edgeis.evaluation.sim import DeviceTiming, SimConfig, simulate
+from edgeis.evaluation.sim import DeviceTiming, EdgeModel, SimConfig, simulate
 from edgeis.evaluation.systems import SystemSpec
 from edgeis.processes import (
     device_command,
@@ -37,7 +38,8 @@ class EvalConfig:
     dataset: ``synthetic:<preset>`` (seed n of ``seeds`` runs, camera ``motion``) or a source
     spec with its own sequence (``davis:ROOT:SEQ``: one run). mode: ``sim`` | ``live``.
     seconds: per run, s. mobile: the device's own model time, needed by on-device systems
-    (``mobile-only``).
+    (``mobile-only``). model: the edge's Mask R-CNN on the encoded frames (sim mode); None: the
+    ground-truth oracle.
     """
 
     systems: tuple[SystemSpec, ...]
@@ -50,6 +52,14 @@ class EvalConfig:
     seeds: int
     timing: DeviceTiming
     mobile: EdgeProfile | None = None
+    model: EdgeModel | None = None
+
+    def __post_init__(self) -> None:
+        if self.model is not None and self.mode != "sim":
+            raise ValueError(
+                "the edge's Mask R-CNN runs in sim mode; live mode serves the oracle at the "
+                "edge profile's time (edgeis demo runs the model live)"
+            )
 
     def sources(self) -> list[str]:
         """The source spec of each run."""
@@ -69,6 +79,7 @@ class EvalConfig:
             "device_timing": "measured" if self.timing.measured else vars(self.timing),
             "mobile_profile": None if self.mobile is None else self.mobile.name,
             "mobile_model_ms": None if self.mobile is None else self.mobile.model_ms,
+            "segmenter": "oracle" if self.model is None else self.model.describe(),
         }  # fmt: skip
 
 
@@ -122,6 +133,7 @@ def run_one(config: EvalConfig, system: SystemSpec, seed: int, workdir: Path) ->
         sim = SimConfig(
             system=system, source=source, network=config.network, edge=config.edge,
             seconds=config.seconds, seed=seed, timing=config.timing, mobile=config.mobile,
+            model=config.model,
         )  # fmt: skip
         return simulate(sim)
     if config.mode == "live":

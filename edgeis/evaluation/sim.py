@@ -3,7 +3,8 @@
 A one-device field (``edgeis.evaluation.field.engine``): the device is a ``DevicePipeline``
 (its tracker, offload policy, region encoder and metrics), the edge the server's real
 admission, scheduler and ``BatchInference`` over the ground-truth oracle (decode, contour
-extraction) with the model's time taken from an edge profile (``edge_profiles``); the network
+extraction) or the server's Mask R-CNN on the encoded frames (``EdgeModel``), with the model's
+time taken from an edge profile (``edge_profiles``); the network
 is netem's ``LinkScheduler`` per direction (seeded, so delays are deterministic). The server
 runs one request at a time in arrival order (batches of one, no batching wait), the figures
 the edge profiles give. Device steps cost the CPU time the device thread spent on them here
@@ -20,6 +21,7 @@ from edgeis.evaluation.field.costs import from_profile
 from edgeis.evaluation.field.engine import (
     DeviceSpec,
     DeviceTiming,
+    EdgeModel,
     EdgeSpec,
     FieldConfig,
     FieldWorld,
@@ -27,7 +29,7 @@ from edgeis.evaluation.field.engine import (
 from edgeis.evaluation.systems import SystemSpec
 from edgeis.netem import resolve_profile
 
-__all__ = ["DeviceTiming", "SimConfig", "simulate"]
+__all__ = ["DeviceTiming", "EdgeModel", "SimConfig", "simulate"]
 
 SIM_DEVICE_ID = "sim-device"
 SIM_SERVER_ID = "sim-edge"
@@ -41,6 +43,7 @@ class SimConfig:
     """One simulated run: ``system`` on ``source`` over ``network`` against ``edge``, s.
 
     mobile: the device's own model time, for on-device systems (mobile-only); required there.
+    model: the edge's Mask R-CNN on the encoded frames; None: the ground-truth oracle.
     """
 
     system: SystemSpec
@@ -52,6 +55,7 @@ class SimConfig:
     timing: DeviceTiming = field(default_factory=DeviceTiming)
     mobile: EdgeProfile | None = None
     request_timeout_s: float = 2.0
+    model: EdgeModel | None = None
 
 
 def simulate(config: SimConfig) -> ClientReport:
@@ -67,7 +71,7 @@ def simulate(config: SimConfig) -> ClientReport:
         mobile_ms=(
             None if config.mobile is None else config.mobile.latency_ms(accelerated=False)
         ),
-        server_ids=(SIM_SERVER_ID,),
+        server_ids=(SIM_SERVER_ID,), model=config.model,
     )  # fmt: skip
     world = FieldWorld(field)
     world.run()

@@ -4,13 +4,16 @@
                  --systems edgeis,eaar,edgeduet,bound [--servers 2] [--ramp 1,2,4,8,16]
                  [--order arrival|need|oracle|new-content|new-content-age]
                  [--device-ms 15,9,5] [--lte-traces DIR] [--send-size captured|model]
-                 --json out.json [--plots DIR]
+                 [--segmenter oracle|maskrcnn [--weights PATH]] --json out.json [--plots DIR]
 
 Device ``i`` watches its own scene (``<dataset>:seed=i``) over its own seeded link; the mix is
 scaled to the device count and interleaved, as the live load test lays it out
 (``edgeis.netem.mix``). With ``--lte-traces DIR`` (a folder of mahimahi ``*.up`` / ``*.down`` pairs)
 each LTE device plays one recorded pair, from its own offset into the trace, in place of the
-LTE profile's fixed rate (its delay, jitter, loss and queue stay). Each system also runs with one
+LTE profile's fixed rate (its delay, jitter, loss and queue stay). The edge answers with the
+ground truth (``oracle``, the default) or runs the server's Mask R-CNN on each encoded frame
+(``--segmenter maskrcnn``: the bundled checkpoint, or ``--weights``), its time on the virtual
+clock still the edge profile's. Each system also runs with one
 device alone (``single_device`` in the JSON). The JSON: ``{"systems": [{"name", "devices":
 [{"name", "network", "fps", "results_per_s", "mean_iou", "false_rate_075", "mask_age_ms_p50",
 ...}], "mean_iou", "fairness_results", "fairness_iou", ...}], "single_device": {system:
@@ -29,7 +32,7 @@ from pathlib import Path
 
 from edgeis.client.config import SEND_SIZES, ClientConfig
 from edgeis.evaluation.field.costs import EdgeCostModel, resolve_cost_model
-from edgeis.evaluation.field.edge import FIELD_ORDERS
+from edgeis.evaluation.field.edge import FIELD_ORDERS, EdgeModel
 from edgeis.evaluation.field.engine import (
     DeviceSpec,
     DeviceTiming,
@@ -48,6 +51,7 @@ from edgeis.evaluation.systems import SystemSpec, resolve_systems
 from edgeis.netem import NetworkProfile, resolve_profile
 from edgeis.netem.mix import MixEntry, assign_networks, parse_mix
 from edgeis.netem.traces import load_mahimahi
+from edgeis.server.config import SegmenterConfig
 
 FIELD_SYSTEMS = "edgeis,eaar,edgeduet,bound"
 
@@ -159,8 +163,32 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", type=Path,
                         help="write each device's request stream of the main run into this "
                         "folder (for edgeis loadtest --replay)")  # fmt: skip
+    add_segmenter_arguments(parser)
     parser.add_argument("--json", type=Path, required=True, help="write the results here")
     parser.add_argument("--plots", type=Path, help="draw the figures into this folder")
+
+
+def add_segmenter_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--segmenter`` and ``--weights``: what answers the simulated edge's requests."""
+    parser.add_argument("--segmenter", choices=("oracle", "maskrcnn"), default="oracle",
+                        help="what the simulated edge answers with: the ground truth of each "
+                        "frame, or the server's Mask R-CNN run on the frame as the device "
+                        "encoded it (its coding, send size and priors count; slower to run) "
+                        "(default oracle)")  # fmt: skip
+    parser.add_argument("--weights", type=Path,
+                        help="with --segmenter maskrcnn: this checkpoint (default: the "
+                        "bundled model)")  # fmt: skip
+
+
+def edge_model_from_args(args: argparse.Namespace) -> EdgeModel | None:
+    """The ``EdgeModel`` of ``--segmenter`` / ``--weights``; None for the oracle."""
+    if args.segmenter == "oracle":
+        if args.weights is not None:
+            raise ValueError("--weights needs --segmenter maskrcnn")
+        return None
+    if args.weights is not None and not args.weights.is_file():
+        raise ValueError(f"--weights {args.weights}: no such file")
+    return EdgeModel(segmenter=SegmenterConfig(weights=args.weights))
 
 
 def _timing(text: str) -> DeviceTiming:
@@ -217,9 +245,10 @@ def field_command(args: argparse.Namespace) -> int:
             raise ValueError(f"--pacing {args.pacing}: must be >= 0")
         if args.lte_traces is not None and not args.lte_traces.is_dir():
             raise ValueError(f"--lte-traces {args.lte_traces}: not a folder")
+        model = edge_model_from_args(args)
         document = run_document(
             systems=systems, mix=mix, args=args, edge=edge, timing=timing, ramp=ramp,
-            server=server,
+            server=server, model=model,
         )  # fmt: skip
     except ValueError as error:
         print(f"edgeis field: {error}", file=sys.stderr)
@@ -248,6 +277,7 @@ def run_document(
     timing: DeviceTiming,
     ramp: Sequence[int],
     server: EdgeSpec,
+    model: EdgeModel | None = None,
 ) -> dict[str, object]:
     """Every run the flags ask for, as the JSON document (see the module docstring)."""
 
@@ -258,7 +288,7 @@ def run_document(
             system=system,
             devices=device_specs(count, mix, args.dataset, args.lte_traces),
             edge=edge, seconds=args.seconds, servers=servers, server=server, timing=timing,
-            record_dir=record, pacing=args.pacing,
+            record_dir=record, pacing=args.pacing, model=model,
         )  # fmt: skip
 
     counts = sorted({1, *ramp} - {args.devices})
@@ -300,6 +330,7 @@ def run_document(
             "server": dataclasses.asdict(server),
             "device_timing": "measured" if timing.measured else dataclasses.asdict(timing),
             "pacing": args.pacing, "order": args.order, "send_size": args.send_size,
+            "segmenter": "oracle" if model is None else model.describe(),
             "lte_traces": None if args.lte_traces is None else str(args.lte_traces),
         },
     }  # fmt: skip

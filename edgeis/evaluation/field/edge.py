@@ -1,11 +1,15 @@
 """A simulated edge server of the field: the live server's admission and ``BatchScheduler`` on
-the virtual clock, the ground-truth oracle behind ``BatchInference``, a cost model's time."""
+the virtual clock, a cost model's time, and behind ``BatchInference`` either the ground-truth
+oracle (every frame answered with its truth, whatever its coding) or the server's own Mask R-CNN
+run on the frame the device encoded (``EdgeModel``: what the coding, the send size and the
+device's priors cost the model's accuracy, which the oracle cannot show)."""
 
 from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 from edgeis.datasets import GroundTruth
@@ -18,7 +22,14 @@ from edgeis.server.inference import BatchInference, InferenceResult, RequestFail
 from edgeis.server.models.resize import BUNDLED_INPUT_SIDES
 from edgeis.server.ratelimit import RateLimiter
 from edgeis.server.scheduling import ORDERS, BatchScheduler, QueueFull, Ticket
-from edgeis.server.segmenters import Detection, SegmentationTask, SegmenterError
+from edgeis.server.search import FullSearchPolicy
+from edgeis.server.segmenters import (
+    Detection,
+    SegmentationTask,
+    Segmenter,
+    SegmenterError,
+    build_segmenter,
+)
 from edgeis.server.segmenters.oracle import truth_masks
 
 if TYPE_CHECKING:
@@ -144,6 +155,35 @@ class TruthOracle:
         return results
 
 
+@dataclass(frozen=True, kw_only=True)
+class EdgeModel:
+    """The edge's Mask R-CNN in place of the ground-truth oracle: ``segmenter`` names the
+    checkpoint and its settings as the server's (``SegmenterConfig``; its ``accelerate`` is
+    replaced by each system's, and the server's full-search policy runs with it). The model's
+    time on the virtual clock stays the cost model's; its wall time only makes the run slower."""
+
+    segmenter: SegmenterConfig = field(default_factory=SegmenterConfig)
+
+    def __post_init__(self) -> None:
+        if self.segmenter.name != "maskrcnn":
+            raise ValueError(f"an edge model is a Mask R-CNN, not {self.segmenter.name!r}")
+
+    def describe(self) -> str:
+        """The model in the results' words: ``maskrcnn:<checkpoint>`` (``bundled``: the
+        package's own)."""
+        weights = self.segmenter.weights
+        return f"maskrcnn:{'bundled' if weights is None else weights}"
+
+    def build(self, accelerated: bool) -> Segmenter:
+        """The segmenter for a system that is (not) ``accelerated``, loaded once per process."""
+        return _load_model(replace(self.segmenter, accelerate=accelerated))
+
+
+@lru_cache(maxsize=2)  # a stock and an accelerated model: every run of an evaluation shares them
+def _load_model(config: SegmenterConfig) -> Segmenter:
+    return build_segmenter(config)
+
+
 class FieldEdge:
     """One simulated edge server (see the module docstring)."""
 
@@ -162,8 +202,19 @@ class FieldEdge:
                 clock=lambda: world.clock.now,
             )
         )
-        self.oracle = TruthOracle(SegmenterConfig().oracle_class_names, spec.input_sides)
-        self.inference = BatchInference(self.oracle, contour_epsilon_px=1.0)
+        accelerated = config.system.accelerated
+        self.oracle: TruthOracle | None = None
+        if config.model is None:
+            self.oracle = TruthOracle(SegmenterConfig().oracle_class_names, spec.input_sides)
+            self.inference = BatchInference(self.oracle, contour_epsilon_px=1.0)
+            self._input_sides = spec.input_sides
+        else:
+            model = config.model.build(accelerated)
+            self.inference = BatchInference(
+                model, contour_epsilon_px=1.0,
+                full_search=FullSearchPolicy(ServerConfig().full_search) if accelerated else None,
+            )  # fmt: skip
+            self._input_sides = model.input_sides
         self.counters = EdgeCounters()
         self.in_flight = 0
         self._close_token = 0
@@ -172,7 +223,7 @@ class FieldEdge:
     @property
     def input_sides(self) -> tuple[int, int]:
         """The model's input resize this server says it has (its HelloReply's)."""
-        return self.config.server.input_sides
+        return self._input_sides
 
     @property
     def load(self) -> float:
@@ -198,7 +249,7 @@ class FieldEdge:
         except QueueFull as error:
             self._refuse(device, pending, StatusCode.RESOURCE_EXHAUSTED, str(error))
             return
-        if pending.step.frame.truth is not None:
+        if self.oracle is not None and pending.step.frame.truth is not None:
             self.oracle.expect(request.source_ref, request.frame_id, pending.step.frame.truth)
         self.counters.queue_depths.append(len(self.scheduler))
         self._kick()
@@ -224,7 +275,8 @@ class FieldEdge:
         live, expired = self.scheduler.take(now)
         for ticket in expired:
             device, pending, request = ticket.item
-            self.oracle.forget(request.source_ref, request.frame_id)
+            if self.oracle is not None:
+                self.oracle.forget(request.source_ref, request.frame_id)
             self._refuse(device, pending, StatusCode.DEADLINE_EXCEEDED, "deadline passed")
         if not live:
             self._kick()

@@ -5,7 +5,8 @@ seeded link (netem's ``LinkScheduler`` per direction); each edge server runs the
 admission (per-client rate limit, image header guard, queue capacity) and its
 ``BatchScheduler`` (``edgeis.server.scheduling``: batching, deadlines, order) on the virtual
 clock, the ground-truth oracle behind ``BatchInference`` for the masks (real decoding and
-contour extraction), and an ``EdgeCostModel`` for how long each batch's model call takes.
+contour extraction), or the server's Mask R-CNN on the encoded frames (``EdgeModel``), and an
+``EdgeCostModel`` for how long each batch's model call takes.
 Devices pick their server with the live discovery rule (``choose_server``) from the loads the
 servers publish every ``stats_period_s``.
 
@@ -34,12 +35,12 @@ from edgeis.client.discovery import choose_server
 from edgeis.evaluation.field.clock import SERVER, VirtualClock
 from edgeis.evaluation.field.costs import EdgeCostModel
 from edgeis.evaluation.field.device import DeviceSpec, DeviceTiming, FieldDevice
-from edgeis.evaluation.field.edge import EdgeSpec, FieldEdge
+from edgeis.evaluation.field.edge import EdgeModel, EdgeSpec, FieldEdge
 from edgeis.evaluation.systems import SystemSpec
 
 __all__ = [
-    "DeviceSpec", "DeviceTiming", "Directory", "EdgeSpec", "FieldConfig", "FieldDevice",
-    "FieldEdge", "FieldWorld",
+    "DeviceSpec", "DeviceTiming", "Directory", "EdgeModel", "EdgeSpec", "FieldConfig",
+    "FieldDevice", "FieldEdge", "FieldWorld",
 ]  # fmt: skip
 
 
@@ -49,7 +50,8 @@ class FieldConfig:
     given), ``seconds`` of virtual time. mobile_ms: the device's own model time, ms, for
     on-device systems. record_dir: write each device's request stream here
     (``<name>.edgeis-requests``, ``edgeis.client.recording``). pacing: the devices' pacing by
-    the server's queue wait (``ClientConfig.pacing``)."""
+    the server's queue wait (``ClientConfig.pacing``). model: the edge's Mask R-CNN on the
+    encoded frames; None: the ground-truth oracle."""
 
     system: SystemSpec
     devices: tuple[DeviceSpec, ...]
@@ -63,6 +65,7 @@ class FieldConfig:
     server_ids: tuple[str, ...] | None = None
     record_dir: Path | None = None
     pacing: float = ClientConfig.pacing
+    model: EdgeModel | None = None
 
     def ids(self) -> tuple[str, ...]:
         """The servers' ids."""
