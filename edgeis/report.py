@@ -155,7 +155,7 @@ def transfer_section(doc: Document) -> str:
 def eval_section(doc: Document) -> str:
     """``edgeis eval``: one row per system."""
     keys = ("mode", "dataset", "network", "motion", "edge_profile", "edge_model_ms", "ciia_factor",
-            "seconds", "seeds", "segmenter")  # fmt: skip
+            "seconds", "seeds", "segmenter", "send_size")  # fmt: skip
     return _run_note(doc.get("config", {}), keys) + _columns_table(EVAL_COLUMNS, doc["systems"])
 
 

@@ -80,6 +80,7 @@ class EvalConfig:
             "mobile_profile": None if self.mobile is None else self.mobile.name,
             "mobile_model_ms": None if self.mobile is None else self.mobile.model_ms,
             "segmenter": "oracle" if self.model is None else self.model.describe(),
+            "send_size": ",".join(sorted({s.send_size for s in self.systems})),
         }  # fmt: skip
 
 
