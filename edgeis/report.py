@@ -155,7 +155,7 @@ def transfer_section(doc: Document) -> str:
 def eval_section(doc: Document) -> str:
     """``edgeis eval``: one row per system."""
     keys = ("mode", "dataset", "network", "motion", "edge_profile", "edge_model_ms", "ciia_factor",
-            "seconds", "seeds", "segmenter", "send_size")  # fmt: skip
+            "seconds", "seeds", "segmenter", "send_size", "tile_qualities")  # fmt: skip
     return _run_note(doc.get("config", {}), keys) + _columns_table(EVAL_COLUMNS, doc["systems"])
 
 
@@ -263,9 +263,12 @@ def _send_size(config: Mapping[str, Any]) -> str:
     """ ", frames at the model's input size" (or "as captured") where a field run set every
     system's send size; "" where each system sent as it does."""
     size = config.get("send_size")
+    qualities = config.get("tile_qualities")
+    tiles = "" if qualities is None else f", tiles at qualities {qualities.replace(',', '/')}"
     if size is None:
-        return ""
-    return ", frames at the model's input size" if size == "model" else ", frames as captured"
+        return tiles
+    sent = ", frames at the model's input size" if size == "model" else ", frames as captured"
+    return sent + tiles
 
 
 def _segmenter(config: Mapping[str, Any]) -> str:

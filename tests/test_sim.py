@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from edgeis.encoding.config import EncodingConfig
 from edgeis.evaluation.edge_profiles import (
     PUBLISHED,
     EdgeProfile,
@@ -16,7 +17,7 @@ from edgeis.evaluation.edge_profiles import (
 from edgeis.evaluation.field import edge as edge_module
 from edgeis.evaluation.runs import EvalConfig, run_one
 from edgeis.evaluation.sim import DeviceTiming, EdgeModel, SimConfig, simulate
-from edgeis.evaluation.systems import SYSTEMS, resolve_systems
+from edgeis.evaluation.systems import SYSTEMS, parse_tile_qualities, resolve_systems
 from edgeis.server.config import SegmenterConfig
 from edgeis.server.segmenters import SegmentationTask
 
@@ -177,3 +178,22 @@ def test_the_edge_model_runs_in_sim_mode_only(tmp_path):
             seconds=1.0, seeds=1, timing=FIXED, dataset="synthetic:easy", network="lte",
             motion="medium", model=EdgeModel(),
         )  # fmt: skip
+
+
+def test_tile_qualities_reach_the_devices_encoder_and_the_clients_flags():
+    """A system's tile qualities are what its simulated device codes its tiles with (lower
+    qualities, fewer bytes a request) and what a live run passes to edgeis-client."""
+    tiles = SYSTEMS["edgeis-old-default"]
+    coarse = dataclasses.replace(tiles, tile_qualities=(10, 10, 5))
+    default = simulate(dataclasses.replace(_config(), system=tiles))
+    low = simulate(dataclasses.replace(_config(), system=coarse))
+    assert low.offloads_sent >= default.offloads_sent >= 2  # smaller frames go sooner
+    assert low.bytes_up / low.offloads_sent < 0.8 * default.bytes_up / default.offloads_sent
+    assert coarse.encoding().high == 10 and tiles.encoding() == EncodingConfig()
+    flags = coarse.client_flags()
+    assert flags[flags.index("--encoding-medium") + 1] == "10"
+    assert "--encoding-high" not in tiles.client_flags()
+    assert parse_tile_qualities("90,80,30") == (90, 80, 30)
+    for bad, words in (("90,80", "three qualities"), ("90,80,0", "in 1..100")):
+        with pytest.raises(ValueError, match=words):
+            parse_tile_qualities(bad)

@@ -182,12 +182,15 @@ def test_a_mistyped_flag_is_one_line_not_the_usage_text(module, argv, words, cap
          ["edgeis eval", "missing.pt: no such file"]),
         (["eval", "--segmenter", "maskrcnn", "--mode", "live"],
          ["edgeis eval", "runs in sim mode"]),
+        (["eval", "--tile-qualities", "90,80"], ["edgeis eval", "three qualities"]),
+        (["field", "--tile-qualities", "90,80,300", "--json", "f.json"],
+         ["edgeis field", "in 1..100"]),
         (["field", "--segmenter", "maskrcnn", "--weights", "corrupt.pt", "--devices", "1",
           "--seconds", "1", "--systems", "edgeis", "--json", "f.json"],
          ["edgeis field", "corrupt.pt is not a readable torch checkpoint"]),
     ],
 )  # fmt: skip
-def test_a_simulated_edge_model_that_cannot_run_is_one_line(tmp_path, argv, words):
+def test_a_simulated_edge_or_system_override_that_cannot_run_is_one_line(tmp_path, argv, words):
     (tmp_path / "corrupt.pt").write_bytes(b"not a checkpoint" * 100)
     result = subprocess.run(
         [PY, "-m", "edgeis.cli", *argv], capture_output=True, text=True, timeout=120,

@@ -3,7 +3,8 @@
     edgeis eval --systems edgeis,eaar,edgeduet,best-effort --dataset synthetic:medium
                 --network wifi-5ghz --mode sim|live [--motion medium] [--edge-profile agx-xavier]
                 [--seconds 10] [--seeds 2] [--mobile-profile ms:N] [--send-size captured|model]
-                [--segmenter oracle|maskrcnn [--weights PATH]] --json PATH [--plots DIR]
+                [--tile-qualities H,M,L] [--segmenter oracle|maskrcnn [--weights PATH]]
+                --json PATH [--plots DIR]
     edgeis eval --paper DIR [--mode sim] [--seconds 10] [--seeds 1] [--systems ...]
                 [--networks wifi-2.4ghz,wifi-5ghz,lte] [--mobile-profile ms:N]
                 [--edge-bench PATH | --edge-bench-weights W --edge-bench-frames N]
@@ -43,7 +44,7 @@ from edgeis.evaluation.runs import (
     system_row,
 )
 from edgeis.evaluation.sim import DeviceTiming
-from edgeis.evaluation.systems import SystemSpec, resolve_systems
+from edgeis.evaluation.systems import SystemSpec, parse_tile_qualities, resolve_systems
 
 __all__ = ["add_eval_arguments", "config_from_args", "eval_command", "system_row"]
 
@@ -61,6 +62,11 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
         "--send-size", choices=SEND_SIZES, default=None,
         help="frames as captured or at the model's input size, for every system "
         "(edgeis-client --send-size; default: each system's own; not with --paper)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--tile-qualities", metavar="H,M,L",
+        help="the region codecs' tile qualities (high, medium, low) for every system "
+        "(edgeis-client --encoding-high/-medium/-low; default: the client's; not with --paper)",
     )  # fmt: skip
     parser.add_argument(
         "--dataset", help="synthetic:PRESET | davis:ROOT:SEQ (default synthetic:medium)"
@@ -147,6 +153,9 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
     systems = tuple(resolve_systems(args.systems or EVAL_SYSTEMS))
     if args.send_size is not None:
         systems = tuple(dataclasses.replace(s, send_size=args.send_size) for s in systems)
+    if args.tile_qualities is not None:
+        qualities = parse_tile_qualities(args.tile_qualities)
+        systems = tuple(dataclasses.replace(s, tile_qualities=qualities) for s in systems)
     return EvalConfig(
         systems=systems, mode=args.mode,
         edge=_edge(args), seconds=args.seconds, seeds=args.seeds,
@@ -161,8 +170,8 @@ def plan_from_args(args: argparse.Namespace) -> PaperPlan:
     clashing = [f"--{k}" for k in ("dataset", "json", "plots") if getattr(args, k) is not None]
     if clashing:
         raise ValueError(f"--paper writes its own datasets, JSON and plots; drop {clashing}")
-    if args.send_size is not None:
-        raise ValueError("--paper runs each system as it is; drop --send-size")
+    if args.send_size is not None or args.tile_qualities is not None:
+        raise ValueError("--paper runs each system as it is; drop --send-size and --tile-qualities")
     if edge_model_from_args(args) is not None:
         raise ValueError("--paper runs the oracle edge; drop --segmenter")
     default = (*PAPER_SYSTEMS, "mobile-only") if args.mobile_profile else PAPER_SYSTEMS

@@ -35,6 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from edgeis.client.config import ClientConfig
+from edgeis.encoding.config import EncodingConfig
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -49,12 +50,24 @@ class SystemSpec:
     on_device: bool = False
     sim_only: bool = False  # an evaluation tool (the bound): no edgeis-client runs it
     send_size: str = ClientConfig.send_size  # the client's default: frames as captured
+    # The region codecs' (high, medium, low) tile qualities; None: the client's default.
+    tile_qualities: tuple[int, int, int] | None = None
+
+    def encoding(self) -> EncodingConfig:
+        """The client's ``[encoding]`` settings of this system."""
+        if self.tile_qualities is None:
+            return EncodingConfig()
+        high, medium, low = self.tile_qualities
+        return EncodingConfig(high=high, medium=medium, low=low)
 
     def client_flags(self, *, on_device_ms: float = 0.0) -> list[str]:
         """The ``edgeis-client`` flags of this system (``on_device_ms``: the modelled time of
         the on-device oracle, for ``on_device`` systems)."""
         flags = ["--tracker", self.tracker, "--policy", self.policy, "--codec", self.codec,
                  "--send-size", self.send_size]  # fmt: skip
+        if self.tile_qualities is not None:
+            for level, quality in zip(("high", "medium", "low"), self.tile_qualities, strict=True):
+                flags += [f"--encoding-{level}", str(quality)]
         if self.on_device:
             flags += ["--on-device", "oracle", "--on-device-ms", str(on_device_ms)]
         return flags
@@ -91,6 +104,20 @@ SYSTEMS: dict[str, SystemSpec] = {
                    accelerated=True),
     )
 }  # fmt: skip
+
+
+def parse_tile_qualities(text: str) -> tuple[int, int, int]:
+    """``--tile-qualities H,M,L``: three still-codec qualities in 1..100 (ValueError else)."""
+    try:
+        high, medium, low = (int(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(
+            f"--tile-qualities {text!r}: expected three qualities high,medium,low, e.g. 90,80,30"
+        ) from None
+    qualities = (high, medium, low)
+    if not all(1 <= q <= 100 for q in qualities):
+        raise ValueError(f"--tile-qualities {text!r}: each quality must be in 1..100")
+    return qualities
 
 
 def resolve_systems(names: str) -> list[SystemSpec]:

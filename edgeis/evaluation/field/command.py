@@ -4,6 +4,7 @@
                  --systems edgeis,eaar,edgeduet,bound [--servers 2] [--ramp 1,2,4,8,16]
                  [--order arrival|need|oracle|new-content|new-content-age]
                  [--device-ms 15,9,5] [--lte-traces DIR] [--send-size captured|model]
+                 [--tile-qualities H,M,L]
                  [--segmenter oracle|maskrcnn [--weights PATH]] --json out.json [--plots DIR]
 
 Device ``i`` watches its own scene (``<dataset>:seed=i``) over its own seeded link; the mix is
@@ -47,7 +48,7 @@ from edgeis.evaluation.field.report import (
     system_summary,
 )
 from edgeis.evaluation.progress import Progress
-from edgeis.evaluation.systems import SystemSpec, resolve_systems
+from edgeis.evaluation.systems import SystemSpec, parse_tile_qualities, resolve_systems
 from edgeis.netem import NetworkProfile, resolve_profile
 from edgeis.netem.mix import MixEntry, assign_networks, parse_mix
 from edgeis.netem.traces import load_mahimahi
@@ -147,6 +148,10 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
                         help="frames as captured or at the model's input size, for "
                         "every system (edgeis-client --send-size; default: each system's "
                         "own)")  # fmt: skip
+    parser.add_argument("--tile-qualities", metavar="H,M,L",
+                        help="the region codecs' tile qualities (high, medium, low) for every "
+                        "system (edgeis-client --encoding-high/-medium/-low; default: the "
+                        "client's)")  # fmt: skip
     pacing = ClientConfig().pacing
     parser.add_argument("--pacing", type=float, default=pacing,
                         help="devices pause this share of their last request's queue wait "
@@ -237,6 +242,9 @@ def field_command(args: argparse.Namespace) -> int:
         systems = resolve_systems(args.systems)
         if args.send_size is not None:
             systems = [dataclasses.replace(s, send_size=args.send_size) for s in systems]
+        if args.tile_qualities is not None:
+            qualities = parse_tile_qualities(args.tile_qualities)
+            systems = [dataclasses.replace(s, tile_qualities=qualities) for s in systems]
         edge = resolve_cost_model(args.edge_profile, ciia=args.ciia)
         timing = _timing(args.device_ms)
         ramp = _counts(args.ramp)
@@ -330,6 +338,7 @@ def run_document(
             "server": dataclasses.asdict(server),
             "device_timing": "measured" if timing.measured else dataclasses.asdict(timing),
             "pacing": args.pacing, "order": args.order, "send_size": args.send_size,
+            "tile_qualities": args.tile_qualities,
             "segmenter": "oracle" if model is None else model.describe(),
             "lte_traces": None if args.lte_traces is None else str(args.lte_traces),
         },

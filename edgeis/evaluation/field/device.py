@@ -139,7 +139,8 @@ class FieldDevice:
         client = ClientConfig(
             client_id=spec.name, source=spec.source, **device_tracker,
             policy=system.policy, codec=system.codec, send_size=system.send_size,
-            request_timeout_s=config.request_timeout_s, on_device=on_device, pacing=config.pacing,
+            encoding=system.encoding(), request_timeout_s=config.request_timeout_s,
+            on_device=on_device, pacing=config.pacing,
         )  # fmt: skip
         self.fps = self.source.fps
         self.pipeline = DevicePipeline.from_config(
