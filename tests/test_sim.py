@@ -15,9 +15,10 @@ from edgeis.evaluation.edge_profiles import (
     with_ciia,
 )
 from edgeis.evaluation.field import edge as edge_module
+from edgeis.evaluation.flags import tile_qualities
 from edgeis.evaluation.runs import EvalConfig, run_one
 from edgeis.evaluation.sim import DeviceTiming, EdgeModel, SimConfig, simulate
-from edgeis.evaluation.systems import SYSTEMS, parse_tile_qualities, resolve_systems
+from edgeis.evaluation.systems import SYSTEMS, resolve_systems
 from edgeis.server.config import SegmenterConfig
 from edgeis.server.segmenters import SegmentationTask
 
@@ -193,7 +194,7 @@ def test_tile_qualities_reach_the_devices_encoder_and_the_clients_flags():
     flags = coarse.client_flags()
     assert flags[flags.index("--encoding-medium") + 1] == "10"
     assert "--encoding-high" not in tiles.client_flags()
-    assert parse_tile_qualities("90,80,30") == (90, 80, 30)
+    assert tile_qualities("90,80,30") == (90, 80, 30)
     for bad, words in (("90,80", "three qualities"), ("90,80,0", "in 1..100")):
         with pytest.raises(ValueError, match=words):
-            parse_tile_qualities(bad)
+            tile_qualities(bad)

@@ -34,6 +34,7 @@ from edgeis.client.config import SEND_SIZES
 from edgeis.evaluation import plots
 from edgeis.evaluation.edge_profiles import EdgeProfile, resolve_edge_profile, with_ciia
 from edgeis.evaluation.field.command import add_segmenter_arguments, edge_model_from_args
+from edgeis.evaluation.flags import device_timing, tile_qualities
 from edgeis.evaluation.paper import PAPER_NETWORKS, PAPER_SYSTEMS, PaperPlan, run_paper
 from edgeis.evaluation.progress import Progress
 from edgeis.evaluation.runs import (
@@ -43,8 +44,7 @@ from edgeis.evaluation.runs import (
     summary_line,
     system_row,
 )
-from edgeis.evaluation.sim import DeviceTiming
-from edgeis.evaluation.systems import SystemSpec, parse_tile_qualities, resolve_systems
+from edgeis.evaluation.systems import SystemSpec, resolve_systems
 
 __all__ = ["add_eval_arguments", "config_from_args", "eval_command", "system_row"]
 
@@ -115,18 +115,6 @@ def _edge(args: argparse.Namespace) -> EdgeProfile:
     return with_ciia(resolve_edge_profile(args.edge_profile), args.ciia)
 
 
-def _timing(args: argparse.Namespace) -> DeviceTiming:
-    if not args.device_ms:
-        return DeviceTiming()
-    try:
-        process, prepare, accept = (float(x) for x in args.device_ms.split(","))
-    except ValueError as error:
-        raise ValueError(
-            f"--device-ms needs PROCESS,PREPARE,ACCEPT ms, got {args.device_ms!r}"
-        ) from error
-    return DeviceTiming(measured=False, process_ms=process, prepare_ms=prepare, accept_ms=accept)
-
-
 def _mobile(args: argparse.Namespace, systems: Sequence[SystemSpec]) -> EdgeProfile | None:
     """The ``--mobile-profile``; ValueError when an on-device system needs one and it is missing."""
     if args.mobile_profile is not None:
@@ -154,13 +142,13 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
     if args.send_size is not None:
         systems = tuple(dataclasses.replace(s, send_size=args.send_size) for s in systems)
     if args.tile_qualities is not None:
-        qualities = parse_tile_qualities(args.tile_qualities)
+        qualities = tile_qualities(args.tile_qualities)
         systems = tuple(dataclasses.replace(s, tile_qualities=qualities) for s in systems)
     return EvalConfig(
         systems=systems, mode=args.mode,
         edge=_edge(args), seconds=args.seconds, seeds=args.seeds,
-        timing=_timing(args), mobile=_mobile(args, systems), model=edge_model_from_args(args),
-        **chosen,
+        timing=device_timing(args.device_ms), mobile=_mobile(args, systems),
+        model=edge_model_from_args(args), **chosen,
     )  # fmt: skip
 
 
@@ -180,7 +168,7 @@ def plan_from_args(args: argparse.Namespace) -> PaperPlan:
     networks = tuple(n.strip() for n in (args.networks or ",".join(PAPER_NETWORKS)).split(","))
     return PaperPlan(
         mode=args.mode, edge=_edge(args), seconds=args.seconds,
-        seeds=args.seeds, timing=_timing(args), mobile=mobile, systems=systems,
+        seeds=args.seeds, timing=device_timing(args.device_ms), mobile=mobile, systems=systems,
         networks=networks,
         network=args.network or EVAL_DEFAULTS["network"],
         motion=args.motion or EVAL_DEFAULTS["motion"], edge_bench=args.edge_bench,

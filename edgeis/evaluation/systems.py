@@ -106,20 +106,6 @@ SYSTEMS: dict[str, SystemSpec] = {
 }  # fmt: skip
 
 
-def parse_tile_qualities(text: str) -> tuple[int, int, int]:
-    """``--tile-qualities H,M,L``: three still-codec qualities in 1..100 (ValueError else)."""
-    try:
-        high, medium, low = (int(x) for x in text.split(","))
-    except ValueError:
-        raise ValueError(
-            f"--tile-qualities {text!r}: expected three qualities high,medium,low, e.g. 90,80,30"
-        ) from None
-    qualities = (high, medium, low)
-    if not all(1 <= q <= 100 for q in qualities):
-        raise ValueError(f"--tile-qualities {text!r}: each quality must be in 1..100")
-    return qualities
-
-
 def resolve_systems(names: str) -> list[SystemSpec]:
     """Systems from a comma-separated list (ValueError naming the unknown ones)."""
     chosen = [n.strip() for n in names.split(",") if n.strip()]

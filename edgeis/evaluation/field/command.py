@@ -47,8 +47,9 @@ from edgeis.evaluation.field.report import (
     server_row,
     system_summary,
 )
+from edgeis.evaluation.flags import device_timing, tile_qualities
 from edgeis.evaluation.progress import Progress
-from edgeis.evaluation.systems import SystemSpec, parse_tile_qualities, resolve_systems
+from edgeis.evaluation.systems import SystemSpec, resolve_systems
 from edgeis.netem import NetworkProfile, resolve_profile
 from edgeis.netem.mix import MixEntry, assign_networks, parse_mix
 from edgeis.netem.traces import load_mahimahi
@@ -196,20 +197,6 @@ def edge_model_from_args(args: argparse.Namespace) -> EdgeModel | None:
     return EdgeModel(segmenter=SegmenterConfig(weights=args.weights))
 
 
-def _timing(text: str) -> DeviceTiming:
-    if not text:
-        return DeviceTiming()
-    try:
-        process, prepare, accept = (float(x) for x in text.split(","))
-    except ValueError:
-        raise ValueError(
-            f"--device-ms {text!r}: expected three numbers, process,prepare,accept"
-        ) from None
-    if min(process, prepare, accept) < 0:
-        raise ValueError(f"--device-ms {text!r}: costs must be >= 0")
-    return DeviceTiming(measured=False, process_ms=process, prepare_ms=prepare, accept_ms=accept)
-
-
 def _max_batch(text: str, edge: EdgeCostModel) -> int:
     if text == "auto":
         return edge.best_batch(EdgeSpec.max_batch)
@@ -243,10 +230,10 @@ def field_command(args: argparse.Namespace) -> int:
         if args.send_size is not None:
             systems = [dataclasses.replace(s, send_size=args.send_size) for s in systems]
         if args.tile_qualities is not None:
-            qualities = parse_tile_qualities(args.tile_qualities)
+            qualities = tile_qualities(args.tile_qualities)
             systems = [dataclasses.replace(s, tile_qualities=qualities) for s in systems]
         edge = resolve_cost_model(args.edge_profile, ciia=args.ciia)
-        timing = _timing(args.device_ms)
+        timing = device_timing(args.device_ms)
         ramp = _counts(args.ramp)
         server = EdgeSpec(max_batch=_max_batch(args.max_batch, edge), order=args.order)
         if args.pacing < 0:
