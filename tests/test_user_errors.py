@@ -183,6 +183,7 @@ def test_a_mistyped_flag_is_one_line_not_the_usage_text(module, argv, words, cap
         (["eval", "--segmenter", "maskrcnn", "--mode", "live"],
          ["edgeis eval", "runs in sim mode"]),
         (["eval", "--tile-qualities", "90,80"], ["edgeis eval", "three qualities"]),
+        (["eval", "--device-ms", "15,9"], ["edgeis eval", "--device-ms '15,9': expected three"]),
         (["field", "--tile-qualities", "90,80,300", "--json", "f.json"],
          ["edgeis field", "in 1..100"]),
         (["field", "--segmenter", "maskrcnn", "--weights", "corrupt.pt", "--devices", "1",
