@@ -261,7 +261,8 @@ def vo_section(doc: Document) -> str:
 
 def _send_size(config: Mapping[str, Any]) -> str:
     """ ", frames at the model's input size" (or "as captured") where a field run set every
-    system's send size; "" where each system sent as it does."""
+    system's send size, and ", tiles at qualities H/M/L" where it set their tile qualities; ""
+    where each system sent as it does."""
     size = config.get("send_size")
     qualities = config.get("tile_qualities")
     tiles = "" if qualities is None else f", tiles at qualities {qualities.replace(',', '/')}"
