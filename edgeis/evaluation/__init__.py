@@ -8,7 +8,7 @@ edge on a virtual clock), ``field`` (many devices sharing edge servers on one vi
 ``transfer_bound`` (``edgeis transfer-eval``: mask transfer between edge results),
 ``pose_eval`` (VO pose accuracy), ``accel_eval`` (``edgeis accel-eval``: contour-instructed
 inference on full sequences against the stock model), ``plots`` (the paper's figures from the
-JSON), ``flags`` (the evaluation commands' three-number flags) and ``progress`` (a text
+JSON), ``flags`` (the flags ``edgeis eval`` and ``edgeis field`` share) and ``progress`` (a text
 progress bar). Scoring itself (IoU, matching, accumulated
 metrics) is ``edgeis.scoring``, shared with the device.
 """

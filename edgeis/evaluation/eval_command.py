@@ -23,18 +23,21 @@ One JSON row per system: ``{"systems": [{"name", "mean_iou",
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from edgeis.client.config import SEND_SIZES
 from edgeis.evaluation import plots
 from edgeis.evaluation.edge_profiles import EdgeProfile, resolve_edge_profile, with_ciia
-from edgeis.evaluation.field.command import add_segmenter_arguments, edge_model_from_args
-from edgeis.evaluation.flags import device_timing, tile_qualities
+from edgeis.evaluation.flags import (
+    add_segmenter_arguments,
+    add_system_arguments,
+    device_timing,
+    edge_model_from_args,
+    systems_from_args,
+)
 from edgeis.evaluation.paper import PAPER_NETWORKS, PAPER_SYSTEMS, PaperPlan, run_paper
 from edgeis.evaluation.progress import Progress
 from edgeis.evaluation.runs import (
@@ -58,16 +61,7 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"comma-separated (default {EVAL_SYSTEMS}; --paper: all seven); sim mode also "
         "takes 'bound' and 'bound-all', the ground-truth transfer bounds on edgeis's timing",
     )
-    parser.add_argument(
-        "--send-size", choices=SEND_SIZES, default=None,
-        help="frames as captured or at the model's input size, for every system "
-        "(edgeis-client --send-size; default: each system's own; not with --paper)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--tile-qualities", metavar="H,M,L",
-        help="the region codecs' tile qualities (high, medium, low) for every system "
-        "(edgeis-client --encoding-high/-medium/-low; default: the client's; not with --paper)",
-    )  # fmt: skip
+    add_system_arguments(parser)
     parser.add_argument(
         "--dataset", help="synthetic:PRESET | davis:ROOT:SEQ (default synthetic:medium)"
     )
@@ -139,11 +133,7 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
     _check_counts(args)
     chosen = {k: getattr(args, k) or default for k, default in EVAL_DEFAULTS.items()}
     systems = tuple(resolve_systems(args.systems or EVAL_SYSTEMS))
-    if args.send_size is not None:
-        systems = tuple(dataclasses.replace(s, send_size=args.send_size) for s in systems)
-    if args.tile_qualities is not None:
-        qualities = tile_qualities(args.tile_qualities)
-        systems = tuple(dataclasses.replace(s, tile_qualities=qualities) for s in systems)
+    systems = tuple(systems_from_args(systems, args))
     return EvalConfig(
         systems=systems, mode=args.mode,
         edge=_edge(args), seconds=args.seconds, seeds=args.seeds,

@@ -1,13 +1,21 @@
-"""Values of the evaluation commands' flags that name three numbers, parsed in one place:
-``--device-ms PROCESS,PREPARE,ACCEPT`` and ``--tile-qualities H,M,L`` (``edgeis eval``,
-``edgeis field``). Each mistake is a ValueError naming the flag, for a one-line error."""
+"""The flags ``edgeis eval`` and ``edgeis field`` share, defined and parsed in one place:
+what every compared system sends (``--send-size``, ``--tile-qualities H,M,L``), what answers
+the simulated edge (``--segmenter``, ``--weights``) and the fixed device costs (``--device-ms
+PROCESS,PREPARE,ACCEPT``). Each mistake is a ValueError naming the flag, for a one-line error."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import argparse
+import dataclasses
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import TypeVar
 
+from edgeis.client.config import SEND_SIZES
 from edgeis.evaluation.field.device import DeviceTiming
+from edgeis.evaluation.field.edge import EdgeModel
+from edgeis.evaluation.systems import SystemSpec
+from edgeis.server.config import SegmenterConfig
 
 N = TypeVar("N", int, float)
 
@@ -43,3 +51,48 @@ def tile_qualities(text: str) -> tuple[int, int, int]:
     if not all(1 <= q <= 100 for q in qualities):
         raise ValueError(f"--tile-qualities {text!r}: each quality must be in 1..100")
     return qualities
+
+
+def add_system_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--send-size`` and ``--tile-qualities``: how every compared system sends its frames."""
+    parser.add_argument("--send-size", choices=SEND_SIZES, default=None,
+                        help="frames as captured or at the model's input size, for every "
+                        "system (edgeis-client --send-size; default: each system's "
+                        "own)")  # fmt: skip
+    parser.add_argument("--tile-qualities", metavar="H,M,L",
+                        help="the region codecs' tile qualities (high, medium, low) for every "
+                        "system (edgeis-client --encoding-high/-medium/-low; default: the "
+                        "client's)")  # fmt: skip
+
+
+def systems_from_args(systems: Sequence[SystemSpec], args: argparse.Namespace) -> list[SystemSpec]:
+    """``systems`` with ``--send-size`` and ``--tile-qualities`` applied to each."""
+    changes: dict[str, object] = {}
+    if args.send_size is not None:
+        changes["send_size"] = args.send_size
+    if args.tile_qualities is not None:
+        changes["tile_qualities"] = tile_qualities(args.tile_qualities)
+    return [dataclasses.replace(s, **changes) for s in systems]
+
+
+def add_segmenter_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--segmenter`` and ``--weights``: what answers the simulated edge's requests."""
+    parser.add_argument("--segmenter", choices=("oracle", "maskrcnn"), default="oracle",
+                        help="what the simulated edge answers with: the ground truth of each "
+                        "frame, or the server's Mask R-CNN run on the frame as the device "
+                        "encoded it (its coding, send size and priors count; slower to run) "
+                        "(default oracle)")  # fmt: skip
+    parser.add_argument("--weights", type=Path,
+                        help="with --segmenter maskrcnn: this checkpoint (default: the "
+                        "bundled model)")  # fmt: skip
+
+
+def edge_model_from_args(args: argparse.Namespace) -> EdgeModel | None:
+    """The ``EdgeModel`` of ``--segmenter`` / ``--weights``; None for the oracle."""
+    if args.segmenter == "oracle":
+        if args.weights is not None:
+            raise ValueError("--weights needs --segmenter maskrcnn")
+        return None
+    if args.weights is not None and not args.weights.is_file():
+        raise ValueError(f"--weights {args.weights}: no such file")
+    return EdgeModel(segmenter=SegmenterConfig(weights=args.weights))

@@ -31,7 +31,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from edgeis.client.config import SEND_SIZES, ClientConfig
+from edgeis.client.config import ClientConfig
 from edgeis.evaluation.field.costs import EdgeCostModel, resolve_cost_model
 from edgeis.evaluation.field.edge import FIELD_ORDERS, EdgeModel
 from edgeis.evaluation.field.engine import (
@@ -47,13 +47,18 @@ from edgeis.evaluation.field.report import (
     server_row,
     system_summary,
 )
-from edgeis.evaluation.flags import device_timing, tile_qualities
+from edgeis.evaluation.flags import (
+    add_segmenter_arguments,
+    add_system_arguments,
+    device_timing,
+    edge_model_from_args,
+    systems_from_args,
+)
 from edgeis.evaluation.progress import Progress
 from edgeis.evaluation.systems import SystemSpec, resolve_systems
 from edgeis.netem import NetworkProfile, resolve_profile
 from edgeis.netem.mix import MixEntry, assign_networks, parse_mix
 from edgeis.netem.traces import load_mahimahi
-from edgeis.server.config import SegmenterConfig
 
 FIELD_SYSTEMS = "edgeis,eaar,edgeduet,bound"
 
@@ -145,14 +150,7 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the servers' batch limit, or 'auto': the size up to "
                         f"{server.max_batch} with the best throughput in the edge's cost "
                         "model (default auto)")  # fmt: skip
-    parser.add_argument("--send-size", choices=SEND_SIZES, default=None,
-                        help="frames as captured or at the model's input size, for "
-                        "every system (edgeis-client --send-size; default: each system's "
-                        "own)")  # fmt: skip
-    parser.add_argument("--tile-qualities", metavar="H,M,L",
-                        help="the region codecs' tile qualities (high, medium, low) for every "
-                        "system (edgeis-client --encoding-high/-medium/-low; default: the "
-                        "client's)")  # fmt: skip
+    add_system_arguments(parser)
     pacing = ClientConfig().pacing
     parser.add_argument("--pacing", type=float, default=pacing,
                         help="devices pause this share of their last request's queue wait "
@@ -172,29 +170,6 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
     add_segmenter_arguments(parser)
     parser.add_argument("--json", type=Path, required=True, help="write the results here")
     parser.add_argument("--plots", type=Path, help="draw the figures into this folder")
-
-
-def add_segmenter_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--segmenter`` and ``--weights``: what answers the simulated edge's requests."""
-    parser.add_argument("--segmenter", choices=("oracle", "maskrcnn"), default="oracle",
-                        help="what the simulated edge answers with: the ground truth of each "
-                        "frame, or the server's Mask R-CNN run on the frame as the device "
-                        "encoded it (its coding, send size and priors count; slower to run) "
-                        "(default oracle)")  # fmt: skip
-    parser.add_argument("--weights", type=Path,
-                        help="with --segmenter maskrcnn: this checkpoint (default: the "
-                        "bundled model)")  # fmt: skip
-
-
-def edge_model_from_args(args: argparse.Namespace) -> EdgeModel | None:
-    """The ``EdgeModel`` of ``--segmenter`` / ``--weights``; None for the oracle."""
-    if args.segmenter == "oracle":
-        if args.weights is not None:
-            raise ValueError("--weights needs --segmenter maskrcnn")
-        return None
-    if args.weights is not None and not args.weights.is_file():
-        raise ValueError(f"--weights {args.weights}: no such file")
-    return EdgeModel(segmenter=SegmenterConfig(weights=args.weights))
 
 
 def _max_batch(text: str, edge: EdgeCostModel) -> int:
@@ -226,12 +201,7 @@ def field_command(args: argparse.Namespace) -> int:
         if args.devices < 1 or args.servers < 1 or args.seconds <= 0:
             raise ValueError("--devices and --servers must be >= 1 and --seconds > 0")
         mix = parse_mix(args.mix)
-        systems = resolve_systems(args.systems)
-        if args.send_size is not None:
-            systems = [dataclasses.replace(s, send_size=args.send_size) for s in systems]
-        if args.tile_qualities is not None:
-            qualities = tile_qualities(args.tile_qualities)
-            systems = [dataclasses.replace(s, tile_qualities=qualities) for s in systems]
+        systems = systems_from_args(resolve_systems(args.systems), args)
         edge = resolve_cost_model(args.edge_profile, ciia=args.ciia)
         timing = device_timing(args.device_ms)
         ramp = _counts(args.ramp)
