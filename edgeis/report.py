@@ -259,7 +259,7 @@ def vo_section(doc: Document) -> str:
     )  # fmt: skip
 
 
-def _send_size(config: Mapping[str, Any]) -> str:
+def _sending(config: Mapping[str, Any]) -> str:
     """ ", frames at the model's input size" (or "as captured") where a field run set every
     system's send size, and ", tiles at qualities H/M/L" where it set their tile qualities; ""
     where each system sent as it does."""
@@ -316,7 +316,7 @@ def field_section(doc: Document) -> str:
         f"{config['seconds']:g} s, {config['servers']} server(s) `{edge['name']}` "
         f"({_number(edge['frame_ms'], 0)} ms a frame, CIIA x {_number(edge['ciia_factor'], 2)}), "
         f"batch limit {config['server']['max_batch']}, order {config['server']['order']}, "
-        f"pacing {config.get('pacing', 0)}{_send_size(config)}{_segmenter(config)}; device costs "
+        f"pacing {config.get('pacing', 0)}{_sending(config)}{_segmenter(config)}; device costs "
         f"{_device_costs(config['device_timing'])}."
         " A server's utilisation is its model's busy share of the run (a call still running at "
         "the end counts whole).\n\n"
@@ -549,7 +549,7 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
                 "one edge server" if config["servers"] == 1 else f"{config['servers']} servers"
             )
             setting = (f"order {config['server']['order']}, pacing {config.get('pacing', 0):g}"
-                       f"{_send_size(config)}{_segmenter(config)}")  # fmt: skip
+                       f"{_sending(config)}{_segmenter(config)}")  # fmt: skip
             text = f"{config['devices']} devices on {servers} ({setting}): mean IoU " + ", ".join(
                 f"{r['name']} {_number(r['mean_iou'], 3)} ({_number(single.get(r['name']), 3)}"
                 " alone)" for r in doc["systems"]
