@@ -571,19 +571,26 @@ def _texture(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
     return cv2.resize(blocks, None, fx=6, fy=6, interpolation=cv2.INTER_NEAREST)[:height, :width]
 
 
-@pytest.mark.parametrize(("moving_id", "still_id"), [(1, 2), (2, 1)])
-def test_an_overlap_of_masks_without_depth_goes_to_the_object_whose_tracks_lie_there(
-    moving_id: int, still_id: int
-) -> None:
-    """A static camera gives the VO no depth, so both objects are carried in 2D. One square
-    slides 6 px a frame over its still neighbour; where the carried masks overlap, the tracks
-    there are the moving square's, so the overlap is cut from the square behind it (without
-    the rule the one behind keeps its whole square: IoU 0.7 against what is left of it)."""
-    rng = np.random.default_rng(5)
-    background, still_face, moving_face = (_texture(rng, 480, 640) for _ in range(3))
+def _tinted(texture: np.ndarray, channel: int) -> np.ndarray:
+    """``texture`` with one BGR channel raised into 160-255 and the others lowered into 0-95:
+    a texture of one hue, for the colour models."""
+    out = texture // 3
+    out[..., channel] = 160 + texture[..., channel] // 3
+    return out
+
+
+def _slide_over_neighbour(
+    tracker: VoMaskTracker, faces: tuple[np.ndarray, np.ndarray, np.ndarray],
+    moving_id: int, still_id: int,
+) -> tuple[dict[int, np.ndarray], np.ndarray, np.ndarray]:  # fmt: skip
+    """One square sliding 6 px a frame over its still neighbour for 9 frames, a static camera,
+    ``faces`` the (background, still, moving) textures; the edge result of frame 0 labels
+    both. The last frame's shown masks by id, the moving square and the still one's visible
+    part."""
+    background, still_face, moving_face = faces
     still = np.zeros((480, 640), bool)
     still[180:300, 320:440] = True
-    tracker = VoMaskTracker(K_SMALL)
+    shown: dict[int, np.ndarray] = {}
     for i in range(9):
         moving = np.zeros((480, 640), bool)
         moving[170:310, 170 + 6 * i : 310 + 6 * i] = True
@@ -597,7 +604,45 @@ def test_an_overlap_of_masks_without_depth_goes_to_the_object_whose_tracks_lie_t
                             method="edge")
                 for k, m in ((moving_id, moving), (still_id, still))
             ])  # fmt: skip
-    visible = still & ~moving
+    return shown, moving, still & ~moving
+
+
+@pytest.mark.parametrize("colour_rule", [True, False])
+def test_an_overlap_no_tracks_decide_goes_to_the_object_whose_colours_it_shows(
+    monkeypatch: pytest.MonkeyPatch, colour_rule: bool
+) -> None:
+    """Where the tracks in an overlap of two masks without depth decide nothing (here the
+    track rule is switched off), the overlap goes to the object whose colour model takes its
+    pixels for its own: a red square sliding over a blue one shows red there, which the blue
+    square's model learnt as the background around it. Both are carried by homographies,
+    which no colour refines; without the colour rule the square behind keeps the overlap."""
+    from edgeis.client.transfer import tracker as tracker_module
+
+    monkeypatch.setattr(tracker_module, "OVERLAP_MIN_TRACKS", 10**9)
+    if not colour_rule:
+        monkeypatch.setattr(tracker_module, "OVERLAP_COLOUR_MARGIN", 2.0)
+    rng = np.random.default_rng(5)
+    background, still_face, moving_face = (_texture(rng, 480, 640) for _ in range(3))
+    faces = (_tinted(background, 1), _tinted(still_face, 0), _tinted(moving_face, 2))
+    tracker = VoMaskTracker(K_SMALL, flow_fallback=False)  # no colour refinement of masks
+    shown, moving, visible = _slide_over_neighbour(tracker, faces, 1, 2)
+    assert {tracker.support[k].method for k in (1, 2)} == {"homography"}
+    assert iou(shown[1], moving) > 0.9
+    assert (iou(shown[2], visible) > 0.9) is colour_rule
+
+
+@pytest.mark.parametrize(("moving_id", "still_id"), [(1, 2), (2, 1)])
+def test_an_overlap_of_masks_without_depth_goes_to_the_object_whose_tracks_lie_there(
+    moving_id: int, still_id: int
+) -> None:
+    """A static camera gives the VO no depth, so both objects are carried in 2D. One square
+    slides 6 px a frame over its still neighbour; where the carried masks overlap, the tracks
+    there are the moving square's, so the overlap is cut from the square behind it (without
+    the rule the one behind keeps its whole square: IoU 0.7 against what is left of it)."""
+    rng = np.random.default_rng(5)
+    faces = tuple(_texture(rng, 480, 640) for _ in range(3))
+    tracker = VoMaskTracker(K_SMALL)
+    shown, moving, visible = _slide_over_neighbour(tracker, faces, moving_id, still_id)
     assert tracker.support[still_id].method != "vo" and tracker.support[moving_id].method != "vo"
     assert iou(shown[still_id], visible) > 0.9
     assert iou(shown[moving_id], moving) > 0.9

@@ -18,7 +18,9 @@ the first of these strategies that can carry it:
 Objects are drawn far to near so a nearer one hides a farther one. Where two masks whose depth
 order is unknown overlap (objects carried in 2D have no depth), the overlap goes to the object
 whose own tracks lie there: the tracks of an object moving behind another are lost or hidden,
-those of the one in front are carried into the overlap with it.
+those of the one in front are carried into the overlap with it. Where the tracks there decide
+nothing, it goes to the object whose colour model takes the overlap's pixels for its own: they
+show the object in front.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ import numpy as np
 from edgeis.camera import CameraIntrinsics
 from edgeis.client.flow_warp import RoiFlowWarp, to_gray
 from edgeis.client.interfaces import TrackedMask, TrackerSignals, TransferMethod
-from edgeis.client.transfer.appearance import ColourModel
+from edgeis.client.transfer.appearance import ColourModel, colour_index
 from edgeis.client.transfer.flow import FlowTransfer, shared_tracks
 from edgeis.client.transfer.homography import HomographyTransfer
 from edgeis.client.transfer.labels import (
@@ -68,6 +70,9 @@ CORE_TRACKS = 8  # the 2D fits use the tracks well inside the mask when there ar
 # tracks it was labelled with lie in the overlap, OVERLAP_TRACK_RATIO times the other's.
 OVERLAP_MIN_TRACKS = 3
 OVERLAP_TRACK_RATIO = 3.0
+# Without that evidence, to the object whose colour model gives the overlap's pixels a mean
+# probability of being its own this much higher than the other's.
+OVERLAP_COLOUR_MARGIN = 0.3
 # Object corners are looked for in the object's box grown by this (>= the LK border margin plus
 # FAST's radius, so the corners are those a whole-image search finds).
 OBJECT_CROP_PAD_PX = 8
@@ -184,7 +189,7 @@ class VoMaskTracker:
         with self.stages.stage("masks"):
             occluded = self._occlude(results)
             if frame is not None and frame.index != self._source_index:
-                occluded = self._resolve_overlaps(frame, results, occluded)
+                occluded = self._resolve_overlaps(frame, image, results, occluded)
             masks = [
                 replace(obj, mask=mask, method=c.method)
                 for obj, c, mask in zip(self._sources, results, occluded, strict=True)
@@ -339,18 +344,18 @@ class VoMaskTracker:
         return core
 
     def _resolve_overlaps(
-        self, frame: VoFrame, carried: Sequence[Carried], masks: list[np.ndarray]
-    ) -> list[np.ndarray]:
+        self, frame: VoFrame, image: np.ndarray, carried: Sequence[Carried],
+        masks: list[np.ndarray],
+    ) -> list[np.ndarray]:  # fmt: skip
         """``masks`` (in the sources' order) with each overlap of two objects whose depth order
         is unknown (one or both have no depth) given to the one whose tracks, labelled by the
-        last result, lie in it (``OVERLAP_MIN_TRACKS``, ``OVERLAP_TRACK_RATIO``); overlaps
-        without such evidence stay in both masks."""
+        last result, lie in it (``OVERLAP_MIN_TRACKS``, ``OVERLAP_TRACK_RATIO``), else to the one
+        whose colours it shows (``_behind_by_colour``); overlaps without either evidence stay in
+        both masks."""
         if len(masks) < 2 or all(math.isfinite(c.depth) for c in carried):
             return masks
         labelled = self._labelled_by_result(frame, self.vo.map.valid(frame.rows, frame.uids))
         labels = self.vo.map.label[frame.rows[labelled]]
-        if not len(labels):
-            return masks
         px = pixel_indices(frame.xy[labelled], masks[0].shape)
         boxes = [padded_box(m, 0) for m in masks]
         ids = [obj.instance_id for obj in self._sources]
@@ -375,10 +380,33 @@ class VoMaskTracker:
             elif count_j >= OVERLAP_MIN_TRACKS and count_j >= OVERLAP_TRACK_RATIO * count_i:
                 behind = i
             else:
-                continue
+                found = self._behind_by_colour(image, overlap, (x0, y0), ids[i], ids[j])
+                if found is None:
+                    continue
+                behind = i if found == ids[i] else j
             out[behind] = out[behind].copy()
             out[behind][y0:y1, x0:x1] &= ~overlap
         return out
+
+    def _behind_by_colour(
+        self, image: np.ndarray, overlap: np.ndarray, origin: tuple[int, int], a: int, b: int
+    ) -> int | None:
+        """Which of objects ``a`` and ``b`` (ids) is behind in ``overlap`` (a bool crop of the
+        frame at ``origin``), by their colour models: the pixels there show the front object, so
+        its model takes them for its own and the other's for background. None when either has
+        no model or the two do not differ by OVERLAP_COLOUR_MARGIN."""
+        models = self._colours.get(a), self._colours.get(b)
+        if image.ndim != 3 or models[0] is None or models[1] is None:
+            return None
+        x0, y0 = origin
+        h, w = overlap.shape
+        index = colour_index(image[y0 : y0 + h, x0 : x0 + w][overlap])
+        pa, pb = (float(np.mean(m.probability[index])) for m in models)
+        if pa - pb >= OVERLAP_COLOUR_MARGIN:
+            return b
+        if pb - pa >= OVERLAP_COLOUR_MARGIN:
+            return a
+        return None
 
     @staticmethod
     def _occlude(carried: Sequence[Carried]) -> list[np.ndarray]:
