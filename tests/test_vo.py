@@ -607,6 +607,30 @@ def _slide_over_neighbour(
     return shown, moving, still & ~moving
 
 
+def test_a_thin_bar_carried_by_flow_keeps_its_mask() -> None:
+    """A bar 4 px tall, coloured unlike the textured background, slides 4 px a frame under a
+    still camera: flow carries it, and its colour model's blur scales with its thickness, so
+    the colours hold the bar rather than wash it into the background (mean IoU 0.80 over nine
+    frames; 0.57 with the blur at its 3 px for every object)."""
+    rng = np.random.default_rng(3)
+    background, face = _texture(rng, 480, 640), _texture(rng, 480, 640)
+    tracker = VoMaskTracker(K_SMALL)
+    ious = []
+    for i in range(10):
+        bar = np.zeros((480, 640), bool)
+        bar[200:204, 150 + 4 * i : 300 + 4 * i] = True
+        image = background.copy()
+        image[bar] = np.roll(face, 4 * i, axis=1)[bar] // 2 + np.array([0, 0, 128], np.uint8)
+        shown = {m.instance_id: m.mask for m in tracker.predict(i, image)}
+        if i == 0:
+            tracker.update(0, image, [TrackedMask(instance_id=1, class_id=1, score=1.0, mask=bar,
+                                                  source_frame=0, method="edge")])  # fmt: skip
+        else:
+            assert tracker.support[1].method == "flow"
+            ious.append(iou(shown[1], bar) if 1 in shown else 0.0)
+    assert np.mean(ious) > 0.7
+
+
 @pytest.mark.parametrize("colour_rule", [True, False])
 def test_an_overlap_no_tracks_decide_goes_to_the_object_whose_colours_it_shows(
     monkeypatch: pytest.MonkeyPatch, colour_rule: bool

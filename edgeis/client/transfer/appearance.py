@@ -26,7 +26,12 @@ import numpy as np
 
 COLOUR_BINS = 16  # histogram bins per BGR channel (16^3 colours)
 BAND_PX = 30  # colour decides within this distance of the contour; the background sample too
-COLOUR_BLUR_SIGMA_PX = 3.0  # the colour probability is smoothed this much (isolated pixels)
+# The colour probability is smoothed (isolated pixels) by a Gaussian of THIN_BLUR_SHARE of the
+# mask's half-thickness (its largest distance inside), within MIN_ and COLOUR_BLUR_SIGMA_PX: a
+# wider blur takes a part a few pixels thin, or a box's corner, for the background around it.
+COLOUR_BLUR_SIGMA_PX = 3.0
+MIN_COLOUR_BLUR_SIGMA_PX = 0.5
+THIN_BLUR_SHARE = 0.05
 PSEUDO_COUNT = 0.5  # added to every histogram bin: a colour never seen is no evidence
 PROBABILITY_FLOOR = 1e-3  # colour log-odds are clipped at log(999) ~ 6.9
 # Where the flow's forward-backward check disagrees by e px, the shape prior is divided by
@@ -155,7 +160,9 @@ class ColourModel:
         else:
             distance_prior = distance
         p = self.probability[colour_index(image[y0:y1, x0:x1])]
-        p = np.clip(cv2.GaussianBlur(p, (0, 0), COLOUR_BLUR_SIGMA_PX), PROBABILITY_FLOOR,
+        sigma = float(np.clip(float(distance.max()) * THIN_BLUR_SHARE, MIN_COLOUR_BLUR_SIGMA_PX,
+                              COLOUR_BLUR_SIGMA_PX))  # fmt: skip
+        p = np.clip(cv2.GaussianBlur(p, (0, 0), sigma), PROBABILITY_FLOOR,
                     1.0 - PROBABILITY_FLOOR)  # fmt: skip
         evidence = distance_prior + np.log(p / (1.0 - p))
         decided = np.where(np.abs(distance) <= BAND_PX, evidence > 0, crop)
