@@ -120,6 +120,13 @@ def demo_section(doc: Document) -> str:
     return _run_note(doc.get("config", {})) + _columns_table(DEMO_COLUMNS, doc["clients"])
 
 
+def _dataset_name(sequence: str) -> str:
+    """The dataset of a transfer-eval sequence ref: its kind, and for a synthetic scene its
+    preset (``synthetic:medium``), so that results on different presets read apart."""
+    kind, _, rest = sequence.partition(":")
+    return f"{kind}:{rest.split(':', 1)[0]}" if kind == "synthetic" else kind
+
+
 def transfer_section(doc: Document) -> str:
     """``edgeis transfer-eval``: mean IoU per sequence and tracker, and the mean over
     sequences with the per-frame time."""
@@ -538,7 +545,7 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
             rows_ = [r for r in doc["results"] if "tracker" in r and "mean_iou" in r]
             means = {t: _mean([r["mean_iou"] for r in rows_ if r["tracker"] == t])
                      for t in dict.fromkeys(r["tracker"] for r in rows_)}  # fmt: skip
-            kinds = sorted({r["sequence"].split(":", 1)[0] for r in rows_})
+            kinds = sorted({_dataset_name(r["sequence"]) for r in rows_})
             text = f"mean IoU on {', '.join(kinds)} " + ", ".join(
                 f"{t} {_number(v, 3)}" for t, v in means.items()
             )

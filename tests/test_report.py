@@ -119,6 +119,18 @@ def test_the_readme_row_of_a_transfer_table_names_its_datasets_and_cores_read_in
     assert "(1 core, load average 0.5" in provenance_line(doc, "transfer.json")
 
 
+def test_the_readme_row_of_a_transfer_table_names_each_synthetic_preset():
+    from edgeis.report import headline_rows
+
+    doc = {"provenance": PROVENANCE, "results": [
+        {"sequence": f"synthetic:{preset}:seed={seed}:frames=900", "tracker": "edgeis",
+         "mean_iou": 0.9, "false_rate_075": 0.1}
+        for preset in ("medium", "hard") for seed in (0, 1)
+    ]}  # fmt: skip
+    ((_, text),) = [row[:2] for row in headline_rows([(2, doc)])]
+    assert "mean IoU on synthetic:hard, synthetic:medium edgeis 0.900" in text
+
+
 def test_the_readme_row_of_a_system_evaluation_names_its_run_and_links_its_own_section():
     from edgeis.report import SECTIONS, headline_rows
 
