@@ -572,7 +572,7 @@ def _texture(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
 
 
 def _tinted(texture: np.ndarray, channel: int) -> np.ndarray:
-    """``texture`` with one BGR channel raised into 160-255 and the others lowered into 0-95:
+    """``texture`` with one BGR channel raised into 160-245 and the others lowered into 0-85:
     a texture of one hue, for the colour models."""
     out = texture // 3
     out[..., channel] = 160 + texture[..., channel] // 3
