@@ -28,7 +28,7 @@ COLOUR_BINS = 16  # histogram bins per BGR channel (16^3 colours)
 BAND_PX = 30  # colour decides within this distance of the contour; the background sample too
 # The colour probability is smoothed (isolated pixels) by a Gaussian of THIN_BLUR_SHARE of the
 # mask's half-thickness (its largest distance inside), within MIN_ and COLOUR_BLUR_SIGMA_PX: a
-# wider blur takes a part a few pixels thin, or a box's corner, for the background around it.
+# wider blur takes a part a few pixels thin for the background around it.
 COLOUR_BLUR_SIGMA_PX = 3.0
 MIN_COLOUR_BLUR_SIGMA_PX = 0.5
 THIN_BLUR_SHARE = 0.05
