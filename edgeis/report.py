@@ -272,7 +272,7 @@ def _sending(config: Mapping[str, Any]) -> str:
     where each system sent as it does."""
     size = config.get("send_size")
     qualities = config.get("tile_qualities")
-    tiles = "" if qualities is None else f", tiles at qualities {qualities.replace(',', '/')}"
+    tiles = "" if qualities is None else f", tiles at qualities {qualities}"
     if size is None:
         return tiles
     sent = ", frames at the model's input size" if size == "model" else ", frames as captured"

@@ -133,11 +133,13 @@ def test_the_command_writes_the_documented_json(tmp_path):
         [sys.executable, "-m", "edgeis.cli", "field", "--devices", "2",
          "--mix", "wifi-5ghz:1,lte:1", "--systems", "bound",
          "--dataset", "synthetic:easy:frames=15", "--seconds", "0.5",
-         "--device-ms", "15,9,5", "--ramp", "1,2", "--json", str(out)],
+         "--device-ms", "15,9,5", "--ramp", "1,2", "--tile-qualities", "90,80,30",
+         "--json", str(out)],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     document = json.loads(out.read_text())
+    assert document["config"]["tile_qualities"] == "90/80/30"  # as edgeis eval records them
     (system,) = document["systems"]
     assert {"name", "devices", "mean_iou", "fairness_results", "fairness_iou"} <= set(system)
     assert {"name", "network", "fps", "results_per_s", "mean_iou", "false_rate_075",

@@ -190,7 +190,7 @@ def test_the_readme_row_of_a_field_run_says_when_every_system_sent_at_the_models
     config["segmenter"] = "maskrcnn:bundled"
     ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
     assert "input size, the edge running `maskrcnn:bundled` on the frames): mean IoU" in text
-    config["tile_qualities"] = "90,80,30"
+    config["tile_qualities"] = "90/80/30"
     ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
     assert "input size, tiles at qualities 90/80/30, the edge running" in text
 

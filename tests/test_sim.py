@@ -191,6 +191,7 @@ def test_tile_qualities_reach_the_devices_encoder_and_the_clients_flags():
     assert low.offloads_sent >= default.offloads_sent >= 2  # smaller frames go sooner
     assert low.bytes_up / low.offloads_sent < 0.8 * default.bytes_up / default.offloads_sent
     assert coarse.encoding().high == 10 and tiles.encoding() == EncodingConfig()
+    assert coarse.tile_qualities_text() == "10/10/5" and tiles.tile_qualities_text() is None
     flags = coarse.client_flags()
     assert flags[flags.index("--encoding-medium") + 1] == "10"
     assert "--encoding-high" not in tiles.client_flags()

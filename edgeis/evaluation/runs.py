@@ -81,10 +81,9 @@ class EvalConfig:
             "mobile_model_ms": None if self.mobile is None else self.mobile.model_ms,
             "segmenter": "oracle" if self.model is None else self.model.describe(),
             "send_size": ",".join(sorted({s.send_size for s in self.systems})),
-            "tile_qualities": ",".join(sorted({
-                "default" if s.tile_qualities is None else "/".join(map(str, s.tile_qualities))
-                for s in self.systems
-            })),
+            "tile_qualities": ",".join(
+                sorted({s.tile_qualities_text() or "default" for s in self.systems})
+            ),
         }  # fmt: skip
 
 

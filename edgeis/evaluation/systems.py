@@ -60,6 +60,11 @@ class SystemSpec:
         high, medium, low = self.tile_qualities
         return EncodingConfig(high=high, medium=medium, low=low)
 
+    def tile_qualities_text(self) -> str | None:
+        """The tile qualities as the JSON of a run records them ("90/80/30"); None: the
+        client's default."""
+        return None if self.tile_qualities is None else "/".join(map(str, self.tile_qualities))
+
     def client_flags(self, *, on_device_ms: float = 0.0) -> list[str]:
         """The ``edgeis-client`` flags of this system (``on_device_ms``: the modelled time of
         the on-device oracle, for ``on_device`` systems)."""

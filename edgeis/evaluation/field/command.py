@@ -295,7 +295,9 @@ def run_document(
             "server": dataclasses.asdict(server),
             "device_timing": "measured" if timing.measured else dataclasses.asdict(timing),
             "pacing": args.pacing, "order": args.order, "send_size": args.send_size,
-            "tile_qualities": args.tile_qualities,
+            "tile_qualities": ",".join(
+                sorted({t for s in systems if (t := s.tile_qualities_text()) is not None})
+            ) or None,
             "segmenter": "oracle" if model is None else model.describe(),
             "lte_traces": None if args.lte_traces is None else str(args.lte_traces),
         },
