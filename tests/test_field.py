@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
+from edgeis.datasets import open_source
 from edgeis.evaluation.field.command import device_specs, lte_trace_profiles, run_field
 from edgeis.evaluation.field.costs import EdgeCostModel, from_bench, resolve_cost_model
 from edgeis.evaluation.field.edge import ShortfallScheduler, build_scheduler
@@ -29,7 +30,7 @@ MAHIMAHI = Path(__file__).resolve().parents[2] / "shared" / "data" / "traces" / 
 def _config(count: int, **kw) -> FieldConfig:
     args = {
         "system": SYSTEMS["bound"],
-        "devices": device_specs(count, parse_mix("wifi-5ghz:1,lte:1"), SOURCE, None),
+        "devices": device_specs(count, parse_mix("wifi-5ghz:1,lte:1"), SOURCE, None, 1.0),
         "edge": EdgeCostModel(name="t", frame_ms=120.0, ciia_factor=1.0),
         "seconds": 1.0, "timing": FIXED,
     } | kw  # fmt: skip
@@ -110,11 +111,22 @@ def test_fairness_and_knee():
 
 def test_devices_get_the_mix_scaled_and_their_own_scenes():
     mix = parse_mix("wifi-5ghz:5,lte:3")
-    specs = device_specs(8, mix, "synthetic:medium", None)
+    specs = device_specs(8, mix, "synthetic:medium", None, 30.0)
     assert [s.network for s in specs].count("lte") == 3
-    assert [s.network for s in device_specs(16, mix, "synthetic:medium", None)].count("lte") == 6
+    lte = [s.network for s in device_specs(16, mix, "synthetic:medium", None, 30.0)]
+    assert lte.count("lte") == 6
     assert [s.source for s in specs][:2] == ["synthetic:medium:seed=0", "synthetic:medium:seed=1"]
     assert len({s.seed for s in specs}) == 8
+
+
+def test_each_device_watches_its_scene_for_the_whole_run():
+    mix = parse_mix("wifi-5ghz:1")
+    (spec,) = device_specs(1, mix, "synthetic:medium", None, 60.0)  # the scene's default: 30 s
+    assert len(open_source(spec.source)) == 1800
+    (spec,) = device_specs(1, mix, "synthetic:medium:frames=2000", None, 60.0)
+    assert len(open_source(spec.source)) == 2000
+    with pytest.raises(ValueError, match="900 frames last 30 s, shorter than the run's 60 s"):
+        device_specs(1, mix, "synthetic:medium:frames=900", None, 60.0)
 
 
 @pytest.mark.skipif(not MAHIMAHI.is_dir(), reason="the shared LTE traces are not here")
@@ -155,6 +167,13 @@ def test_the_command_refuses_bad_flags_in_one_line(tmp_path):
     )  # fmt: skip
     assert done.returncode == 2 and done.stderr.count("\n") == 1
     assert done.stderr.startswith("edgeis field: ") and "wifi" in done.stderr
+    short = subprocess.run(
+        [sys.executable, "-m", "edgeis.cli", "field", "--dataset", "synthetic:easy:frames=30",
+         "--seconds", "2", "--json", str(tmp_path / "f.json")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert short.returncode == 2 and short.stderr.count("\n") == 1
+    assert "shorter than the run's 2 s" in short.stderr
 
 
 def test_the_field_oracle_answers_what_the_servers_oracle_answers():

@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from edgeis.datasets import open_source
 from edgeis.encoding.config import EncodingConfig
 from edgeis.evaluation.edge_profiles import (
     PUBLISHED,
@@ -199,3 +200,15 @@ def test_tile_qualities_reach_the_devices_encoder_and_the_clients_flags():
     for bad, words in (("90,80", "three qualities"), ("90,80,0", "in 1..100")):
         with pytest.raises(ValueError, match=words):
             tile_qualities(bad)
+
+
+def test_a_run_longer_than_a_scenes_default_length_gets_the_frames_it_needs():
+    """A synthetic scene lasts 30 s by default; a longer run lengthens every seed's scene (its
+    first frames are the same), rather than ending when the scene does."""
+    config = EvalConfig(
+        systems=(SYSTEMS["edgeis"],), mode="sim", edge=PUBLISHED["agx-xavier"], seconds=45.0,
+        seeds=2, timing=FIXED, dataset="synthetic:easy", network="lte", motion="slow",
+    )  # fmt: skip
+    assert [len(open_source(s)) for s in config.sources()] == [1350, 1350]
+    short = dataclasses.replace(config, seconds=10.0)
+    assert short.sources()[1] == "synthetic:easy:seed=1:motion=slow"

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from edgeis.client.report import ClientReport
+from edgeis.datasets.synthetic.source import lasting
 from edgeis.evaluation.edge_profiles import EdgeProfile
 from edgeis.evaluation.sim import DeviceTiming, EdgeModel, SimConfig, simulate
 from edgeis.evaluation.systems import SystemSpec
@@ -65,7 +66,8 @@ class EvalConfig:
         """The source spec of each run."""
         if self.dataset.startswith("synthetic:"):
             preset = self.dataset.split(":", 1)[1]
-            return [f"synthetic:{preset}:seed={n}:motion={self.motion}" for n in range(self.seeds)]
+            return [lasting(f"synthetic:{preset}:seed={n}:motion={self.motion}", self.seconds)
+                    for n in range(self.seeds)]  # fmt: skip
         return [self.dataset]
 
     def to_dict(self) -> dict[str, object]:

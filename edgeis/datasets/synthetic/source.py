@@ -11,6 +11,8 @@ Camera: 640 x 480 pinhole, fx = fy = 525 px, principal point at the image centre
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,6 +89,22 @@ class SyntheticSpec:
     @property
     def ref(self) -> str:
         return f"synthetic:{self.preset}:seed={self.seed}:motion={self.motion}:frames={self.frames}"
+
+
+def lasting(spec: str, seconds: float) -> str:
+    """The synthetic ``spec`` long enough for a run of ``seconds``: as given when its frames
+    last that long, else with the frames the run needs (at ``FPS``), unless it names its frames.
+    ValueError for a spec that is not synthetic, or whose named frames end before the run."""
+    parsed = SyntheticSpec.parse(spec)
+    needed = math.ceil(seconds * FPS - 1e-9)
+    if parsed.frames >= needed:
+        return spec
+    if any(option.startswith("frames=") for option in spec.split(":")[2:]):
+        raise ValueError(
+            f"{spec}: its {parsed.frames} frames last {parsed.frames / FPS:g} s, shorter than "
+            f"the run's {seconds:g} s; give more frames, fewer seconds, or leave frames= out"
+        )
+    return dataclasses.replace(parsed, frames=needed).ref
 
 
 class SyntheticSource:

@@ -7,7 +7,8 @@
                  [--tile-qualities H,M,L]
                  [--segmenter oracle|maskrcnn [--weights PATH]] --json out.json [--plots DIR]
 
-Device ``i`` watches its own scene (``<dataset>:seed=i``) over its own seeded link; the mix is
+Device ``i`` watches its own scene (``<dataset>:seed=i``, lengthened to the run's ``--seconds``
+unless the dataset names its frames) over its own seeded link; the mix is
 scaled to the device count and interleaved, as the live load test lays it out
 (``edgeis.netem.mix``). With ``--lte-traces DIR`` (a folder of mahimahi ``*.up`` / ``*.down`` pairs)
 each LTE device plays one recorded pair, from its own offset into the trace, in place of the
@@ -32,6 +33,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from edgeis.client.config import ClientConfig
+from edgeis.datasets.synthetic.source import lasting
 from edgeis.evaluation.field.costs import EdgeCostModel, resolve_cost_model
 from edgeis.evaluation.field.edge import FIELD_ORDERS, EdgeModel
 from edgeis.evaluation.field.engine import (
@@ -88,10 +90,15 @@ def lte_trace_profiles(folder: Path, count: int) -> list[NetworkProfile]:
 
 
 def device_specs(
-    count: int, mix: tuple[MixEntry, ...], dataset: str, lte_traces: Path | None
+    count: int,
+    mix: tuple[MixEntry, ...],
+    dataset: str,
+    lte_traces: Path | None,
+    seconds: float,
 ) -> tuple[DeviceSpec, ...]:
     """The ``count`` devices: the mix's networks scaled to ``count`` and interleaved
-    (``assign_networks``, as the live load test lays them out), device i on scene seed i."""
+    (``assign_networks``, as the live load test lays them out), device i on scene seed i,
+    with frames for ``seconds`` (``lasting``)."""
     networks = assign_networks(mix, count)
     lte_count = networks.count("lte")
     traced = iter(lte_trace_profiles(lte_traces, lte_count)) if lte_traces and lte_count else None
@@ -99,7 +106,7 @@ def device_specs(
     for i, network in enumerate(networks):
         profile = next(traced) if traced is not None and network == "lte" else None
         specs.append(DeviceSpec(
-            name=f"dev-{i}", source=f"{dataset}:seed={i}", network=network,
+            name=f"dev-{i}", source=lasting(f"{dataset}:seed={i}", seconds), network=network,
             profile=profile or resolve_profile(network), seed=i,
         ))  # fmt: skip
     return tuple(specs)
@@ -126,7 +133,8 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--dataset",
         default="synthetic:medium",
-        help="synthetic:PRESET; device i gets seed i (default synthetic:medium)",
+        help="synthetic:PRESET[:motion=M][:frames=N]; device i gets seed i, and frames for "
+        "--seconds unless named (default synthetic:medium)",
     )
     parser.add_argument("--edge-profile", default="agx-xavier",
                         help="agx-xavier | jetson-tx2 | desktop-gpu | ms:N | bench:PATH (a "
@@ -251,7 +259,7 @@ def run_document(
     ) -> FieldConfig:
         return FieldConfig(
             system=system,
-            devices=device_specs(count, mix, args.dataset, args.lte_traces),
+            devices=device_specs(count, mix, args.dataset, args.lte_traces, args.seconds),
             edge=edge, seconds=args.seconds, servers=servers, server=server, timing=timing,
             record_dir=record, pacing=args.pacing, model=model,
         )  # fmt: skip

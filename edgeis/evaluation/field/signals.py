@@ -88,7 +88,8 @@ def analyse(rows: Sequence[dict[str, float]]) -> dict[str, object]:
 def run(args: argparse.Namespace) -> dict[str, object]:
     config = FieldConfig(
         system=SYSTEMS["edgeis"],
-        devices=device_specs(args.devices, parse_mix(args.mix), args.dataset, args.lte_traces),
+        devices=device_specs(args.devices, parse_mix(args.mix), args.dataset, args.lte_traces,
+                             args.seconds),
         edge=resolve_cost_model("agx-xavier", ciia="paper"), seconds=args.seconds,
         server=EdgeSpec(max_batch=1, order=args.order),
         timing=DeviceTiming(measured=False, process_ms=15.0, prepare_ms=9.0, accept_ms=5.0),
