@@ -14,6 +14,7 @@ from edgeis.camera import CameraIntrinsics
 from edgeis.client.config import ClientConfig
 from edgeis.client.observers import Scoring
 from edgeis.client.pipeline import (
+    MAX_PACE_S,
     DevicePipeline,
     FixedCost,
     FrameShown,
@@ -128,24 +129,48 @@ def test_the_core_imports_no_event_loop_network_or_threads():
     assert not clock_reads  # the time module is only passed in as a default clock
 
 
-def test_pacing_waits_out_the_servers_queue_before_the_next_send():
-    pipeline, _ = _pipeline(pacing=1.0)
-    step = pipeline.process(_frame(0))
+def _paced_reply(pipeline: DevicePipeline, index: int, queued_ms: float) -> None:
+    """Send frame ``index`` and answer it after ``queued_ms`` in the queue (model: 100 ms)."""
+    step = pipeline.process(_frame(index))
     pipeline.begin_offload()
-    sent = pipeline.encode(step, capture_time_s=0.0, now_s=0.0).request
-    reply = _reply_for(_frame(0))
-    queued = dataclasses.replace(reply, timings=dataclasses.replace(reply.timings,
-                                                                    queued_ms=100.0))  # fmt: skip
-    pipeline.accept_reply(step, queued, sent)  # 100 ms queued: 3 frames at 30 fps
+    sent = pipeline.encode(step, capture_time_s=index / 30, now_s=index / 30).request
+    reply = _reply_for(_frame(index))
+    timings = dataclasses.replace(reply.timings, queued_ms=queued_ms, model_ms=100.0)
+    pipeline.accept_reply(step, dataclasses.replace(reply, timings=timings), sent)
     pipeline.end_offload()
-    sends = [pipeline.process(_frame(i)).send for i in range(1, 6)]
-    assert sends == [False, False, False, True, True]  # frames 1-3 held, 4 goes
+
+
+def _held_after(pipeline: DevicePipeline, index: int) -> int:
+    """How many frames after ``index`` the pipeline holds back before it sends one."""
+    for later in range(index + 1, index + 200):
+        if pipeline.process(_frame(later)).send:
+            return later - index - 1
+    raise AssertionError("no frame sent")
+
+
+def test_pacing_steers_the_queue_wait_toward_one_model_call():
+    """With ``pacing`` 1 the hold after a reply moves by half of how much longer (or shorter)
+    than one model call (100 ms) its request waited: 300 ms queued adds 0.1 s (3 frames at 30
+    fps), a wait of one model call keeps it, none takes 50 ms off, and it never goes below 0 or
+    above ``MAX_PACE_S``."""
+    pipeline, _ = _pipeline(pacing=1.0)
+    _paced_reply(pipeline, 0, queued_ms=300.0)
+    assert _held_after(pipeline, 0) == 3
+    _paced_reply(pipeline, 4, queued_ms=300.0)
+    assert _held_after(pipeline, 4) == 6
+    _paced_reply(pipeline, 11, queued_ms=100.0)
+    assert _held_after(pipeline, 11) == 6
+    _paced_reply(pipeline, 18, queued_ms=0.0)
+    assert _held_after(pipeline, 18) == 4  # 0.2 - 0.05 s: 4.5 frames, rounded down
+    for index in range(23, 26):
+        _paced_reply(pipeline, index * 10, queued_ms=0.0)
+    assert _held_after(pipeline, 250) == 0
+    for index in range(26, 40):
+        _paced_reply(pipeline, index * 100, queued_ms=5000.0)
+    assert _held_after(pipeline, 3900) == MAX_PACE_S * 30
     unpaced, _ = _pipeline(pacing=0.0)
-    step = unpaced.process(_frame(0))
-    unpaced.begin_offload()
-    unpaced.accept_reply(step, queued, sent)
-    unpaced.end_offload()
-    assert unpaced.process(_frame(1)).send
+    _paced_reply(unpaced, 0, queued_ms=300.0)
+    assert _held_after(unpaced, 0) == 0
     with pytest.raises(ValueError, match="pacing must be >= 0"):
         ClientConfig(pacing=-1.0)
 

@@ -124,8 +124,9 @@ class ClientConfig:
     )
     pacing: float = setting(
         1.0, min=0,
-        help="after each reply, send nothing for this share of the time its request waited in "
-        "the server's queue (0 = off; edgeis.client.pipeline)",
+        help="pace sends so that requests wait about this many of the server's model calls in "
+        "its queue: after each reply the hold before the next send moves by half of how much "
+        "longer or shorter the request waited (0 = off; edgeis.client.pipeline)",
     )  # fmt: skip
 
     def __post_init__(self) -> None:

@@ -26,11 +26,14 @@ The steps, in the order a driver calls them:
    stable instance ids, then the tracker's update; observers see it (``ResultApplied``).
 5. ``answered(...)`` or ``failed(reason)``, then ``end_offload()`` (the slot is given back).
 
-Pacing (``pacing`` > 0): a reply says how long its request waited in the server's queue
-(``ServerTimings.queued_ms``); the device then sends nothing for ``pacing`` x that long, in
-whole frames rounded down (a batching wait of a few ms holds nothing back). Devices
-sharing a busy edge thus stop keeping frames in its queue that will be stale when they are
-served: the frame they send after the pause is newer, and its result fresher.
+Pacing (``pacing`` > 0): a device paces its sends so that its requests wait about ``pacing``
+model calls in the server's queue. A reply says how long its request waited
+(``ServerTimings.queued_ms``) and how long the model took (``model_ms``); after each, the hold
+between the reply and the next send moves by ``PACING_GAIN`` of the difference between that wait
+and the target (integral control, kept within 0 and ``MAX_PACE_S``), in whole frames rounded
+down. A device alone never waits and so never holds. Devices sharing a busy edge send each frame
+about when the server will be free for it, so the frame a result answers is newer, while a
+request still waits to keep the model busy.
 """
 
 from __future__ import annotations
@@ -73,6 +76,12 @@ T = TypeVar("T")
 STEP_PROCESS = "process"
 STEP_PREPARE = "prepare"
 STEP_ACCEPT = "accept"
+
+PACING_GAIN = 0.5
+"""The share of a reply's queue-wait error (its wait less the target) that the pacing hold
+moves by: integral control, half a step so that devices sharing an edge do not overshoot."""
+MAX_PACE_S = 2.0
+"""The longest hold pacing puts between a reply and the next send, s."""
 
 
 class CostMeter(Protocol):
@@ -208,6 +217,7 @@ class DevicePipeline:
         self.client_id = client_id
         self.pacing = pacing
         self._hold_until = 0  # no frame before this one is sent (pacing)
+        self._pace_s = 0.0  # the hold after each reply, s (pacing)
         self.fps = fps
         self.source_ref = source_ref
         self.tracker = tracker
@@ -404,8 +414,10 @@ class DevicePipeline:
 
         _, accept_ms = self.cost.run(STEP_ACCEPT, work)
         self.recorder.server_model_ms.append(reply.timings.model_ms)
-        if self.pacing > 0:  # the server's queue: wait it out
-            hold = math.floor(self.pacing * reply.timings.queued_ms / 1e3 * self.fps)
+        if self.pacing > 0:  # steer the queue wait toward pacing x one model call
+            error_s = (reply.timings.queued_ms - self.pacing * reply.timings.model_ms) / 1e3
+            self._pace_s = min(MAX_PACE_S, max(0.0, self._pace_s + PACING_GAIN * error_s))
+            hold = math.floor(self._pace_s * self.fps)
             self._hold_until = max(self._hold_until, self.last_index + 1 + hold)
         return accept_ms
 

@@ -161,9 +161,9 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
     add_system_arguments(parser)
     pacing = ClientConfig().pacing
     parser.add_argument("--pacing", type=float, default=pacing,
-                        help="devices pause this share of their last request's queue wait "
-                        f"before sending again (edgeis-client's pacing; default {pacing:g}, "
-                        "0: off)")  # fmt: skip
+                        help="devices pace their sends so that requests wait about this "
+                        "many model calls in the server's queue (edgeis-client's pacing; "
+                        f"default {pacing:g}, 0: off)")  # fmt: skip
     parser.add_argument("--device-ms", default="",
                         help="fixed device costs process,prepare,accept ms (deterministic); "
                         "default: the CPU time measured here")  # fmt: skip
