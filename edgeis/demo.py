@@ -19,6 +19,7 @@ from pathlib import Path
 
 from edgeis.client.report import ClientReport
 from edgeis.datasets.synthetic.scene import PRESETS
+from edgeis.datasets.synthetic.source import lasting
 from edgeis.netem.profiles import PROFILE_NAMES
 from edgeis.processes import (
     device_command,
@@ -102,7 +103,7 @@ def run_devices(
         device_command(
             n,
             endpoint,
-            source=f"synthetic:{args.preset}:seed={n}",
+            source=lasting(f"synthetic:{args.preset}:seed={n}", args.seconds),
             seconds=args.seconds,
             network=args.network,
             json_path=path,

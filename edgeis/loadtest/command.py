@@ -30,6 +30,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from edgeis.datasets.synthetic.source import lasting
 from edgeis.loadtest.report import (
     DEVICE_COLUMNS,
     SERVER_COLUMNS,
@@ -134,7 +135,7 @@ async def run_stage(
         device_command(
             n,
             router,
-            source=f"synthetic:{config.preset}:seed={n}",
+            source=lasting(f"synthetic:{config.preset}:seed={n}", seconds),
             seconds=seconds,
             network=networks[n],
             json_path=paths[n],
