@@ -227,3 +227,29 @@ def test_a_reply_drawn_at_another_size_than_the_cameras_is_refused():
     unscaled = dataclasses.replace(request, result_width=0, result_height=0)  # 64 x 48
     with pytest.raises(ValueError, match="frame 0's reply is drawn at 64x48, the camera's frame"):
         pipeline.accept_reply(step, _reply_at(_frame(0), 64, 48), unscaled)
+
+
+def test_auto_sends_small_frames_once_a_captured_one_takes_longer_up_than_the_model():
+    """``send_size`` "auto": the first frame goes as captured; after a reply whose network
+    time (round trip less the server's timings) is longer than its model call, frames go at
+    the model's input size; after replies over a fast link, as captured again."""
+    pipeline, _ = _pipeline(send_size="auto")
+
+    def send(index: int, *, rtt_ms: float) -> tuple[int, int]:
+        step = pipeline.process(_frame(index))
+        pipeline.begin_offload()
+        request = pipeline.encode(
+            step, capture_time_s=0.0, now_s=0.0, model_input=(48, 64)
+        ).request  # fmt: skip
+        reply = _reply_for(_frame(index))  # decode 1 + model 5 + encode 1 ms
+        if request.result_width:
+            reply = _reply_at(_frame(index), W, H)
+        pipeline.accept_reply(step, reply, request)
+        pipeline.answered(rtt_ms=rtt_ms, bytes_up=len(request.image.data), bytes_down=100)
+        pipeline.end_offload()
+        return request.image.width, request.image.height
+
+    assert send(0, rtt_ms=40.0) == (W, H)  # no reply yet; 33 ms up against a 5 ms model
+    assert send(1, rtt_ms=8.0) == (64, 48)
+    sizes = [send(index, rtt_ms=8.0) for index in range(2, 12)]  # 1 ms up
+    assert sizes[-1] == (W, H)

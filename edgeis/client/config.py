@@ -24,9 +24,10 @@ from edgeis.protocol.limits import MAX_FPS
 from edgeis.server.config import SegmenterConfig
 from edgeis.transport import ZenohSettings
 
-SEND_MODEL, SEND_CAPTURED = "model", "captured"
-SEND_SIZES = (SEND_MODEL, SEND_CAPTURED)
-"""``ClientConfig.send_size``: frames at the server model's input size, or as captured."""
+SEND_AUTO, SEND_MODEL, SEND_CAPTURED = "auto", "model", "captured"
+SEND_SIZES = (SEND_AUTO, SEND_MODEL, SEND_CAPTURED)
+"""``ClientConfig.send_size``: frames at the server model's input size while the uplink is what
+holds results back, always at that size, or always as captured."""
 
 
 @dataclass(frozen=True, kw_only=True)

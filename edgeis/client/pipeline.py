@@ -48,13 +48,14 @@ import cv2
 import numpy as np
 
 from edgeis.camera import CameraIntrinsics
-from edgeis.client.config import SEND_CAPTURED, SEND_MODEL, SEND_SIZES, ClientConfig
+from edgeis.client.config import SEND_AUTO, SEND_CAPTURED, SEND_MODEL, SEND_SIZES, ClientConfig
 from edgeis.client.identity import InstanceIdentity
 from edgeis.client.interfaces import MaskTracker, TrackedMask, TransferMethod
 from edgeis.client.keyframes import KeyframeSignals, OffloadPolicy, build_policy, frame_signals
 from edgeis.client.on_device import OnDeviceModel
 from edgeis.client.report import ClientRecorder
 from edgeis.client.trackers import build_tracker
+from edgeis.client.uplink import UplinkMeter
 from edgeis.datasets import Frame
 from edgeis.encoding.config import EncodingConfig
 from edgeis.encoding.encoders import FrameEncoder, build_encoder
@@ -214,6 +215,8 @@ class DevicePipeline:
         if send_size not in SEND_SIZES:
             raise ValueError(f"send_size must be one of {SEND_SIZES}, got {send_size!r}")
         self.send_size = send_size
+        self.uplink = UplinkMeter()  # send_size "auto": whether frames go small
+        self._answering: tuple[float, float, int, int] | None = None  # accept_reply -> answered
         self.client_id = client_id
         self.pacing = pacing
         self._hold_until = 0  # no frame before this one is sent (pacing)
@@ -270,6 +273,15 @@ class DevicePipeline:
             pacing=config.pacing,
             send_size=config.send_size,
         )
+
+    @property
+    def sends_small(self) -> bool:
+        """Whether the next frame goes at the model's input size: always with ``send_size``
+        "model", never with "captured", and with "auto" while the uplink meter says a captured
+        frame would take longer to go up than the model takes on it (``edgeis.client.uplink``)."""
+        if self.send_size == SEND_AUTO:
+            return self.uplink.sends_small
+        return self.send_size == SEND_MODEL
 
     @property
     def has_result(self) -> bool:
@@ -357,7 +369,7 @@ class DevicePipeline:
     def _prepare(self, step: FrameStep, model_input: tuple[int, int]) -> tuple:
         frame, signals, config = step.frame, step.signals, self.encoding
         height, width = frame.image.shape[:2]
-        sides = model_input if self.send_size == SEND_MODEL else (0, 0)
+        sides = model_input if self.sends_small else (0, 0)
         size = input_size(width, height, *sides)
         image, masks, new_xy = frame.image, [m.mask for m in step.shown], signals.new_content_xy
         if size != (width, height):  # everything below is drawn at the size sent
@@ -413,7 +425,11 @@ class DevicePipeline:
             self._apply(step, found)
 
         _, accept_ms = self.cost.run(STEP_ACCEPT, work)
-        self.recorder.server_model_ms.append(reply.timings.model_ms)
+        timings = reply.timings
+        self.recorder.server_model_ms.append(timings.model_ms)
+        server_ms = timings.queued_ms + timings.decode_ms + timings.model_ms + timings.encode_ms
+        sent = request.image.width * request.image.height
+        self._answering = (server_ms, timings.model_ms, sent, width * height)
         if self.pacing > 0:  # steer the queue wait toward pacing x one model call
             error_s = (reply.timings.queued_ms - self.pacing * reply.timings.model_ms) / 1e3
             self._pace_s = min(MAX_PACE_S, max(0.0, self._pace_s + PACING_GAIN * error_s))
@@ -456,8 +472,16 @@ class DevicePipeline:
             self._edge_masks = {m.instance_id: m.mask for m in masks}
 
     def answered(self, *, rtt_ms: float, bytes_up: int, bytes_down: int) -> None:
-        """The offload's result came back and was accepted."""
+        """The offload's result came back and was accepted (after ``accept_reply``, whose
+        server timings and sizes the uplink's estimates take with ``rtt_ms`` and ``bytes_up``)."""
         self.recorder.answered(rtt_ms, bytes_up, bytes_down)
+        if self._answering is not None:
+            server_ms, model_ms, sent, captured = self._answering
+            self._answering = None
+            self.uplink.observe(
+                rtt_ms=rtt_ms, server_ms=server_ms, model_ms=model_ms, bytes_up=bytes_up,
+                sent_pixels=sent, captured_pixels=captured,
+            )  # fmt: skip
 
     def failed(self, reason: str) -> None:
         """The offload failed (a status name, a timeout, a transport or codec error)."""
