@@ -8,8 +8,8 @@ around a mask, shared by both). The offload: ``keyframes`` (the policies by name
 policy of paper V among them, and the signals it reads), ``slots`` (requests in flight),
 ``identity`` (which edge instance is which shown object), ``uplink`` (whether frames go at the
 model's input size). The core without I/O: ``pipeline`` (frames and replies in, masks and
-requests out) and its ``observers``, ``report``, ``trace``, ``recording``, ``overlay``. The live device: ``device`` (the capture loop), ``edge`` (the
-client stub), ``discovery`` (which servers are up), ``on_device`` (the ``mobile-only`` model),
-``status``, ``config``, ``app`` (the ``edgeis-client`` command). Its benchmarks are in
-``edgeis.bench`` (``device``, ``vo``).
+requests out) and its ``observers``, ``report``, ``trace``, ``recording``, ``overlay``. The live
+device: ``device`` (the capture loop), ``edge`` (the client stub), ``discovery`` (which servers
+are up), ``on_device`` (the ``mobile-only`` model), ``status``, ``config``, ``app`` (the
+``edgeis-client`` command). Its benchmarks are in ``edgeis.bench`` (``device``, ``vo``).
 """

@@ -85,10 +85,11 @@ class ClientConfig:
         help="frame encoder (edgeis.encoding.encoders; knobs in [encoding])",
     )  # fmt: skip
     send_size: str = setting(
-        "captured", choices=SEND_SIZES,
-        help="captured: frames go as the camera gives them; model: scaled down to the size the "
-        "server's model resizes them to (its HelloReply), about half the bytes up, at a cost "
-        "in mask accuracy (docs/design-notes.md)",
+        "auto", choices=SEND_SIZES,
+        help="model: frames scaled down to the size the server's model resizes them to (its "
+        "HelloReply), about half the bytes up, at a small cost in mask accuracy; captured: as "
+        "the camera gives them; auto: at the model's size while a captured frame would take "
+        "longer to go up than the model takes on it (edgeis.client.uplink; docs/design-notes.md)",
     )  # fmt: skip
     encoding: EncodingConfig = setting(
         factory=EncodingConfig, flag="encoding-", help="tiles and per-region qualities"

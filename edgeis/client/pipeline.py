@@ -18,13 +18,16 @@ The steps, in the order a driver calls them:
 2. ``begin_offload(step)``: the driver is sending the frame (the policy's slot is taken).
 3. ``encode(step, capture_time_s=..., now_s=..., model_input=...)``: region partition, frame
    encoding and priors (paper V), as the ``InferRequest`` to send; observers see it
-   (``RequestBuilt``). With ``send_size`` "model" the frame goes at the size the server's model
-   resizes it to (``model_input``, from its HelloReply): the partition, priors and boxes are
-   drawn at that size, and the request asks for the reply at the camera's
-   (``InferRequest.result_width``), which the model draws as precisely as on the captured frame.
+   (``RequestBuilt``). With ``send_size`` "model", and with "auto" while the uplink meter
+   (``edgeis.client.uplink``) finds a captured frame's upload longer than a model call, the frame
+   goes at the size the server's model resizes it to (``model_input``, from its HelloReply): the
+   partition, priors and boxes are drawn at that size, and the request asks for the reply at the
+   camera's (``InferRequest.result_width``), which the model draws as precisely as on the
+   captured frame.
 4. ``accept_reply(step, reply, request)`` (or ``accept_masks`` for a model run on the device):
    stable instance ids, then the tracker's update; observers see it (``ResultApplied``).
-5. ``answered(...)`` or ``failed(reason)``, then ``end_offload()`` (the slot is given back).
+5. ``answered(...)`` (its round trip and bytes feed the uplink meter) or ``failed(reason)``,
+   then ``end_offload()`` (the slot is given back).
 
 Pacing (``pacing`` > 0): a device paces its sends so that its requests wait about ``pacing``
 model calls in the server's queue. A reply says how long its request waited
@@ -485,4 +488,5 @@ class DevicePipeline:
 
     def failed(self, reason: str) -> None:
         """The offload failed (a status name, a timeout, a transport or codec error)."""
+        self._answering = None
         self.recorder.failed(reason)

@@ -2,7 +2,7 @@
 
     edgeis eval --systems edgeis,eaar,edgeduet,best-effort --dataset synthetic:medium
                 --network wifi-5ghz --mode sim|live [--motion medium] [--edge-profile agx-xavier]
-                [--seconds 10] [--seeds 2] [--mobile-profile ms:N] [--send-size captured|model]
+                [--seconds 10] [--seeds 2] [--mobile-profile ms:N] [--send-size auto|model|captured]
                 [--tile-qualities H,M,L] [--segmenter oracle|maskrcnn [--weights PATH]]
                 --json PATH [--plots DIR]
     edgeis eval --paper DIR [--mode sim] [--seconds 10] [--seeds 1] [--systems ...]

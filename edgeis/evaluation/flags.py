@@ -56,9 +56,9 @@ def tile_qualities(text: str) -> tuple[int, int, int]:
 def add_system_arguments(parser: argparse.ArgumentParser) -> None:
     """``--send-size`` and ``--tile-qualities``: how every compared system sends its frames."""
     parser.add_argument("--send-size", choices=SEND_SIZES, default=None,
-                        help="frames as captured or at the model's input size, for every "
-                        "system (edgeis-client --send-size; default: each system's "
-                        "own)")  # fmt: skip
+                        help="frames at the model's input size while the uplink holds results "
+                        "back (auto), always at that size, or as captured, for every system "
+                        "(edgeis-client --send-size; default: each system's own)")  # fmt: skip
     parser.add_argument("--tile-qualities", metavar="H,M,L",
                         help="the region codecs' tile qualities (high, medium, low) for every "
                         "system (edgeis-client --encoding-high/-medium/-low; default: the "

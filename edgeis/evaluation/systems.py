@@ -28,13 +28,17 @@ contour-instructed acceleration (CIIA). What each approximates:
 * ``mobile-only``: the model on the device (``edgeis.client.on_device``): it runs whenever the
   device's accelerator is free, the device shows its latest masks unmoved ("hold") in between,
   nothing crosses the network. Its model time is a mobile profile's (``--mobile-profile``).
+
+``eaar``, ``edgeduet``, ``best-effort`` and ``edgeis-old-default`` send their frames as captured,
+as those systems do; the others at the client's default send size (``auto``: at the model's input
+size while the uplink is what holds results back).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from edgeis.client.config import ClientConfig
+from edgeis.client.config import SEND_CAPTURED, ClientConfig
 from edgeis.encoding.config import EncodingConfig
 
 
@@ -49,7 +53,7 @@ class SystemSpec:
     accelerated: bool
     on_device: bool = False
     sim_only: bool = False  # an evaluation tool (the bound): no edgeis-client runs it
-    send_size: str = ClientConfig.send_size  # the client's default: frames as captured
+    send_size: str = ClientConfig.send_size  # the client's default
     # The region codecs' (high, medium, low) tile qualities; None: the client's default.
     tile_qualities: tuple[int, int, int] | None = None
 
@@ -84,15 +88,15 @@ SYSTEMS: dict[str, SystemSpec] = {
         SystemSpec(name="edgeis", tracker="edgeis", policy="keyframe", codec="jpeg-tiles",
                    accelerated=True),
         SystemSpec(name="edgeis-old-default", tracker="edgeis", policy="best-effort",
-                   codec="jpeg-tiles", accelerated=False),
+                   codec="jpeg-tiles", accelerated=False, send_size=SEND_CAPTURED),
         SystemSpec(name="edgeis-best-effort", tracker="edgeis", policy="best-effort",
                    codec="jpeg-tiles", accelerated=True),
         SystemSpec(name="eaar", tracker="eaar", policy="best-effort", codec="jpeg",
-                   accelerated=False),
+                   accelerated=False, send_size=SEND_CAPTURED),
         SystemSpec(name="edgeduet", tracker="edgeduet", policy="best-effort", codec="jpeg",
-                   accelerated=False),
+                   accelerated=False, send_size=SEND_CAPTURED),
         SystemSpec(name="best-effort", tracker="eaar", policy="best-effort", codec="jpeg",
-                   accelerated=False),
+                   accelerated=False, send_size=SEND_CAPTURED),
         SystemSpec(name="mobile-only", tracker="hold", policy="best-effort", codec="jpeg",
                    accelerated=False, on_device=True),
         SystemSpec(name="edgeis-no-mamt", tracker="eaar", policy="keyframe",

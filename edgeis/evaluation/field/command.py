@@ -3,7 +3,7 @@
     edgeis field --devices 8 --mix wifi-5ghz:5,lte:3 --edge-profile agx-xavier --seconds 60
                  --systems edgeis,eaar,edgeduet,bound [--servers 2] [--ramp 1,2,4,8,16]
                  [--order arrival|need|oracle|new-content|new-content-age]
-                 [--device-ms 15,9,5] [--lte-traces DIR] [--send-size captured|model]
+                 [--device-ms 15,9,5] [--lte-traces DIR] [--send-size auto|model|captured]
                  [--tile-qualities H,M,L]
                  [--segmenter oracle|maskrcnn [--weights PATH]] --json out.json [--plots DIR]
 
