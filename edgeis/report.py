@@ -266,8 +266,16 @@ def vo_section(doc: Document) -> str:
     )  # fmt: skip
 
 
+SENT = {
+    "model": ", frames at the model's input size",
+    "captured": ", frames as captured",
+    "auto": ", frames at the model's input size while the uplink holds results back",
+}
+"""How a run's ``send_size`` reads in its note (``edgeis.client.config.SEND_SIZES``)."""
+
+
 def _sending(config: Mapping[str, Any]) -> str:
-    """ ", frames at the model's input size" (or "as captured") where a field run set every
+    """ ", frames at the model's input size" (``SENT``) where a field run set every
     system's send size, and ", tiles at qualities H/M/L" where it set their tile qualities; ""
     where each system sent as it does."""
     size = config.get("send_size")
@@ -275,8 +283,15 @@ def _sending(config: Mapping[str, Any]) -> str:
     tiles = "" if qualities is None else f", tiles at qualities {qualities}"
     if size is None:
         return tiles
-    sent = ", frames at the model's input size" if size == "model" else ", frames as captured"
-    return sent + tiles
+    return SENT[size] + tiles
+
+
+def _network_name(network: str | None) -> str | None:
+    """A run's network as a row names it: a recorded link by its trace files' names
+    ("trace:ATT-LTE-driving.up,ATT-LTE-driving.down"), a profile as it is."""
+    if network is None or not network.startswith("trace:"):
+        return network
+    return "trace:" + ",".join(Path(part).name for part in network[len("trace:") :].split(","))
 
 
 def _segmenter(config: Mapping[str, Any]) -> str:
@@ -557,7 +572,9 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
             )
             setting = (f"order {config['server']['order']}, pacing {config.get('pacing', 0):g}"
                        f"{_sending(config)}{_segmenter(config)}")  # fmt: skip
-            text = f"{config['devices']} devices on {servers} ({setting}): mean IoU " + ", ".join(
+            length = f", {config['seconds']:g} s" if "seconds" in config else ""
+            text = f"{config['devices']} devices on {servers}{length} ({setting}): mean IoU "
+            text += ", ".join(
                 f"{r['name']} {_number(r['mean_iou'], 3)} ({_number(single.get(r['name']), 3)}"
                 " alone)" for r in doc["systems"]
             )  # fmt: skip
@@ -569,9 +586,13 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
                     else "no stage answered everything")  # fmt: skip
         elif title == "System evaluation":
             config = doc.get("config", {})
-            run = [config.get("mode", "eval"), config.get("network")]
+            run = [config.get("mode", "eval"), _network_name(config.get("network"))]
             if config.get("ciia_factor") is not None:
                 run.append(f"CIIA x {_number(config['ciia_factor'], 2)}")
+            if config.get("send_size"):
+                run.append(f"send size {config['send_size']}")
+            if config.get("tile_qualities", "default") != "default":
+                run.append(f"tiles {config['tile_qualities']}")
             if config.get("segmenter", "oracle") != "oracle":
                 run.append(f"the edge running `{config['segmenter']}`")
             text = f"mean IoU ({', '.join(str(x) for x in run if x)}) " + ", ".join(

@@ -87,6 +87,9 @@ def test_paper_plan_adds_mobile_only_when_a_mobile_profile_is_given(tmp_path):
 
 
 def test_send_size_overrides_every_systems_and_is_refused_with_paper(tmp_path, capsys):
+    argv = ["eval", "--systems", "edgeis,eaar", "--seconds", "1"]
+    config = config_from_args(build_parser(argv).parse_args(argv))
+    assert [s.send_size for s in config.systems] == ["auto", "captured"]  # the prior system's own
     argv = ["eval", "--systems", "edgeis,eaar", "--send-size", "model", "--seconds", "1"]
     config = config_from_args(build_parser(argv).parse_args(argv))
     assert [s.send_size for s in config.systems] == ["model", "model"]

@@ -184,15 +184,29 @@ def test_the_readme_row_of_a_field_run_says_when_every_system_sent_at_the_models
            "single_device": {"edgeis": 0.88}, "config": config}  # fmt: skip
     ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
     assert text.startswith("[8 devices on one edge server (order need, pacing 1): mean IoU")
+    config["seconds"] = 20.0
+    ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
+    assert text.startswith("[8 devices on one edge server, 20 s (order need, pacing 1): mean IoU")
     config["send_size"] = "model"
     ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
     assert "(order need, pacing 1, frames at the model's input size): mean IoU edgeis 0.700" in text
+    config["send_size"] = "auto"
+    ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
+    assert "pacing 1, frames at the model's input size while the uplink holds results back)" in text
+    config["send_size"] = "model"
     config["segmenter"] = "maskrcnn:bundled"
     ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
     assert "input size, the edge running `maskrcnn:bundled` on the frames): mean IoU" in text
     config["tile_qualities"] = "90/80/30"
     ((_, text),) = [row[:2] for row in headline_rows([(kind, doc)])]
     assert "input size, tiles at qualities 90/80/30, the edge running" in text
+
+
+def test_every_send_size_has_its_words_in_a_run_note():
+    from edgeis.client.config import SEND_SIZES
+    from edgeis.report import SENT
+
+    assert sorted(SENT) == sorted(SEND_SIZES)
 
 
 def test_an_eval_run_on_the_edge_model_says_so_where_the_oracle_is_left_unsaid():
@@ -209,3 +223,15 @@ def test_an_eval_run_on_the_edge_model_says_so_where_the_oracle_is_left_unsaid()
     assert text.startswith("[mean IoU (sim, lte, the edge running `maskrcnn:bundled`) edgeis")
     row.update({key: 0.5 for _, key, _ in EVAL_COLUMNS if key != "name"})
     assert "segmenter maskrcnn:bundled" in eval_section(doc)
+
+
+def test_an_eval_row_names_its_send_size_tiles_and_a_recorded_link_by_its_files():
+    from edgeis.report import SECTIONS, headline_rows
+
+    kind = next(k for k, section in enumerate(SECTIONS) if section[0] == "System evaluation")
+    config = {"mode": "sim", "network": "trace:/data/ATT.up,/data/ATT.down", "send_size": "model",
+              "tile_qualities": "70/60/25"}  # fmt: skip
+    doc = {"provenance": PROVENANCE, "systems": [{"name": "edgeis", "mean_iou": 0.5}],
+           "config": config}  # fmt: skip
+    ((_, text),) = [r[:2] for r in headline_rows([(kind, doc)])]
+    assert text.startswith("[mean IoU (sim, trace:ATT.up,ATT.down, send size model, tiles 70/60/25")
