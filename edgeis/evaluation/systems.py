@@ -18,12 +18,12 @@ contour-instructed acceleration (CIIA). What each approximates:
   model time), ``edgeis-no-cfrs`` (whole-frame JPEG); ``edgeis-2d``: the VO tracker carrying
   every object in 2D (``--tracker edgeis-2d``).
 
-* ``bound`` (sim only): ``edgeis``'s edge timing (CIIA) with frames sent whenever the device
-  is idle, shown by the transfer bound (``edgeis.evaluation.transfer_bound``: each object where
-  the newest result's frame saw it, from the ground truth): the ceiling of any tracker that
-  carries the last result under this network and edge. ``bound-all`` shows each object where
-  any result so far saw it (the ceiling of a tracker that remembers every result). Neither is a
-  system a device can run.
+* ``bound`` (sim only): ``edgeis``'s edge timing (CIIA) and send size with frames sent whenever
+  the device is idle, shown by the transfer bound (``edgeis.evaluation.transfer_bound``: each
+  object where the newest result's frame saw it, from the ground truth): the ceiling of any
+  tracker that carries the last result under this network and edge. ``bound-all`` shows each
+  object where any result so far saw it (the ceiling of a tracker that remembers every result).
+  Neither is a system a device can run.
 
 * ``mobile-only``: the model on the device (``edgeis.client.on_device``): it runs whenever the
   device's accelerator is free, the device shows its latest masks unmoved ("hold") in between,
