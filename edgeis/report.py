@@ -20,6 +20,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from edgeis.netem.profiles import TRACE_PREFIX
 from edgeis.provenance import KEY as PROVENANCE
 
 Document = Mapping[str, Any]
@@ -289,9 +290,10 @@ def _sending(config: Mapping[str, Any]) -> str:
 def _network_name(network: str | None) -> str | None:
     """A run's network as a row names it: a recorded link by its trace files' names
     ("trace:ATT-LTE-driving.up,ATT-LTE-driving.down"), a profile as it is."""
-    if network is None or not network.startswith("trace:"):
+    if network is None or not network.startswith(TRACE_PREFIX):
         return network
-    return "trace:" + ",".join(Path(part).name for part in network[len("trace:") :].split(","))
+    paths = network[len(TRACE_PREFIX) :].split(",")
+    return TRACE_PREFIX + ",".join(Path(part).name for part in paths)
 
 
 def _segmenter(config: Mapping[str, Any]) -> str:
