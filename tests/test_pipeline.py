@@ -25,7 +25,7 @@ from edgeis.client.pipeline import (
 )
 from edgeis.datasets import Frame, GroundTruth
 from edgeis.masks import mask_to_rings, resized_mask
-from edgeis.protocol import InferReply, Instance, ServerTimings, full_frame_box
+from edgeis.protocol import InferReply, InferRequest, Instance, ServerTimings, full_frame_box
 
 H, W = 96, 128
 K = CameraIntrinsics(fx=100, fy=100, cx=64, cy=48, width=W, height=H)
@@ -229,27 +229,55 @@ def test_a_reply_drawn_at_another_size_than_the_cameras_is_refused():
         pipeline.accept_reply(step, _reply_at(_frame(0), 64, 48), unscaled)
 
 
-def test_auto_sends_small_frames_once_a_captured_one_takes_longer_up_than_the_model():
-    """``send_size`` "auto": the first frame goes as captured; after a reply whose network
-    time (round trip less the server's timings) is longer than its model call, frames go at
-    the model's input size; after replies over a fast link, as captured again."""
+def _noisy(index: int) -> Frame:
+    """``_frame`` with texture, whose coded size depends on its quality."""
+    frame = _frame(index)
+    noise = np.random.default_rng(index).integers(-40, 40, frame.image.shape)
+    image = np.clip(frame.image.astype(np.int64) + noise, 0, 255).astype(np.uint8)
+    return dataclasses.replace(frame, image=image)
+
+
+def _send_auto(pipeline: DevicePipeline, frame: Frame, *, rtt_ms: float) -> InferRequest:
+    """One request of ``frame`` at model input 64 x 48 and its reply after ``rtt_ms``."""
+    step = pipeline.process(frame)
+    pipeline.begin_offload()
+    request = pipeline.encode(step, capture_time_s=0.0, now_s=0.0, model_input=(48, 64)).request
+    reply = _reply_for(frame)  # decode 1 + model 5 + encode 1 ms
+    if request.result_width:
+        reply = _reply_at(frame, W, H)
+    pipeline.accept_reply(step, reply, request)
+    pipeline.answered(rtt_ms=rtt_ms, bytes_up=len(request.image.data), bytes_down=100)
+    pipeline.end_offload()
+    return request
+
+
+def test_auto_sends_small_frames_while_a_captured_one_takes_longer_up_than_the_model():
+    """``send_size`` "auto": the first frame goes small (the link is not measured yet); after a
+    reply whose network time (round trip less the server's timings) is longer than its model
+    call, frames stay at the model's input size; after replies over a fast link, as captured."""
     pipeline, _ = _pipeline(send_size="auto")
 
-    def send(index: int, *, rtt_ms: float) -> tuple[int, int]:
-        step = pipeline.process(_frame(index))
-        pipeline.begin_offload()
-        request = pipeline.encode(
-            step, capture_time_s=0.0, now_s=0.0, model_input=(48, 64)
-        ).request  # fmt: skip
-        reply = _reply_for(_frame(index))  # decode 1 + model 5 + encode 1 ms
-        if request.result_width:
-            reply = _reply_at(_frame(index), W, H)
-        pipeline.accept_reply(step, reply, request)
-        pipeline.answered(rtt_ms=rtt_ms, bytes_up=len(request.image.data), bytes_down=100)
-        pipeline.end_offload()
+    def size(request: InferRequest) -> tuple[int, int]:
         return request.image.width, request.image.height
 
-    assert send(0, rtt_ms=40.0) == (W, H)  # no reply yet; 33 ms up against a 5 ms model
-    assert send(1, rtt_ms=8.0) == (64, 48)
-    sizes = [send(index, rtt_ms=8.0) for index in range(2, 12)]  # 1 ms up
-    assert sizes[-1] == (W, H)
+    assert size(_send_auto(pipeline, _frame(0), rtt_ms=40.0)) == (64, 48)  # 33 ms up
+    assert size(_send_auto(pipeline, _frame(1), rtt_ms=8.0)) == (64, 48)
+    sizes = [size(_send_auto(pipeline, _frame(index), rtt_ms=8.0)) for index in range(2, 12)]
+    assert sizes[-1] == (W, H)  # 1 ms up
+
+
+def test_auto_codes_a_frame_still_too_slow_to_go_up_again_at_the_thin_qualities():
+    """On a link where even the small frame takes longer to go up than a model call, "auto"
+    sends it at ``EncodingConfig.thin``'s qualities; on a fast one at the configured ones."""
+    thin_config = ClientConfig(client_id="dev-t").encoding.thin()
+    configured, _ = _pipeline(send_size="model", codec="jpeg-tiles")
+    thin, _ = _pipeline(send_size="model", codec="jpeg-tiles", encoding=thin_config)
+    slow, _ = _pipeline(send_size="auto", codec="jpeg-tiles")
+    fast, _ = _pipeline(send_size="auto", codec="jpeg-tiles")
+    for pipeline in (configured, thin, slow, fast):
+        _send_auto(pipeline, _noisy(0), rtt_ms=10_000.0 if pipeline is slow else 8.0)
+    later = [_send_auto(p, _noisy(1), rtt_ms=8.0) for p in (configured, thin, slow, fast)]
+    coded = [len(request.image.data) for request in later]
+    assert coded[1] < 0.9 * coded[0]  # the thin qualities code fewer bytes
+    assert coded[2] == coded[1]  # the slow link's frame went at them
+    assert later[3].image.width == W  # the fast link's frame went as captured

@@ -88,8 +88,10 @@ class ClientConfig:
         "auto", choices=SEND_SIZES,
         help="model: frames scaled down to the size the server's model resizes them to (its "
         "HelloReply), about half the bytes up, at a small cost in mask accuracy; captured: as "
-        "the camera gives them; auto: at the model's size while a captured frame would take "
-        "longer to go up than the model takes on it (edgeis.client.uplink; docs/design-notes.md)",
+        "the camera gives them; auto: at the model's size until the link is measured and while "
+        "a captured frame would take longer to go up than the model takes on it, and at the "
+        "encoding's thin_* qualities while even the smaller frame would (edgeis.client.uplink; "
+        "docs/design-notes.md)",
     )  # fmt: skip
     encoding: EncodingConfig = setting(
         factory=EncodingConfig, flag="encoding-", help="tiles and per-region qualities"

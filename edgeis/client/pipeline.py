@@ -23,7 +23,8 @@ The steps, in the order a driver calls them:
    goes at the size the server's model resizes it to (``model_input``, from its HelloReply): the
    partition, priors and boxes are drawn at that size, and the request asks for the reply at the
    camera's (``InferRequest.result_width``), which the model draws as precisely as on the
-   captured frame.
+   captured frame. With "auto" a frame that would still take longer to go up than a model call
+   is coded again at the thin-link qualities (``EncodingConfig.thin``; tiled codecs).
 4. ``accept_reply(step, reply, request)`` (or ``accept_masks`` for a model run on the device):
    stable instance ids, then the tracker's update; observers see it (``ResultApplied``).
 5. ``answered(...)`` (its round trip and bytes feed the uplink meter) or ``failed(reason)``,
@@ -64,6 +65,7 @@ from edgeis.encoding.config import EncodingConfig
 from edgeis.encoding.encoders import FrameEncoder, build_encoder
 from edgeis.encoding.partition import RegionObject, new_content_boxes, partition_tiles
 from edgeis.encoding.replies import prior_for
+from edgeis.encoding.tiled import TILED_CODECS
 from edgeis.masks import resized_mask, rings_to_mask
 from edgeis.protocol import (
     Hello,
@@ -212,14 +214,16 @@ class DevicePipeline:
         observers: Sequence[PipelineObserver] = (),
         pacing: float = 0.0,
         send_size: str = SEND_CAPTURED,
+        thin_encoder: FrameEncoder | None = None,
     ) -> None:
         if pacing < 0:
             raise ValueError(f"pacing must be >= 0, got {pacing}")
         if send_size not in SEND_SIZES:
             raise ValueError(f"send_size must be one of {SEND_SIZES}, got {send_size!r}")
         self.send_size = send_size
-        self.uplink = UplinkMeter()  # send_size "auto": whether frames go small
-        self._answering: tuple[float, float, int, int] | None = None  # accept_reply -> answered
+        self.uplink = UplinkMeter()  # send_size "auto": whether frames go small, and thin
+        self.thin_encoder = thin_encoder  # "auto": a frame still too slow to go up is coded again
+        self._answering: tuple[float, float] | None = None  # accept_reply -> answered
         self.client_id = client_id
         self.pacing = pacing
         self._hold_until = 0  # no frame before this one is sent (pacing)
@@ -275,6 +279,11 @@ class DevicePipeline:
             observers=observers,
             pacing=config.pacing,
             send_size=config.send_size,
+            thin_encoder=(
+                build_encoder(config.codec, config.encoding.thin())
+                if config.codec in TILED_CODECS
+                else None
+            ),
         )
 
     @property
@@ -401,8 +410,19 @@ class DevicePipeline:
             boxes = new_content_boxes(tiles, config.tile_size, shape)[:MAX_INSTANCES]
         else:  # the first frame, or tracking was lost: all of it is new
             boxes = [full_frame_box(shape[1], shape[0])]
+        payload = self.encoder.encode(image, layout)
+        coded = len(payload.data)
+        self.uplink.weigh(
+            coded_bytes=coded, sent_pixels=size[0] * size[1], captured_pixels=width * height
+        )
+        if (
+            self.send_size == SEND_AUTO
+            and self.thin_encoder is not None
+            and self.uplink.too_slow(coded)
+        ):
+            payload = self.thin_encoder.encode(image, layout)
         return (
-            self.encoder.encode(image, layout),
+            payload,
             tuple(p for p in priors if p is not None),
             tuple(boxes),
         )
@@ -431,8 +451,7 @@ class DevicePipeline:
         timings = reply.timings
         self.recorder.server_model_ms.append(timings.model_ms)
         server_ms = timings.queued_ms + timings.decode_ms + timings.model_ms + timings.encode_ms
-        sent = request.image.width * request.image.height
-        self._answering = (server_ms, timings.model_ms, sent, width * height)
+        self._answering = (server_ms, timings.model_ms)
         if self.pacing > 0:  # steer the queue wait toward pacing x one model call
             error_s = (reply.timings.queued_ms - self.pacing * reply.timings.model_ms) / 1e3
             self._pace_s = min(MAX_PACE_S, max(0.0, self._pace_s + PACING_GAIN * error_s))
@@ -476,15 +495,14 @@ class DevicePipeline:
 
     def answered(self, *, rtt_ms: float, bytes_up: int, bytes_down: int) -> None:
         """The offload's result came back and was accepted (after ``accept_reply``, whose
-        server timings and sizes the uplink's estimates take with ``rtt_ms`` and ``bytes_up``)."""
+        server timings the uplink's estimates take with ``rtt_ms`` and ``bytes_up``)."""
         self.recorder.answered(rtt_ms, bytes_up, bytes_down)
         if self._answering is not None:
-            server_ms, model_ms, sent, captured = self._answering
+            server_ms, model_ms = self._answering
             self._answering = None
             self.uplink.observe(
-                rtt_ms=rtt_ms, server_ms=server_ms, model_ms=model_ms, bytes_up=bytes_up,
-                sent_pixels=sent, captured_pixels=captured,
-            )  # fmt: skip
+                rtt_ms=rtt_ms, server_ms=server_ms, model_ms=model_ms, bytes_up=bytes_up
+            )
 
     def failed(self, reason: str) -> None:
         """The offload failed (a status name, a timeout, a transport or codec error)."""

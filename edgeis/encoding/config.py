@@ -2,13 +2,16 @@
 
 Three quality levels, by tile class: ``high`` for dynamic objects and new content, ``medium`` for
 static objects, ``low`` for background (paper V). Still codecs (``jpeg-tiles``, ``webp-tiles``)
-take a 1..100 quality per level and may code the background at 1/``low_scale`` resolution;
+take a 1..100 quality per level and may code the background at 1/``low_scale`` resolution; their
+``thin_*`` qualities replace those where even a frame at the model's size is slow to go up
+(``edgeis.client.uplink``);
 ``hevc-roi`` codes the frame at ``hevc_crf`` and adds ``hevc_medium_dqp`` / ``hevc_low_dqp`` to
 the quantiser (QP steps; +6 halves the quantiser's precision) outside the high tiles.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from edgeis.configspec import check_settings, setting
@@ -47,6 +50,17 @@ class EncodingConfig:
     medium: int = setting(70, min=1, max=100, help="still-codec quality of static-object tiles")
     low: int = setting(30, min=1, max=100, help="still-codec quality of background tiles")
     low_scale: int = setting(2, choices=(1, 2), help="background coded at 1/low_scale resolution")
+    thin_high: int = setting(
+        70, min=1, max=100,
+        help="still-codec quality of high tiles on a thin uplink: where even a frame at the "
+        "model's size takes longer to go up than a model call (send_size auto, tiled codecs)",
+    )  # fmt: skip
+    thin_medium: int = setting(
+        60, min=1, max=100, help="still-codec quality of static-object tiles on a thin uplink"
+    )
+    thin_low: int = setting(
+        25, min=1, max=100, help="still-codec quality of background tiles on a thin uplink"
+    )
     hevc_crf: int = setting(22, min=0, max=51, help="libx265 CRF of the high tiles (hevc-roi)")
     hevc_medium_dqp: int = setting(
         4, min=0, max=25, unit="QP steps", help="QP added for static-object tiles (hevc-roi)"
@@ -63,6 +77,12 @@ class EncodingConfig:
         check_settings(self)
         if self.tile_size % 16:
             raise ValueError(f"tile_size must be a multiple of 16, got {self.tile_size}")
+
+    def thin(self) -> EncodingConfig:
+        """These settings with the thin-link qualities as the levels' qualities."""
+        return dataclasses.replace(
+            self, high=self.thin_high, medium=self.thin_medium, low=self.thin_low
+        )
 
     def quality(self, level: int) -> int:
         """Still-codec quality (1..100) of a level."""
