@@ -537,14 +537,14 @@ def _anchor(title: str) -> str:
     )
 
 
-def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
-    """(what, figure, where) rows of the README's results table, one per results file, each
-    figure linking to its own section of results.md (``docs/`` relative; ``documents`` in the
-    order ``render`` gives the sections, whose repeated titles take the anchors -1, -2, ... as
-    Markdown renderers number them)."""
+def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[Any]]:
+    """(what, figure, index in ``documents``) rows of the README's results table, one per
+    results file that has a headline, each figure linking to its own section of results.md
+    (``docs/`` relative; ``documents`` in the order ``render`` gives the sections, whose
+    repeated titles take the anchors -1, -2, ... as Markdown renderers number them)."""
     rows = []
     seen: Counter[str] = Counter()
-    for kind, doc in documents:
+    for index, (kind, doc) in enumerate(documents):
         title = SECTIONS[kind][0]
         repeat = seen[title]
         seen[title] += 1
@@ -622,14 +622,42 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[str]]:
             parts = [f"{name} {_number(v['total_ms'] / base['total_ms'], 2)} x {base['name']}"
                      for name, v in variants.items() if v is not base]  # fmt: skip
             text = ", ".join(parts) + f" ({_number(base['total_ms'], 1)} ms a frame)"
-        rows.append([title, f"[{text}]({link})"])
+        rows.append([title, f"[{text}]({link})", index])
     return rows
 
 
-def readme_block(documents: Sequence[tuple[int, Document]]) -> str:
-    """The README's results table between its markers."""
-    table = _table(("result", "figures (each links to its command and machine)"),
-                   headline_rows(documents))  # fmt: skip
+README_RESULTS: tuple[str, ...] = (
+    "model.json",
+    "demo.json",
+    "transfer-davis.json",
+    "transfer.json",
+    "vo-davis.json",
+    "field-8-devices-order-need.json",
+    "field-8-devices-eaar.json",
+    "field-8-devices-edgeduet.json",
+    "field-8-devices-model-send-auto.json",
+    "field-16-devices-two-servers.json",
+    "replay-ramp.json",
+    "eval-sim.json",
+    "eval-sim-defaults-lte.json",
+    "accel-eval.json",
+    "bench-edge.json",
+)
+"""The results files whose rows the README shows, in its order: one headline of each experiment
+(the defaults against the baselines and the bounds); results.md has every file."""
+
+
+def readme_block(documents: Sequence[tuple[int, str, Document]]) -> str:
+    """The README's results table between its markers: the rows of the ``README_RESULTS`` files
+    among ``documents`` ((kind, file name, document) in the order ``render`` gives them), and
+    a last row that counts the others."""
+    rows = {documents[row[2]][1]: row[:2]
+            for row in headline_rows([(kind, doc) for kind, _, doc in documents])}  # fmt: skip
+    shown = [rows[name] for name in README_RESULTS if name in rows]
+    others = len(documents) - len(shown)
+    if others:
+        shown.append(["Every result", f"[{others} more results files](docs/results.md)"])
+    table = _table(("result", "figures (each links to its command and machine)"), shown)
     return f"{BEGIN}\n{table}\n{END}"
 
 
@@ -664,7 +692,7 @@ def report_command(args: argparse.Namespace) -> int:
         paths += sorted(given.glob("*.json")) if given.is_dir() else [given]
     text = render(paths)
     readme = args.readme.read_text(encoding="utf-8")
-    new_readme = with_readme_block(readme, readme_block([(k, d) for k, _, _, d in load(paths)]))
+    new_readme = with_readme_block(readme, readme_block([(k, n, d) for k, n, _, d in load(paths)]))
     current = args.out.read_text(encoding="utf-8") if args.out.is_file() else ""
     if args.check:
         pairs = ((args.out, current, text), (args.readme, readme, new_readme))

@@ -74,9 +74,24 @@ def test_readme_results_table_is_what_the_json_gives():
 
     results = sorted((ROOT / "docs" / "results").glob("*.json"))
     readme = (ROOT / "README.md").read_text()
-    block = readme_block([(kind, doc) for kind, _, _, doc in load(results)])
+    block = readme_block([(kind, name, doc) for kind, name, _, doc in load(results)])
     assert with_readme_block(readme, block) == readme, "README's table is stale: edgeis report"
     assert "docs/results.md#demo" in block and "docs/results.md#mask-transfer" in block
+
+
+def test_the_readme_shows_the_chosen_results_in_their_order_and_counts_the_others():
+    from edgeis.report import README_RESULTS, load, readme_block
+
+    results = sorted((ROOT / "docs" / "results").glob("*.json"))
+    names = {path.name for path in results}
+    assert set(README_RESULTS) <= names, "a README_RESULTS file is not in docs/results/"
+    documents = [(kind, name, doc) for kind, name, _, doc in load(results)]
+    rows = readme_block(documents).splitlines()[3:-1]
+    assert len(rows) == len(README_RESULTS) + 1
+    assert rows[0].startswith("| Bundled model") and rows[1].startswith("| Demo")
+    assert f"[{len(names) - len(README_RESULTS)} more results files](docs/results.md)" in rows[-1]
+    alone = [d for d in documents if d[1] == "demo.json"]
+    assert "more results files" not in readme_block(alone)
 
 
 def test_a_readme_without_markers_is_refused():
