@@ -18,13 +18,14 @@ The steps, in the order a driver calls them:
 2. ``begin_offload(step)``: the driver is sending the frame (the policy's slot is taken).
 3. ``encode(step, capture_time_s=..., now_s=..., model_input=...)``: region partition, frame
    encoding and priors (paper V), as the ``InferRequest`` to send; observers see it
-   (``RequestBuilt``). With ``send_size`` "model", and with "auto" while the uplink meter
-   (``edgeis.client.uplink``) finds a captured frame's upload longer than a model call, the frame
-   goes at the size the server's model resizes it to (``model_input``, from its HelloReply): the
-   partition, priors and boxes are drawn at that size, and the request asks for the reply at the
-   camera's (``InferRequest.result_width``), which the model draws as precisely as on the
-   captured frame. With "auto" a frame that would still take longer to go up than a model call
-   is coded again at the thin-link qualities (``EncodingConfig.thin``; tiled codecs).
+   (``RequestBuilt``). With ``send_size`` "model", and with "auto" before the first reply and
+   while the uplink meter (``edgeis.client.uplink``) finds a captured frame's upload longer than
+   a model call, the frame goes at the size the server's model resizes it to (``model_input``,
+   from its HelloReply): the partition, priors and boxes are drawn at that size, and the
+   request asks for the reply at the camera's (``InferRequest.result_width``), which the model
+   draws as precisely as on the captured frame. With "auto" a frame that would still take
+   longer to go up than a model call is coded again at the thin-link qualities
+   (``EncodingConfig.thin``; tiled codecs).
 4. ``accept_reply(step, reply, request)`` (or ``accept_masks`` for a model run on the device):
    stable instance ids, then the tracker's update; observers see it (``ResultApplied``).
 5. ``answered(...)`` (its round trip and bytes feed the uplink meter) or ``failed(reason)``,
@@ -289,8 +290,9 @@ class DevicePipeline:
     @property
     def sends_small(self) -> bool:
         """Whether the next frame goes at the model's input size: always with ``send_size``
-        "model", never with "captured", and with "auto" while the uplink meter says a captured
-        frame would take longer to go up than the model takes on it (``edgeis.client.uplink``)."""
+        "model", never with "captured", and with "auto" until the uplink meter has measured the
+        link and while it says a captured frame would take longer to go up than the model takes
+        on it (``edgeis.client.uplink``)."""
         if self.send_size == SEND_AUTO:
             return self.uplink.sends_small
         return self.send_size == SEND_MODEL

@@ -2,11 +2,11 @@
 
 Three quality levels, by tile class: ``high`` for dynamic objects and new content, ``medium`` for
 static objects, ``low`` for background (paper V). Still codecs (``jpeg-tiles``, ``webp-tiles``)
-take a 1..100 quality per level and may code the background at 1/``low_scale`` resolution; their
+take a 1..100 quality per level and may code the background at 1/``low_scale`` resolution; the
 ``thin_*`` qualities replace those where even a frame at the model's size is slow to go up
-(``edgeis.client.uplink``);
-``hevc-roi`` codes the frame at ``hevc_crf`` and adds ``hevc_medium_dqp`` / ``hevc_low_dqp`` to
-the quantiser (QP steps; +6 halves the quantiser's precision) outside the high tiles.
+(``edgeis.client.uplink``). ``hevc-roi`` codes the frame at ``hevc_crf`` and adds
+``hevc_medium_dqp`` / ``hevc_low_dqp`` to the quantiser (QP steps; +6 halves the quantiser's
+precision) outside the high tiles.
 """
 
 from __future__ import annotations
