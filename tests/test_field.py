@@ -305,3 +305,16 @@ def test_frames_sent_at_the_models_input_size_cost_fewer_bytes_up():
     per_frame = scaled["bytes_up"] / scaled["offloads"]
     assert per_frame < 0.7 * captured["bytes_up"] / captured["offloads"]  # 0.44 x the pixels
     assert scaled["mean_iou"] > 0.5  # the truth, answered at the captured size
+
+
+def test_a_device_takes_its_hellos_round_trip_as_the_links_latency():
+    """The first request to a server greets it; the pipeline's uplink meter keeps that round
+    trip (about the link's two one-way delays) and takes it out of each reply's."""
+    world = FieldWorld(_config(2))
+    world.run()
+    wifi, lte = world.devices
+    for device in (wifi, lte):
+        up, down = device.spec.profile.uplink, device.spec.profile.downlink
+        floor_ms = up.delay_ms - up.jitter_ms + down.delay_ms - down.jitter_ms
+        assert floor_ms <= device.pipeline.uplink.latency_ms < floor_ms + 60.0
+    assert lte.pipeline.uplink.latency_ms > wifi.pipeline.uplink.latency_ms

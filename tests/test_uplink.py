@@ -99,3 +99,17 @@ def test_a_frame_without_bytes_or_pixels_weighs_nothing(coded_bytes, sent):
     meter = UplinkMeter()
     _send(meter, coded_bytes, sent=sent)
     assert meter == UplinkMeter()
+
+
+def test_the_hellos_round_trip_is_taken_out_of_each_replys_time_on_the_link():
+    """100 ms of latency (the Hello's round trip): 60 kB in 600 ms on the network is 60 kB in
+    500 ms through the link; the lowest Hello round trip seen is the latency."""
+    meter = UplinkMeter()
+    meter.greeted(rtt_ms=120.0)
+    meter.greeted(rtt_ms=100.0)
+    meter.greeted(rtt_ms=400.0)  # a Hello held up behind other traffic
+    assert meter.latency_ms == 100.0
+    _answer(meter, network_ms=600.0, bytes_up=60_000)
+    assert meter.rate_bytes_per_ms == pytest.approx(120.0)
+    _answer(meter, network_ms=90.0, bytes_up=60_000)  # under the latency: says nothing
+    assert meter.rate_bytes_per_ms == pytest.approx(120.0)

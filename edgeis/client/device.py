@@ -218,7 +218,9 @@ class DeviceClient:
             timeout_s = None
             epoch = directory.epoch(server_id)
             if self._greeted.get(server_id) != epoch:  # new, or restarted since its Hello
+                greeted_at = loop.time()
                 greeting = await stub.hello(server_id, self._hello())
+                self.pipeline.greeted(rtt_ms=(loop.time() - greeted_at) * 1e3)
                 self._greeted[server_id] = epoch
                 self._model_input[server_id] = (greeting.input_min_side, greeting.input_max_side)
                 timeout_s = max(self.config.warmup_timeout_s, self.config.request_timeout_s)

@@ -28,7 +28,8 @@ The steps, in the order a driver calls them:
    (``EncodingConfig.thin``; tiled codecs).
 4. ``accept_reply(step, reply, request)`` (or ``accept_masks`` for a model run on the device):
    stable instance ids, then the tracker's update; observers see it (``ResultApplied``).
-5. ``answered(...)`` (its round trip and bytes feed the uplink meter) or ``failed(reason)``,
+5. ``answered(...)`` (its round trip and bytes feed the uplink meter, less the link's latency
+   that ``greeted(rtt_ms=...)`` gave from the Hello's round trip) or ``failed(reason)``,
    then ``end_offload()`` (the slot is given back).
 
 Pacing (``pacing`` > 0): a device paces its sends so that its requests wait about ``pacing``
@@ -494,6 +495,11 @@ class DevicePipeline:
         if frame.index >= self._edge_frame:  # an older reply than the one held changes nothing
             self._edge_frame = frame.index
             self._edge_masks = {m.instance_id: m.mask for m in masks}
+
+    def greeted(self, *, rtt_ms: float) -> None:
+        """A Hello to a server was answered after ``rtt_ms``: the link's latency, which the
+        uplink meter takes out of every reply's round trip."""
+        self.uplink.greeted(rtt_ms=rtt_ms)
 
     def answered(self, *, rtt_ms: float, bytes_up: int, bytes_down: int) -> None:
         """The offload's result came back and was accepted (after ``accept_reply``, whose

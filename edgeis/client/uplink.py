@@ -8,9 +8,10 @@ a result is: when a captured frame takes longer to go up than the model takes on
 ``UplinkMeter`` estimates both, without a clock of its own:
 
 * the uplink's rate, bytes a millisecond, from the replies: each reply's round trip less the time
-  the server says it held the request (``ServerTimings``: queued, decoded, run, encoded) is the
-  time the request and its reply spent on the network; the request's bytes over that time is a
-  low estimate of the rate (the reply and the link's latency count as upload time);
+  the server says it held the request (``ServerTimings``: queued, decoded, run, encoded) and
+  less the link's latency (the round trip of the device's Hello, one small message each way) is
+  the time the request and its reply took to go through the link; the request's bytes over that
+  time is a slightly low estimate of the rate (the reply's own transfer counts as upload time);
 * what a captured frame weighs, from the frames sent: each frame's coded bytes at the configured
   qualities times the captured frame's pixels over the pixels it sent (a coded frame's size
   grows about as its pixels);
@@ -45,12 +46,20 @@ class UplinkMeter:
     rate_bytes_per_ms: float | None = None
     captured_bytes: float | None = None
     model_ms: float | None = None
+    latency_ms: float = 0.0
+
+    def greeted(self, *, rtt_ms: float) -> None:
+        """A Hello's round trip, ms: the link's latency (the lowest of those seen, so a Hello
+        held up behind other traffic does not raise it)."""
+        if rtt_ms > 0 and (self.latency_ms == 0.0 or rtt_ms < self.latency_ms):
+            self.latency_ms = rtt_ms
 
     def observe(self, *, rtt_ms: float, server_ms: float, model_ms: float, bytes_up: int) -> None:
         """One answered request: its round trip, the server's time on it and the model's (ms,
-        ``ServerTimings``) and its bytes up. A reply whose network time is not positive (clocks
-        of another scale, an on-device result) says nothing of the uplink and is ignored."""
-        network_ms = rtt_ms - server_ms
+        ``ServerTimings``) and its bytes up. A reply whose time on the link is not positive
+        (clocks of another scale, an on-device result) says nothing of the uplink and is
+        ignored."""
+        network_ms = rtt_ms - server_ms - self.latency_ms
         if network_ms <= 0 or bytes_up <= 0:
             return
         self.rate_bytes_per_ms = _mean(self.rate_bytes_per_ms, bytes_up / network_ms)

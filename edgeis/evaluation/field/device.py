@@ -277,6 +277,7 @@ class FieldDevice:
             at_s = self.link.send(self.link.down, self.link.send(self.link.up, at_s, HELLO_BYTES),
                                   HELLO_BYTES)  # fmt: skip
             self._greeted.add(server_id)
+            pipeline.greeted(rtt_ms=(at_s - sent_s) * 1e3)
         payload = encode_request(
             service=SERVICE_SEGMENTATION, method=METHOD_INFER, request_id=ENVELOPE_REQUEST_ID,
             timeout_ms=self.config.request_timeout_s * 1e3, message=built.request,
