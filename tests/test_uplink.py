@@ -111,5 +111,6 @@ def test_the_hellos_round_trip_is_taken_out_of_each_replys_time_on_the_link():
     assert meter.latency_ms == 100.0
     _answer(meter, network_ms=600.0, bytes_up=60_000)
     assert meter.rate_bytes_per_ms == pytest.approx(120.0)
-    _answer(meter, network_ms=90.0, bytes_up=60_000)  # under the latency: says nothing
-    assert meter.rate_bytes_per_ms == pytest.approx(120.0)
+    _answer(meter, network_ms=90.0, bytes_up=60_000)  # within the latency: a held-up Hello
+    assert meter.latency_ms == 0.0
+    assert meter.rate_bytes_per_ms == pytest.approx(120.0 + SMOOTHING * (60_000 / 90.0 - 120.0))

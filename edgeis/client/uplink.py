@@ -56,12 +56,16 @@ class UplinkMeter:
 
     def observe(self, *, rtt_ms: float, server_ms: float, model_ms: float, bytes_up: int) -> None:
         """One answered request: its round trip, the server's time on it and the model's (ms,
-        ``ServerTimings``) and its bytes up. A reply whose time on the link is not positive
+        ``ServerTimings``) and its bytes up. A reply whose time on the network is not positive
         (clocks of another scale, an on-device result) says nothing of the uplink and is
-        ignored."""
-        network_ms = rtt_ms - server_ms - self.latency_ms
+        ignored; one whose time is within the latency shows that the Hello was held up, and
+        the latency is dropped (the rate is then read low, as without one)."""
+        network_ms = rtt_ms - server_ms
         if network_ms <= 0 or bytes_up <= 0:
             return
+        if network_ms <= self.latency_ms:
+            self.latency_ms = 0.0
+        network_ms -= self.latency_ms
         self.rate_bytes_per_ms = _mean(self.rate_bytes_per_ms, bytes_up / network_ms)
         if model_ms > 0:
             self.model_ms = _mean(self.model_ms, model_ms)
