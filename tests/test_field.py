@@ -318,3 +318,16 @@ def test_a_device_takes_its_hellos_round_trip_as_the_links_latency():
         floor_ms = up.delay_ms - up.jitter_ms + down.delay_ms - down.jitter_ms
         assert floor_ms <= device.pipeline.uplink.latency_ms < floor_ms + 60.0
     assert lte.pipeline.uplink.latency_ms > wifi.pipeline.uplink.latency_ms
+
+
+def test_replies_carry_the_virtual_clocks_times_so_the_devices_meters_repeat():
+    """The decoding and encoding the simulated server really does take no virtual time: its
+    replies say 0 ms for them, so what a device reads from them (its uplink meter) is the same
+    in every run."""
+    meters = []
+    for _ in range(2):
+        world = FieldWorld(_config(2))
+        world.run()
+        meters.append([device.pipeline.uplink for device in world.devices])
+    assert meters[0] == meters[1]
+    assert all(meter.rate_bytes_per_ms is not None for meter in meters[0])

@@ -304,8 +304,8 @@ class FieldEdge:
             if isinstance(outcome, RequestFailed):
                 self._refuse(device, pending, outcome.status, outcome.detail)
                 continue
-            reply = infer_reply(
-                request, replace(outcome, model_ms=model_ms),
+            reply = infer_reply(  # the virtual clock's times: the model's, and no other
+                request, replace(outcome, decode_ms=0.0, model_ms=model_ms, encode_ms=0.0),
                 server_id=self.server_id, queued_ms=(started - ticket.enqueued) * 1e3,
                 batch_size=len(live),
             )  # fmt: skip
