@@ -216,7 +216,6 @@ class DevicePipeline:
         observers: Sequence[PipelineObserver] = (),
         pacing: float = 0.0,
         send_size: str = SEND_CAPTURED,
-        thin_encoder: FrameEncoder | None = None,
     ) -> None:
         if pacing < 0:
             raise ValueError(f"pacing must be >= 0, got {pacing}")
@@ -224,7 +223,12 @@ class DevicePipeline:
             raise ValueError(f"send_size must be one of {SEND_SIZES}, got {send_size!r}")
         self.send_size = send_size
         self.uplink = UplinkMeter()  # send_size "auto": whether frames go small, and thin
-        self.thin_encoder = thin_encoder  # "auto": a frame still too slow to go up is coded again
+        # "auto": a frame still too slow to go up is coded again, at the thin-link qualities
+        self.thin_encoder = (
+            build_encoder(encoder.name, encoding.thin())
+            if send_size == SEND_AUTO and encoder.name in TILED_CODECS
+            else None
+        )
         self._answering: tuple[float, float] | None = None  # accept_reply -> answered
         self.client_id = client_id
         self.pacing = pacing
@@ -281,11 +285,6 @@ class DevicePipeline:
             observers=observers,
             pacing=config.pacing,
             send_size=config.send_size,
-            thin_encoder=(
-                build_encoder(config.codec, config.encoding.thin())
-                if config.codec in TILED_CODECS
-                else None
-            ),
         )
 
     @property
@@ -418,11 +417,7 @@ class DevicePipeline:
         self.uplink.weigh(
             coded_bytes=coded, sent_pixels=size[0] * size[1], captured_pixels=width * height
         )
-        if (
-            self.send_size == SEND_AUTO
-            and self.thin_encoder is not None
-            and self.uplink.too_slow(coded)
-        ):
+        if self.thin_encoder is not None and self.uplink.too_slow(coded):
             payload = self.thin_encoder.encode(image, layout)
         return (
             payload,
