@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
@@ -151,7 +152,26 @@ def test_ctrl_c_on_the_server_while_it_loads_its_model_is_one_line():
     server.send_signal(signal.SIGINT)
     _, stderr = server.communicate(timeout=60)
     assert "Traceback" not in stderr, stderr
-    assert server.returncode in (0, 130)  # interrupted while starting, or a clean shutdown
+    # interrupted while starting, or a clean shutdown
+    assert server.returncode in (0, 130), (server.returncode, stderr)
+
+
+def test_ctrl_c_while_the_server_times_its_batches_stops_it_there(tmp_path):
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}  # no calibration cached: it measures
+    command = [PY, "-m", "edgeis.server.daemon", "--listen", free_endpoint(), "--max-batch", "8"]
+    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              env=env)  # fmt: skip
+    assert server.stderr is not None
+    started = ""
+    while "timing the model in batches" not in started:
+        line = server.stderr.readline()
+        assert line, f"the server exited before timing its batches: {started}"
+        started += line
+    server.send_signal(signal.SIGINT)
+    _, stderr = server.communicate(timeout=60)
+    assert server.returncode == 130, stderr
+    assert stderr.strip() == "edgeis-server: interrupted while starting"
+    assert not (tmp_path / "edgeis" / "batch-calibration.json").exists()  # it did not finish
 
 
 @pytest.mark.parametrize(

@@ -33,8 +33,8 @@ from edgeis.runtime import (
 )
 from edgeis.server.arenas import limit_malloc_arenas
 from edgeis.server.config import ServerConfig, load_server_config
-from edgeis.server.hardware import pick_batch
-from edgeis.server.segmenters import build_segmenter
+from edgeis.server.hardware import BatchChoice, pick_batch
+from edgeis.server.segmenters import Segmenter, build_segmenter
 from edgeis.server.service import SegmentationServer
 from edgeis.server.status import STATUS_PERIOD_S, log_status
 from edgeis.transport import add_zenoh_arguments, zenoh_settings_from_args
@@ -62,12 +62,25 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
     return dataclasses.replace(config, zenoh=zenoh_settings_from_args(args, config.zenoh))
 
 
-async def serve(config: ServerConfig, *, status_period_s: float | None = STATUS_PERIOD_S) -> None:
-    """Run the server until SIGINT or SIGTERM, logging a status line every
-    ``status_period_s`` (None: never)."""
-    segmenter = await asyncio.to_thread(build_segmenter, config.segmenter)
-    choice = await asyncio.to_thread(pick_batch, segmenter, config)
+def prepare(config: ServerConfig) -> tuple[Segmenter, BatchChoice]:
+    """Load the model and choose the batch limit (measured, cached or configured). It runs on
+    the main thread before the event loop: Ctrl-C interrupts it at once, where a worker thread
+    would have to finish a calibration before the loop could shut down."""
+    segmenter = build_segmenter(config.segmenter)
+    choice = pick_batch(segmenter, config)
     log.info("server %s: %s", config.server_id, choice.describe())
+    return segmenter, choice
+
+
+async def serve(
+    config: ServerConfig,
+    segmenter: Segmenter,
+    choice: BatchChoice,
+    *,
+    status_period_s: float | None = STATUS_PERIOD_S,
+) -> None:
+    """Serve ``segmenter`` (from ``prepare``) until SIGINT or SIGTERM, logging a status line
+    every ``status_period_s`` (None: never)."""
     config = dataclasses.replace(config, max_batch=choice.batch)
     stop = asyncio.Event()
     stop_on_signals(stop)
@@ -94,7 +107,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError) as error:
         return fail(str(error))
     try:
-        run(serve(config, status_period_s=None if args.quiet else args.status_every))
+        segmenter, choice = prepare(config)
+        run(serve(config, segmenter, choice,
+                  status_period_s=None if args.quiet else args.status_every))  # fmt: skip
     except (OSError, ValueError) as error:  # unreadable weights, a mismatched checkpoint, a
         return fail(f"cannot start: {error}")  # metrics port in use
     except zenoh.ZError as error:  # a listen port in use, an endpoint zenoh cannot open

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import statistics
 import time
@@ -37,6 +38,8 @@ CALIBRATION_FORMAT = "edgeis-batch-calibration/1"
 CALIBRATION_SOURCE = "synthetic:medium:seed=7"
 CALIBRATION_ROUNDS = 2
 MEASURED, CACHED, CONFIGURED = "measured", "cached", "configured"
+
+log = logging.getLogger("edgeis.server")
 
 
 @dataclass(frozen=True)
@@ -185,6 +188,8 @@ def pick_batch(segmenter: Segmenter, config: ServerConfig) -> BatchChoice:
     cached = read_cached(path, key)
     if cached is not None:
         return BatchChoice(choose_batch(cached), CACHED, cached)
+    log.info("timing the model in batches of %s frames to choose the batch limit (cached in %s)",
+             ", ".join(map(str, sizes)), path)  # fmt: skip
     source = open_source(f"{CALIBRATION_SOURCE}:frames={max(sizes) * 30}")
     tasks = [
         SegmentationTask(image=source.frame(i * 30).image, frame_id=i) for i in range(max(sizes))
