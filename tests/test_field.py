@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -16,6 +18,7 @@ from edgeis.evaluation.field.command import device_specs, lte_trace_profiles, ru
 from edgeis.evaluation.field.costs import EdgeCostModel, from_bench, resolve_cost_model
 from edgeis.evaluation.field.edge import ShortfallScheduler, build_scheduler
 from edgeis.evaluation.field.engine import DeviceTiming, EdgeSpec, FieldConfig, FieldWorld
+from edgeis.evaluation.field.headroom import SHOWN_AGE_PER_WAIT, AgeSensitivity, order_gain_bound
 from edgeis.evaluation.field.report import jain_index, knee
 from edgeis.evaluation.field.signals import DEVICE_SIGNALS, analyse
 from edgeis.evaluation.systems import SYSTEMS
@@ -107,6 +110,40 @@ def test_fairness_and_knee():
     assert jain_index([1.0, 0.0, 0.0, 0.0]) == pytest.approx(0.25)
     assert knee({1: 0.8, 2: 0.75, 4: 0.7, 8: 0.6}, 0.8) == 4  # 0.70 < 0.72
     assert knee({1: 0.8, 2: 0.79}, 0.8) is None
+
+
+def test_the_order_bound_hands_every_wait_to_the_least_age_sensitive_device():
+    rows = [
+        {"iou_per_age_s": 0.3, "queue_wait_ms_mean": 200.0},
+        {"iou_per_age_s": 0.1, "queue_wait_ms_mean": 100.0},
+        {"iou_per_age_s": None, "queue_wait_ms_mean": 100.0},  # no slope: left out
+    ]
+    # (0.3 - 0.1) x 1.5 x 0.2 s for the first device, nothing for the least sensitive one
+    assert order_gain_bound(rows) == pytest.approx(0.2 * SHOWN_AGE_PER_WAIT * 0.2 / 2)
+    same = [{"iou_per_age_s": 0.2, "queue_wait_ms_mean": w} for w in (100.0, 300.0)]
+    assert order_gain_bound(same) == 0.0  # equally sensitive: moving waits gains nothing
+    assert math.isnan(order_gain_bound([]))
+
+
+def test_age_sensitivity_is_the_fall_of_iou_per_second_of_mask_age():
+    scoring = SimpleNamespace(last=None)
+    sensitivity = AgeSensitivity(scoring)
+    for age_ms, ious in [(100.0, {1: 0.9, 2: 0.9}), (None, {1: 0.1}), (600.0, {1: 0.7})]:
+        scoring.last = SimpleNamespace(ious=ious)
+        sensitivity.frame_shown(SimpleNamespace(mask_age_ms=age_ms))
+    assert sensitivity.ages_s == [0.1, 0.1, 0.6]  # a frame without a mask shown is left out
+    assert sensitivity.iou_per_age_s() == pytest.approx(0.4)  # 0.2 lost over 0.5 s
+    assert math.isnan(AgeSensitivity(scoring).iou_per_age_s())
+
+
+def test_shared_devices_wait_in_the_queue_and_a_lone_one_does_not():
+    alone = run_field(_config(1))[0]
+    shared = run_field(_config(4, server=EdgeSpec(max_batch=1)))  # one at a time: they queue
+    (device,) = alone["devices"]
+    window = EdgeSpec().max_wait_ms  # the model is free whenever it sends: the batch's window
+    assert device["queue_wait_ms_mean"] == pytest.approx(window)
+    assert all(d["queue_wait_ms_mean"] > window for d in shared[0]["devices"])
+    assert shared[0]["order_gain_bound"] >= 0.0
 
 
 def test_devices_get_the_mix_scaled_and_their_own_scenes():

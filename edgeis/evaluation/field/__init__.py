@@ -9,6 +9,7 @@
   device's own signals).
 * ``costs``: the edge's model time per batch (a named profile or a ``bench edge`` JSON).
 * ``report``: the per-device, per-server and overall figures of a run, fairness, the knee.
+* ``headroom``: what any serving order could add to a run, estimated from the run itself.
 * ``plots``: its figures (matplotlib).
 * ``command``: ``edgeis field``.
 * ``signals``: what a device knows of its own error, against its shown IoU in a field run.

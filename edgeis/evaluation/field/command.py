@@ -18,7 +18,8 @@ ground truth (``oracle``, the default) or runs the server's Mask R-CNN on each e
 clock still the edge profile's. Each system also runs with one
 device alone (``single_device`` in the JSON). The JSON: ``{"systems": [{"name", "devices":
 [{"name", "network", "fps", "results_per_s", "mean_iou", "false_rate_075", "mask_age_ms_p50",
-...}], "mean_iou", "fairness_results", "fairness_iou", ...}], "single_device": {system:
+"queue_wait_ms_mean", "iou_per_age_s", ...}], "mean_iou", "fairness_results", "fairness_iou",
+"order_gain_bound", ...}], "single_device": {system:
 mean_iou}, "servers": [{"system", "server_id", "utilisation", "queue_depth_p95",
 "batch_sizes", "statuses", "refusals"}], "ramp": [...], "knee": {system: count}, "config"}``.
 """

@@ -1,8 +1,10 @@
 """The figures of a field run: per device, per server, per system, fairness and the ramp's knee.
 
 Jain's fairness index of values x_1..x_n is (sum x)^2 / (n sum x^2): 1 when all are equal,
-1/n when one device has everything. The knee of a ramp is the smallest device count at which a
-system's mean IoU falls below ``KNEE_SHARE`` of its one-device value (None if it never does).
+1/n when one device has everything. ``order_gain_bound``: what any serving order could add to
+the mean IoU (``edgeis.evaluation.field.headroom``). The knee of a ramp is the smallest device
+count at which a system's mean IoU falls below ``KNEE_SHARE`` of its one-device value (None if it
+never does).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from edgeis.evaluation.field.engine import FieldEdge, FieldWorld
+from edgeis.evaluation.field.headroom import order_gain_bound
 
 KNEE_SHARE = 0.9
 
@@ -53,6 +56,9 @@ def device_rows(world: FieldWorld) -> list[dict[str, object]]:
             "false_rate_075": report.false_rate_075,
             "bytes_up": report.bytes_up, "bytes_down": report.bytes_down,
             "errors": dict(report.errors),
+            "queue_wait_ms_mean": (float(np.mean(device.queue_waits_ms))
+                                   if device.queue_waits_ms else math.nan),
+            "iou_per_age_s": device.sensitivity.iou_per_age_s(),
         })  # fmt: skip
     return [{k: _clean(v) for k, v in row.items()} for row in rows]
 
@@ -90,6 +96,7 @@ def system_summary(name: str, devices: list[dict[str, object]]) -> dict[str, obj
         "fairness_iou": _clean(jain_index(ious)),
         "min_iou_share": _clean(min(ious) / mean_iou if ious and mean_iou > 0 else math.nan),
         "bytes_up": int(sum(int(d["bytes_up"]) for d in devices)),
+        "order_gain_bound": _clean(order_gain_bound(devices)),
     }  # fmt: skip
 
 
