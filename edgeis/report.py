@@ -324,6 +324,7 @@ def field_section(doc: Document) -> str:
             _number(s["results_per_s"], 1),
             _number(s["fairness_results"], 3),
             _number(s["min_iou_share"], 2),
+            _number(s.get("order_gain_bound"), 3),
             _number(s["bytes_up"] / 1e6, 1),
         ]
         for s in doc["systems"]
@@ -343,7 +344,9 @@ def field_section(doc: Document) -> str:
         f"pacing {config.get('pacing', 0)}{_sending(config)}{_segmenter(config)}; device costs "
         f"{_device_costs(config['device_timing'])}."
         " A server's utilisation is its model's busy share of the run (a call still running at "
-        "the end counts whole).\n\n"
+        "the end counts whole). Any order's gain: what any serving order could add to the mean "
+        "IoU, estimated from the run's queue waits and each device's IoU per second of mask age "
+        "(`edgeis.evaluation.field.headroom`; - where the file predates it).\n\n"
     )
     return (
         intro
@@ -357,6 +360,7 @@ def field_section(doc: Document) -> str:
                 "results/s",
                 "fairness (results)",
                 "lowest device / mean",
+                "any order's gain, at most",
                 "MB up",
             ),
             rows,
