@@ -182,7 +182,7 @@ def test_the_command_writes_the_documented_json(tmp_path):
         [sys.executable, "-m", "edgeis.cli", "field", "--devices", "2",
          "--mix", "wifi-5ghz:1,lte:1", "--systems", "bound",
          "--dataset", "synthetic:easy:frames=15", "--seconds", "0.5",
-         "--device-ms", "15,9,5", "--ramp", "1,2", "--tile-qualities", "90,80,30",
+         "--device-ms", "15,9,5", "--ramp", "1,2", "--tile-qualities", "90,80,30", "--alone",
          "--json", str(out)],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
@@ -192,8 +192,12 @@ def test_the_command_writes_the_documented_json(tmp_path):
     (system,) = document["systems"]
     assert {"name", "devices", "mean_iou", "fairness_results", "fairness_iou"} <= set(system)
     assert {"name", "network", "fps", "results_per_s", "mean_iou", "false_rate_075",
-            "mask_age_ms_p50"} <= set(system["devices"][0])  # fmt: skip
+            "mask_age_ms_p50", "queue_wait_ms_mean", "iou_per_age_s",
+            "alone_mean_iou"} <= set(system["devices"][0])  # fmt: skip
     assert set(document["single_device"]) == {"bound"} and document["servers"]
+    # the first device alone is the one-device run: the same scene, link and edge
+    assert system["devices"][0]["alone_mean_iou"] == document["single_device"]["bound"]
+    assert system["devices"][1]["alone_mean_iou"] is not None
     assert sorted(r["devices"] for r in document["ramp"]) == [1, 2] and "bound" in document["knee"]
 
 

@@ -4,7 +4,7 @@
                  --systems edgeis,eaar,edgeduet,bound [--servers 2] [--ramp 1,2,4,8,16]
                  [--order arrival|need|oracle|new-content|new-content-age]
                  [--device-ms 15,9,5] [--lte-traces DIR] [--send-size auto|model|captured]
-                 [--tile-qualities H,M,L]
+                 [--tile-qualities H,M,L] [--alone]
                  [--segmenter oracle|maskrcnn [--weights PATH]] --json out.json [--plots DIR]
 
 Device ``i`` watches its own scene (``<dataset>:seed=i``, lengthened to the run's ``--seconds``
@@ -16,10 +16,11 @@ LTE profile's fixed rate (its delay, jitter, loss and queue stay). The edge answ
 ground truth (``oracle``, the default) or runs the server's Mask R-CNN on each encoded frame
 (``--segmenter maskrcnn``: the bundled checkpoint, or ``--weights``), its time on the virtual
 clock still the edge profile's. Each system also runs with one
-device alone (``single_device`` in the JSON). The JSON: ``{"systems": [{"name", "devices":
-[{"name", "network", "fps", "results_per_s", "mean_iou", "false_rate_075", "mask_age_ms_p50",
-"queue_wait_ms_mean", "iou_per_age_s", ...}], "mean_iou", "fairness_results", "fairness_iou",
-"order_gain_bound", ...}], "single_device": {system:
+device alone (``single_device`` in the JSON), and with ``--alone`` each device of the main run
+alone, on its own scene and link. The JSON: ``{"systems": [{"name", "devices": [{"name",
+"network", "fps", "results_per_s", "mean_iou", "false_rate_075", "mask_age_ms_p50",
+"queue_wait_ms_mean", "iou_per_age_s", "alone_mean_iou" (with ``--alone``), ...}], "mean_iou",
+"fairness_results", "fairness_iou", "order_gain_bound", ...}], "single_device": {system:
 mean_iou}, "servers": [{"system", "server_id", "utilisation", "queue_depth_p95",
 "batch_sizes", "statuses", "refusals"}], "ramp": [...], "knee": {system: count}, "config"}``.
 """
@@ -173,6 +174,10 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         help="folder of mahimahi NAME.up/NAME.down pairs for the LTE devices",
     )
+    parser.add_argument("--alone", action="store_true",
+                        help="also run each device of the main run alone on the edge, the same "
+                        "scene and link (each device row's alone_mean_iou: what sharing the "
+                        "edge costs it)")  # fmt: skip
     parser.add_argument("--record", type=Path,
                         help="write each device's request stream of the main run into this "
                         "folder (for edgeis loadtest --replay)")  # fmt: skip
@@ -256,17 +261,22 @@ def run_document(
     """Every run the flags ask for, as the JSON document (see the module docstring)."""
 
     def config(
-        system: SystemSpec, count: int, servers: int, record: Path | None = None
+        system: SystemSpec,
+        count: int,
+        servers: int,
+        record: Path | None = None,
+        only: int | None = None,
     ) -> FieldConfig:
+        devices = device_specs(count, mix, args.dataset, args.lte_traces, args.seconds)
         return FieldConfig(
-            system=system,
-            devices=device_specs(count, mix, args.dataset, args.lte_traces, args.seconds),
+            system=system, devices=devices if only is None else (devices[only],),
             edge=edge, seconds=args.seconds, servers=servers, server=server, timing=timing,
             record_dir=record, pacing=args.pacing, model=model,
         )  # fmt: skip
 
+    alone = args.alone
     counts = sorted({1, *ramp} - {args.devices})
-    progress = Progress(len(systems) * (1 + len(counts)))
+    progress = Progress(len(systems) * (1 + len(counts) + (args.devices if alone else 0)))
     rows, servers, single, ramp_rows = [], [], {}, []
     for system in systems:
         progress.start(f"{system.name} x {args.devices}")
@@ -275,6 +285,12 @@ def run_document(
         progress.done(f"IoU {summary['mean_iou']}")
         rows.append(summary)
         servers += server_rows
+        if alone:
+            for index, device in enumerate(summary["devices"]):  # type: ignore[arg-type]
+                progress.start(f"{system.name}: {device['name']} alone")
+                by_itself, _ = run_field(config(system, args.devices, 1, only=index))
+                device["alone_mean_iou"] = by_itself["mean_iou"]
+                progress.done(f"IoU {by_itself['mean_iou']}")
         by_count = {args.devices: summary}
         for count in counts:
             progress.start(f"{system.name} x {count}")
