@@ -310,6 +310,10 @@ def _device_costs(timing: object) -> str:
     return "the CPU time measured"
 
 
+DEVICE_HEADER = ("system", "device", "link", "mean IoU", "alone", "results/s", "mask age p50 ms",
+                 "queue wait ms")  # fmt: skip
+
+
 def field_section(doc: Document) -> str:
     """``edgeis field``: each system on the shared edge, against its one-device figure."""
     config = doc["config"]
@@ -329,6 +333,13 @@ def field_section(doc: Document) -> str:
         ]
         for s in doc["systems"]
     ]
+    devices = [
+        [s["name"], d["name"], d.get("link", d["network"]), _number(d["mean_iou"], 3),
+         _number(d.get("alone_mean_iou"), 3), _number(d["results_per_s"], 2),
+         _number(d["mask_age_ms_p50"], 0), _number(d.get("queue_wait_ms_mean"), 0)]
+        for s in doc["systems"]
+        for d in s["devices"]
+    ]  # fmt: skip
     servers = [
         [r["system"], r["server_id"], _number(r["utilisation"], 2),
          _number(r["queue_depth_p95"], 1),
@@ -369,6 +380,9 @@ def field_section(doc: Document) -> str:
         + _table(
             ("system", "server", "utilisation", "queue p95", "batch sizes", "refusals"), servers
         )
+        + "\n\nPer device (alone: the same device, scene and link with the edge to itself, "
+        "`--alone`; queue wait: the mean of its answered requests'):\n\n"
+        + _table(DEVICE_HEADER, devices)
     )
 
 

@@ -45,6 +45,7 @@ def device_rows(world: FieldWorld) -> list[dict[str, object]]:
         report = device.report()
         rows.append({
             "name": device.spec.name, "network": device.spec.network,
+            "link": device.spec.profile.name,
             "source": device.spec.source, "server": report.server_id,
             "fps": report.fps,
             "device_ms_p50": report.device_ms_p50, "device_ms_p95": report.device_ms_p95,
