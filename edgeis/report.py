@@ -371,7 +371,7 @@ def field_section(doc: Document) -> str:
                 "results/s",
                 "fairness (results)",
                 "lowest device / mean",
-                "any order's gain, at most",
+                "any order's gain, upper estimate",
                 "MB up",
             ),
             rows,
