@@ -4,15 +4,18 @@ With the model busy and one request in flight per device, the server's order doe
 many results it gives out a second or how long requests wait in all (every order serves the same
 requests, one model call each); it only moves waiting from one device's requests to another's.
 A device whose requests wait ``W`` less shows masks about ``SHOWN_AGE_PER_WAIT`` x ``W`` younger,
-and gains what its IoU rises per second of mask age less (``iou_per_age_s``: the least-squares
-slope of its objects' IoU on the age of the masks shown, over its run). Moving waits onto the
-device whose IoU falls slowest with age is then the best any order can do, and it gains at most
+and its IoU rises by ``iou_per_age_s`` for each second they are younger (the least-squares slope
+of its objects' IoU on the age of the masks shown, over its run). Moving waits onto the device
+whose IoU falls slowest with age is then the best any order can do, and it gains at most
 
     order_gain_bound = (1/N) sum_i (s_i - s_min) x SHOWN_AGE_PER_WAIT x W_i
 
 with ``W_i`` device i's mean queue wait and ``s_i`` its slope: every device's wait taken away
-whole and handed, at no cost, to the least sensitive device. It is linear in the age, so it is an
-estimate, not a proof; it bounds orders that reorder the queue, not ones that refuse requests.
+whole and handed, at no cost, to the least sensitive device, however long that device would then
+wait. It is linear in the age, so it is an estimate, not a proof; it covers orders that reorder
+the queue, not ones that refuse requests. A device whose masks are old for a reason no order
+touches (its link out for seconds) shows a flat slope, and the estimate then hands it every other
+device's wait: the loosest case.
 """
 
 from __future__ import annotations
