@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import socket
+import subprocess
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -41,3 +44,17 @@ async def greet(zenoh, server_id: str, *client_ids: str) -> None:
     for client_id in client_ids:
         hello = Hello(client_id=client_id, fx=1, fy=1, cx=0, cy=0, width=32, height=24, fps=30)
         await stub.hello(server_id, hello)
+
+
+@contextlib.contextmanager
+def reaped(command: list[str], **popen: object) -> Iterator[subprocess.Popen[str]]:
+    """``command`` started with its output piped as text, and killed on the way out if it is
+    still running (a failed test must not leave a server serving)."""
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, **popen)  # type: ignore[call-overload]  # fmt: skip
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()

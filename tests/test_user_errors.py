@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from tests.helpers import free_endpoint
+from tests.helpers import free_endpoint, reaped
 
 PY = sys.executable
 
@@ -99,15 +99,14 @@ def test_client_without_a_server_names_the_endpoint_it_waits_on(tmp_path):
 
 def test_ctrl_c_on_the_client_writes_its_report(tmp_path):
     out = tmp_path / "report.json"
-    device = subprocess.Popen(
-        [PY, "-m", "edgeis.client.app", "--seconds", "60", "--server-wait", "0", "--connect",
-         free_endpoint(), "--source", "synthetic:easy", "--json", str(out), "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    deadline = time.monotonic() + 60
-    time.sleep(6)  # past its start-up: it is capturing frames
-    device.send_signal(signal.SIGINT)
-    stdout, stderr = device.communicate(timeout=max(1.0, deadline - time.monotonic()))
+    command = [PY, "-m", "edgeis.client.app", "--seconds", "60", "--server-wait", "0",
+               "--connect", free_endpoint(), "--source", "synthetic:easy", "--json", str(out),
+               "--quiet"]  # fmt: skip
+    with reaped(command) as device:
+        deadline = time.monotonic() + 60
+        time.sleep(6)  # past its start-up: it is capturing frames
+        device.send_signal(signal.SIGINT)
+        stdout, stderr = device.communicate(timeout=max(1.0, deadline - time.monotonic()))
     assert device.returncode == 0, stderr
     assert "Traceback" not in stderr and "stopped after" in stderr
     import json
@@ -147,10 +146,10 @@ def test_demo_whose_server_cannot_start_says_so_at_once(tmp_path):
 
 def test_ctrl_c_on_the_server_while_it_loads_its_model_is_one_line():
     command = [PY, "-m", "edgeis.server.daemon", "--listen", free_endpoint()]
-    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(6)  # past the imports; building the model: no signal handler yet, or served
-    server.send_signal(signal.SIGINT)
-    _, stderr = server.communicate(timeout=60)
+    with reaped(command) as server:
+        time.sleep(6)  # past the imports; building the model: no signal handler yet, or served
+        server.send_signal(signal.SIGINT)
+        _, stderr = server.communicate(timeout=60)
     assert "Traceback" not in stderr, stderr
     # interrupted while starting, or a clean shutdown
     assert server.returncode in (0, 130), (server.returncode, stderr)
@@ -159,16 +158,15 @@ def test_ctrl_c_on_the_server_while_it_loads_its_model_is_one_line():
 def test_ctrl_c_while_the_server_times_its_batches_stops_it_there(tmp_path):
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}  # no calibration cached: it measures
     command = [PY, "-m", "edgeis.server.daemon", "--listen", free_endpoint(), "--max-batch", "8"]
-    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                              env=env)  # fmt: skip
-    assert server.stderr is not None
-    started = ""
-    while "timing the model in batches" not in started:
-        line = server.stderr.readline()
-        assert line, f"the server exited before timing its batches: {started}"
-        started += line
-    server.send_signal(signal.SIGINT)
-    _, stderr = server.communicate(timeout=60)
+    with reaped(command, env=env) as server:
+        assert server.stderr is not None
+        started = ""
+        while "timing the model in batches" not in started:
+            line = server.stderr.readline()
+            assert line, f"the server exited before timing its batches: {started}"
+            started += line
+        server.send_signal(signal.SIGINT)
+        _, stderr = server.communicate(timeout=60)
     assert server.returncode == 130, stderr
     assert stderr.strip() == "edgeis-server: interrupted while starting"
     assert not (tmp_path / "edgeis" / "batch-calibration.json").exists()  # it did not finish
