@@ -448,6 +448,7 @@ class DevicePipeline:
         _, accept_ms = self.cost.run(STEP_ACCEPT, work)
         timings = reply.timings
         self.recorder.server_model_ms.append(timings.model_ms)
+        self.recorder.server_queued_ms.append(timings.queued_ms)
         server_ms = timings.queued_ms + timings.decode_ms + timings.model_ms + timings.encode_ms
         self._answering = (server_ms, timings.model_ms)
         if self.pacing > 0:  # steer the queue wait toward pacing x one model call

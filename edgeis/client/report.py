@@ -58,6 +58,10 @@ class Samples:
         """The q-th percentile (0..100) of the kept values, NaN when there are none."""
         return float(np.percentile(self._values, q)) if self._values else float("nan")
 
+    def mean(self) -> float:
+        """The mean of the kept values, NaN when there are none."""
+        return float(np.mean(self._values)) if self._values else float("nan")
+
 
 def process_rss_mb() -> float:
     """This process's resident set size now, MiB (``/proc/self/statm``; where there is no
@@ -303,6 +307,7 @@ class ClientRecorder:
     server_id: str = ""
     rtt_ms: Samples = field(default_factory=Samples)
     server_model_ms: Samples = field(default_factory=Samples)
+    server_queued_ms: Samples = field(default_factory=Samples)  # each reply's wait in the queue
     device_ms: Samples = field(default_factory=Samples)
     mask_age_ms: Samples = field(default_factory=Samples)
     accuracy: RunningMetrics = field(default_factory=RunningMetrics)

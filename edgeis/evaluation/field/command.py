@@ -274,9 +274,8 @@ def run_document(
             record_dir=record, pacing=args.pacing, model=model,
         )  # fmt: skip
 
-    alone = args.alone
     counts = sorted({1, *ramp} - {args.devices})
-    progress = Progress(len(systems) * (1 + len(counts) + (args.devices if alone else 0)))
+    progress = Progress(len(systems) * (1 + len(counts) + (args.devices if args.alone else 0)))
     rows, servers, single, ramp_rows = [], [], {}, []
     for system in systems:
         progress.start(f"{system.name} x {args.devices}")
@@ -285,7 +284,7 @@ def run_document(
         progress.done(f"IoU {summary['mean_iou']}")
         rows.append(summary)
         servers += server_rows
-        if alone:
+        if args.alone:
             for index, device in enumerate(summary["devices"]):  # type: ignore[arg-type]
                 progress.start(f"{system.name}: {device['name']} alone")
                 by_itself, _ = run_field(config(system, args.devices, 1, only=index))

@@ -155,7 +155,6 @@ class FieldDevice:
         self.pipeline.observers.append(self.scoring)
         self.sensitivity = AgeSensitivity(self.scoring)
         self.pipeline.observers.append(self.sensitivity)
-        self.queue_waits_ms: list[float] = []  # each accepted reply's wait in the server's queue
         self.stream: RequestRecorder | None = None
         if config.record_dir is not None:
             hello = device_hello(spec.name, self.source.intrinsics, fps=self.fps,
@@ -236,7 +235,6 @@ class FieldDevice:
                 accept_ms = pipeline.accept_reply(
                     entry.pending.step, entry.reply, entry.pending.request
                 )
-                self.queue_waits_ms.append(entry.reply.timings.queued_ms)
             self.recorder.busy(start, accept_ms / 1e3)
             self._free_s = start + accept_ms / 1e3
             self.recorder.server_id = "on-device" if entry.reply is None else entry.reply.server_id

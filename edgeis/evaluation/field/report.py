@@ -57,8 +57,7 @@ def device_rows(world: FieldWorld) -> list[dict[str, object]]:
             "false_rate_075": report.false_rate_075,
             "bytes_up": report.bytes_up, "bytes_down": report.bytes_down,
             "errors": dict(report.errors),
-            "queue_wait_ms_mean": (float(np.mean(device.queue_waits_ms))
-                                   if device.queue_waits_ms else math.nan),
+            "queue_wait_ms_mean": device.recorder.server_queued_ms.mean(),
             "iou_per_age_s": device.sensitivity.iou_per_age_s(),
         })  # fmt: skip
     return [{k: _clean(v) for k, v in row.items()} for row in rows]
