@@ -239,6 +239,32 @@ def accel_eval_section(doc: Document) -> str:
     )  # fmt: skip
 
 
+def calibration_section(doc: Document) -> str:
+    """``python -m edgeis.bench.calibration``: the server's batch-limit rule against a short
+    unpaired one, on windows of the same rounds."""
+    server, reference = doc["server_rule"], doc["reference_rule"]
+    rows = [
+        [size, _number(fps, 2), _number(doc["against_single"][size], 3),
+         str(server["picked"][size]), str(reference["picked"][size])]
+        for size, fps in doc["frames_per_s"].items()
+    ]  # fmt: skip
+    intro = (
+        f"{len(doc['rounds']['1'])} rounds, batch sizes interleaved in each; a size's fastest "
+        f"round serves {doc['median_spread']:.2f} x the frames of its slowest (median over "
+        "sizes). The server's rule "
+        f"(each size against single calls in the same round, the smallest within the margin of "
+        f"the best) decides each window of {server['window_rounds']} rounds; the reference (the "
+        f"most frames/s of the median round) each window of {reference['window_rounds']}. Over "
+        f"all rounds the server's rule picks batch {doc['chosen_over_all_rounds']}.\n\n"
+    )
+    return intro + _table(
+        ("batch", "frames/s p50", "x single calls, same rounds",
+         f"picked by the server's rule ({server['window_rounds']} rounds)",
+         f"picked by the reference ({reference['window_rounds']} rounds)"),
+        rows,
+    )  # fmt: skip
+
+
 def vo_section(doc: Document) -> str:
     """``python -m edgeis.bench.vo``: the tracker's per-frame time against one full-frame
     DIS-medium call timed beside it, per source and over all their frames."""
@@ -469,6 +495,13 @@ SECTIONS: tuple[tuple[str, str, Callable[[Document], bool], Callable[[Document],
         vo_section,
     ),
     (
+        "Batch calibration",
+        "how often the server's start-up calibration picks the same batch limit "
+        "(python -m edgeis.bench.calibration)",
+        lambda d: "server_rule" in d and "reference_rule" in d,
+        calibration_section,
+    ),
+    (
         "Edge inference",
         "the model's time by variant (paper IV: anchor placement, RoI pruning) and batching",
         lambda d: "variants" in d and "batching" in d,
@@ -634,6 +667,11 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[Any]]:
                     f"agreement {_number(total['agreement'], 3)} over {total['requests']} "
                     f"requests, new objects found within two results {found} (stock on the "
                     f"same requests {stock})")  # fmt: skip
+        elif title == "Batch calibration":
+            picked = doc["server_rule"]["picked"]
+            text = (f"batch {doc['chosen_over_all_rounds']} over all rounds; the server's rule "
+                    f"picked it in {picked[str(doc['chosen_over_all_rounds'])]} of "
+                    f"{sum(picked.values())} windows")  # fmt: skip
         else:
             variants = {v["name"]: v for v in doc["variants"]}
             base = doc["variants"][0]

@@ -12,7 +12,7 @@ from edgeis.bench.edge import PriorNoise, perturbed_priors, true_detections
 from edgeis.datasets import GroundTruth
 from edgeis.scoring import Prediction, agreement
 from edgeis.server.config import ServerConfig
-from edgeis.server.hardware import batch_candidates
+from edgeis.server.hardware import BATCH_MARGIN, batch_candidates
 
 
 def test_perturbed_priors_follow_the_truth() -> None:
@@ -83,7 +83,11 @@ def test_bench_edge_writes_the_issue_json_shape(tmp_path) -> None:
     assert all(b["frames_per_s"] > 0 for b in result["batching"])
     assert result["device"].endswith("1 thread(s)")  # the CPU model, then the threads
     assert result["accelerated_default"] is True
-    measured = {b["batch"]: b["frames_per_s"] for b in result["batching"]}
+    assert result["batching"][0]["against_single"] == 1.0
+    ratio = {b["batch"]: b["against_single"] for b in result["batching"]}
     tried = batch_candidates(ServerConfig().max_batch)  # what the server's start-up times
-    assert result["chosen_batch"] in tried
-    assert measured[result["chosen_batch"]] == max(measured[b] for b in tried)
+    chosen = result["chosen_batch"]
+    assert chosen in tried  # the smallest within the margin of the best the server would try
+    assert ratio[chosen] * (1 + BATCH_MARGIN) >= max(ratio[b] for b in tried)
+    assert all(ratio[b] * (1 + BATCH_MARGIN) < max(ratio[b] for b in tried) for b in tried
+               if b < chosen)  # fmt: skip

@@ -43,7 +43,14 @@ from edgeis.scoring import (
     match_instances,
 )
 from edgeis.server.config import SegmenterConfig, ServerConfig
-from edgeis.server.hardware import batch_candidates, choose_batch
+from edgeis.server.hardware import (
+    BATCH_MARGIN,
+    CALIBRATION_ROUNDS,
+    BatchTimes,
+    batch_candidates,
+    choose_batch,
+    measure_batches,
+)
 from edgeis.server.models.accelerated import accelerate
 from edgeis.server.models.inputs import image_tensor
 from edgeis.server.models.outputs import drop_scores_below, outputs_to_predictions
@@ -231,24 +238,18 @@ def run_batching(
     model: GeneralizedRCNN,
     frames: list[Frame],
     priors: list[Priors],
-    rounds: int = 3,
-) -> list[dict[str, float | int]]:
-    """Frames per second over the first 8 frames (cycled) served in batches of 1, 2, 4, 8: each
-    of ``rounds`` rounds serves all 8 frames at every batch size; the median round counts."""
+    rounds: int = CALIBRATION_ROUNDS,
+) -> BatchTimes:
+    """Frames per second over the first 8 frames (cycled) served in batches of 1, 2, 4, 8, by
+    the server's own calibration (``edgeis.server.hardware.measure_batches``)."""
     images = [image_tensor(frames[i % len(frames)].image) for i in range(max(BATCH_SIZES))]
     chosen = [priors[i % len(priors)] for i in range(max(BATCH_SIZES))]
-    seconds: dict[int, list[float]] = {batch: [] for batch in BATCH_SIZES}
-    model(images[:2], chosen[:2])  # warm-up
-    for _ in range(rounds):
-        for batch in BATCH_SIZES:
-            start = time.perf_counter()
-            for first in range(0, len(images), batch):
-                model(images[first : first + batch], chosen[first : first + batch])
-            seconds[batch].append(time.perf_counter() - start)
-    return [
-        {"batch": batch, "frames_per_s": len(images) / statistics.median(seconds[batch])}
-        for batch in BATCH_SIZES
-    ]
+    return measure_batches(
+        lambda indices: model([images[i] for i in indices], [chosen[i] for i in indices]),
+        len(images),
+        BATCH_SIZES,
+        rounds,
+    )
 
 
 def served_models(
@@ -298,18 +299,21 @@ def bench_edge(args: argparse.Namespace) -> int:
     frames, priors = bench_frames(args.source, args.frames, noise)
     with torch.inference_mode():
         variants = run_variants(models, frames, priors, args.repeats)
-        batching = run_batching(models[ACCELERATED], frames, priors, args.batch_rounds)
+        times = run_batching(models[ACCELERATED], frames, priors, args.batch_rounds)
     description = (
         f"{torch.cuda.get_device_name(device)}"
         if device.type == "cuda"
         else f"{cpu_model()}, {args.threads} thread(s)"
     )
-    # The batch limit edgeis-server's start-up measurement picks from these figures: the best
-    # of the sizes it would try (its default max_batch), by the same rule.
+    ratios = times.against_single()
+    batching = [
+        {"batch": b, "frames_per_s": fps, "against_single": ratios[b]}
+        for b, fps in times.frames_per_s().items()
+    ]
+    # The batch limit edgeis-server's start-up measurement picks from these figures: among the
+    # sizes it would try (its default max_batch), by the same rule.
     candidates = batch_candidates(ServerConfig().max_batch)
-    chosen = choose_batch(
-        {b["batch"]: b["frames_per_s"] for b in batching if b["batch"] in candidates}
-    )
+    chosen = choose_batch(BatchTimes({b: times.rounds[b] for b in candidates}))
     result = {
         "variants": variants,
         "batching": batching,
@@ -334,11 +338,11 @@ def bench_edge(args: argparse.Namespace) -> int:
             f"IoU vs vanilla {row['iou_vs_vanilla']:.3f} (its true detections "
             f"{row['iou_vs_vanilla_true']:.3f})  vs GT {row['iou_vs_gt']:.3f}"
         )
-    single = batching[0]["frames_per_s"]
     for row in batching:
-        fps = row["frames_per_s"]
-        print(f"batch {row['batch']}: {fps:.2f} frames/s ({fps / single:.2f} x batch 1)")
-    print(f"chosen batch limit: {chosen} (the best of {', '.join(map(str, candidates))})")
+        print(f"batch {row['batch']}: {row['frames_per_s']:.2f} frames/s "
+              f"({row['against_single']:.2f} x batch 1 in the same rounds)")  # fmt: skip
+    print(f"chosen batch limit: {chosen} (the smallest of {', '.join(map(str, candidates))} "
+          f"within {BATCH_MARGIN:.0%} of the best)")  # fmt: skip
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
@@ -371,5 +375,8 @@ def add_edge_arguments(edge: argparse.ArgumentParser) -> None:
         "--repeats", type=int, default=1, help="timed runs of each variant per frame (interleaved)"
     )
     edge.add_argument(
-        "--batch-rounds", type=int, default=3, help="rounds of the batching test (median counts)"
+        "--batch-rounds",
+        type=int,
+        default=CALIBRATION_ROUNDS,
+        help="rounds of the batching test, the sizes interleaved in each (as the server's own)",
     )

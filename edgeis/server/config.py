@@ -166,7 +166,8 @@ class ServerConfig:
     calibrate_batch: bool = setting(
         True,
         help="with a model to serve, time it at start-up in batches of 1, 2, 4, ... up to "
-        "max_batch and serve with the fastest (edgeis.server.hardware); off: max_batch as set",
+        "max_batch and serve with the smallest within 5% of the fastest "
+        "(edgeis.server.hardware); off: max_batch as set",
     )
     calibration_file: Path | None = setting(
         None, default_words="$XDG_CACHE_HOME/edgeis/", metavar="PATH",

@@ -4,8 +4,13 @@ Batch limit: several frames in one model call pay where the hardware has paralle
 GPU) and can lose where one frame already keeps it busy (a CPU with few cores). So at start-up
 the server times its own model on the same frames served in batches of each candidate size
 (``batch_candidates``: the powers of two up to ``ServerConfig.max_batch``, and max_batch
-itself), round after round with the sizes interleaved, and keeps the size that serves the most
-frames a second (the smaller one on a tie; ``choose_batch``). The frames are a rendered synthetic
+itself), round after round with the sizes interleaved (``measure_batches``). Each size's
+throughput is taken against single calls in the same round (``BatchTimes.against_single``):
+the machine's speed drifts between rounds (other processes, clock boosts) far more than the
+sizes differ, and a ratio within one round cancels the drift. The server keeps the smallest
+size within ``BATCH_MARGIN`` of the best ratio (``choose_batch``): a larger batch makes a
+request wait for the others' frames, so it has to pay by more than the measurement's noise,
+and sizes that tie do not flip from one start to the next. The frames are a rendered synthetic
 scene, searched whole (no priors). The figures are cached in a JSON file keyed by the model, the
 device, the threads and the candidates (``calibration_key``), so a restart reads them instead of
 measuring again.
@@ -34,30 +39,74 @@ if TYPE_CHECKING:
     from edgeis.server.config import ServerConfig
     from edgeis.server.segmenters import Segmenter
 
-CALIBRATION_FORMAT = "edgeis-batch-calibration/1"
+CALIBRATION_FORMAT = "edgeis-batch-calibration/2"
+STALE_FORMATS = ("edgeis-batch-calibration/1",)  # read as absent: measured again, replaced
 CALIBRATION_SOURCE = "synthetic:medium:seed=7"
-CALIBRATION_ROUNDS = 2
+CALIBRATION_ROUNDS = 6
+BATCH_MARGIN = 0.05
 MEASURED, CACHED, CONFIGURED = "measured", "cached", "configured"
 
 log = logging.getLogger("edgeis.server")
 
 
 @dataclass(frozen=True)
+class BatchTimes:
+    """What the calibration measured: by batch size, the frames a second of each round (the
+    sizes interleaved within every round, so round ``r`` of every size ran under the same
+    conditions)."""
+
+    rounds: Mapping[int, Sequence[float]]
+
+    def __post_init__(self) -> None:
+        counts = {len(values) for values in self.rounds.values()}
+        if not self.rounds or len(counts) != 1 or 0 in counts:
+            raise ValueError("batch timings need the same number (>= 1) of rounds at every size")
+        if any(size < 1 or not all(v > 0 for v in values) for size, values in self.rounds.items()):
+            raise ValueError("batch timings need sizes >= 1 and frames a second > 0")
+
+    def frames_per_s(self) -> dict[int, float]:
+        """The median round's frames a second, by batch size."""
+        return {size: statistics.median(values) for size, values in sorted(self.rounds.items())}
+
+    def against_single(self) -> dict[int, float]:
+        """By batch size, the median over rounds of its frames a second over the smallest
+        size's in the same round."""
+        base = self.rounds[min(self.rounds)]
+        return {
+            size: statistics.median(v / b for v, b in zip(values, base, strict=True))
+            for size, values in sorted(self.rounds.items())
+        }
+
+
+@dataclass(frozen=True)
 class BatchChoice:
     """The batch limit and where it came from: MEASURED now, CACHED (measured before on this
     model, device and threads) or CONFIGURED (not measured: calibration off, or a segmenter
-    without a model to time). frames_per_s: batch size -> frames a second (empty unless
-    measured or cached); note: what went wrong keeping the figures, if anything."""
+    without a model to time). times: what was measured (None when configured); note: what went
+    wrong keeping the figures, if anything."""
 
     batch: int
     source: str
-    frames_per_s: Mapping[int, float]
+    times: BatchTimes | None = None
     note: str = ""
+
+    @property
+    def frames_per_s(self) -> dict[int, float]:
+        """Batch size -> frames a second (the median round); empty when not measured."""
+        return self.times.frames_per_s() if self.times else {}
 
     def describe(self) -> str:
         """One line for the start log."""
-        figures = ", ".join(f"{b}: {fps:.2f}" for b, fps in sorted(self.frames_per_s.items()))
-        details = [self.source, f"frames/s by batch size {figures}" if figures else "", self.note]
+        details = [self.source]
+        if self.times:
+            ratios = self.times.against_single()
+            figures = ", ".join(
+                f"{b}: {fps:.2f} ({ratios[b]:.2f} x)" for b, fps in self.frames_per_s.items()
+            )
+            rounds = len(next(iter(self.times.rounds.values())))
+            details.append(f"frames/s by batch size {figures}, median of {rounds} rounds; "
+                           f"a larger batch must serve {BATCH_MARGIN:.0%} more")  # fmt: skip
+        details.append(self.note)
         return f"batch limit {self.batch} ({'; '.join(d for d in details if d)})"
 
 
@@ -73,11 +122,12 @@ def batch_candidates(max_batch: int) -> tuple[int, ...]:
     return tuple(sorted(sizes))
 
 
-def choose_batch(frames_per_s: Mapping[int, float]) -> int:
-    """The batch size with the most frames a second; the smaller one on a tie."""
-    if not frames_per_s:
-        raise ValueError("no batch size was measured")
-    return max(sorted(frames_per_s), key=lambda b: (frames_per_s[b], -b))
+def choose_batch(times: BatchTimes, margin: float = BATCH_MARGIN) -> int:
+    """The smallest batch size whose throughput against single calls is within ``margin`` of
+    the best size's (see the module docstring)."""
+    ratios = times.against_single()
+    best = max(ratios.values())
+    return min(size for size, ratio in ratios.items() if ratio * (1.0 + margin) >= best)
 
 
 def measure_batches(
@@ -86,22 +136,24 @@ def measure_batches(
     sizes: Sequence[int],
     rounds: int = CALIBRATION_ROUNDS,
     clock: Callable[[], float] = time.perf_counter,
-) -> dict[int, float]:
-    """Frames a second at each batch size: ``run(indices)`` makes one model call on those of
-    ``frames`` frames; each round serves all of them at every size (one warm-up call of each size
-    first); the median round counts."""
+) -> BatchTimes:
+    """Frames a second at each batch size in each round: ``run(indices)`` makes one model call
+    on those of ``frames`` frames; each round serves all of them at every size in turn (one
+    warm-up call of each size first)."""
     if frames < max(sizes):
         raise ValueError(f"{frames} frames cannot fill a batch of {max(sizes)}")
+    if rounds < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
     for size in sizes:
         run(range(size))
-    seconds: dict[int, list[float]] = {size: [] for size in sizes}
+    measured: dict[int, list[float]] = {size: [] for size in sizes}
     for _ in range(rounds):
         for size in sizes:
             start = clock()
             for first in range(0, frames, size):
                 run(range(first, min(first + size, frames)))
-            seconds[size].append(clock() - start)
-    return {size: frames / statistics.median(seconds[size]) for size in sizes}
+            measured[size].append(frames / (clock() - start))
+    return BatchTimes({size: tuple(values) for size, values in measured.items()})
 
 
 def native_bfloat16(device: str) -> bool:
@@ -129,28 +181,36 @@ def default_calibration_file() -> Path:
     return Path(base) / "edgeis" / "batch-calibration.json"
 
 
-def read_cached(path: Path, key: str) -> dict[int, float] | None:
-    """The figures stored under ``key`` in ``path``; None when the file or the key is absent.
-    ValueError naming the file when it is not a calibration file."""
+def read_cached(path: Path, key: str) -> BatchTimes | None:
+    """The timings stored under ``key`` in ``path``; None when the file or the key is absent, or
+    the file is of an older format (measured again, then replaced). ValueError naming the file
+    when it is not a calibration file."""
     if not path.is_file():
         return None
     try:
         document = json.loads(path.read_text())
+        if document.get("format") in STALE_FORMATS:
+            return None
         if document.get("format") != CALIBRATION_FORMAT:
             raise ValueError(f"format is {document.get('format')!r}, not {CALIBRATION_FORMAT!r}")
         entry = document["entries"].get(key)
-        return None if entry is None else {int(b): float(v) for b, v in entry.items()}
+        if entry is None:
+            return None
+        return BatchTimes({int(b): tuple(map(float, v)) for b, v in entry["rounds"].items()})
     except (json.JSONDecodeError, AttributeError, KeyError, TypeError, ValueError) as error:
         raise ValueError(f"{path} is not a batch calibration file ({error}); remove it") from None
 
 
-def store_cached(path: Path, key: str, frames_per_s: Mapping[int, float]) -> None:
-    """Add (or replace) ``key``'s figures in ``path``, written whole through a temporary file."""
+def store_cached(path: Path, key: str, times: BatchTimes) -> None:
+    """Add (or replace) ``key``'s timings in ``path``, written whole through a temporary file;
+    a file of an older format is replaced whole."""
     entries = {}
     if path.is_file():
         read_cached(path, key)  # refuses a file that is not ours before it is overwritten
-        entries = json.loads(path.read_text())["entries"]
-    entries[key] = {str(b): v for b, v in sorted(frames_per_s.items())}
+        document = json.loads(path.read_text())
+        if document["format"] == CALIBRATION_FORMAT:
+            entries = document["entries"]
+    entries[key] = {"rounds": {str(b): list(v) for b, v in sorted(times.rounds.items())}}
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_suffix(path.suffix + ".tmp")
     document = {"format": CALIBRATION_FORMAT, "entries": entries}
@@ -158,16 +218,25 @@ def store_cached(path: Path, key: str, frames_per_s: Mapping[int, float]) -> Non
     temporary.replace(path)
 
 
+def calibration_run(segmenter: Segmenter, frames: int) -> Callable[[Sequence[int]], object]:
+    """One model call of ``segmenter`` on the chosen ones of ``frames`` calibration frames (a
+    second apart in ``CALIBRATION_SOURCE``), as ``measure_batches`` takes it."""
+    from edgeis.datasets import open_source
+    from edgeis.server.segmenters.base import SegmentationTask
+
+    source = open_source(f"{CALIBRATION_SOURCE}:frames={frames * 30}")
+    tasks = [SegmentationTask(image=source.frame(i * 30).image, frame_id=i) for i in range(frames)]
+    return lambda indices: segmenter.segment([tasks[i] for i in indices])
+
+
 def pick_batch(segmenter: Segmenter, config: ServerConfig) -> BatchChoice:
     """The batch limit ``config``'s server runs ``segmenter`` with (see the module docstring):
     measured, or read from ``config.calibration_file``; ``config.max_batch`` as configured when
     ``config.calibrate_batch`` is off or the segmenter is not a model (the oracle)."""
     if not config.calibrate_batch or segmenter.name != "maskrcnn":
-        return BatchChoice(config.max_batch, CONFIGURED, {})
+        return BatchChoice(config.max_batch, CONFIGURED)
     import torch
 
-    from edgeis.datasets import open_source
-    from edgeis.server.segmenters.base import SegmentationTask
     from edgeis.server.segmenters.maskrcnn import default_weights_path
 
     sizes = batch_candidates(config.max_batch)
@@ -190,13 +259,7 @@ def pick_batch(segmenter: Segmenter, config: ServerConfig) -> BatchChoice:
         return BatchChoice(choose_batch(cached), CACHED, cached)
     log.info("timing the model in batches of %s frames to choose the batch limit (cached in %s)",
              ", ".join(map(str, sizes)), path)  # fmt: skip
-    source = open_source(f"{CALIBRATION_SOURCE}:frames={max(sizes) * 30}")
-    tasks = [
-        SegmentationTask(image=source.frame(i * 30).image, frame_id=i) for i in range(max(sizes))
-    ]
-    measured = measure_batches(
-        lambda indices: segmenter.segment([tasks[i] for i in indices]), len(tasks), sizes
-    )
+    measured = measure_batches(calibration_run(segmenter, max(sizes)), max(sizes), sizes)
     try:
         store_cached(path, key, measured)
     except OSError as error:
