@@ -9,7 +9,12 @@ figure quoted from it (``edgeis report``, ``docs/results.md``) names the run tha
 
 ``cores`` is the number this process may run on (its CPU affinity), not the host's total;
 ``load_1m`` the host's load average as the run started (other work on a shared host slows
-timings down).
+timings down). ``cpu_id`` (the CPU's family and model numbers and the vector extensions the
+libraries dispatch on) and ``libraries`` (the versions of the numerical libraries) tell apart
+hosts that a virtual machine's model name does not ("AMD EPYC"): OpenCV's and torch's kernels
+differ between them in the last bits, and a flow chained over many frames carries the
+difference into the masks, so a figure repeats exactly only on the same ``cpu_id`` and
+``libraries``.
 """
 
 from __future__ import annotations
@@ -39,6 +44,43 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
+CPU_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_tile")  # the kernels' dispatch levels
+LIBRARIES = ("numpy", "opencv-python-headless", "torch", "torchvision", "eclipse-zenoh")
+
+
+def cpu_id() -> str:
+    """The CPU's vendor, family, model and stepping numbers and which of CPU_FLAGS it has
+    (``/proc/cpuinfo``; elsewhere ``platform.machine()``)."""
+    fields: dict[str, str] = {}
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as cpuinfo:
+            for line in cpuinfo:
+                if not line.strip():
+                    break  # the first processor's block is enough
+                name, _, value = line.partition(":")
+                fields[name.strip().lower()] = value.strip()
+    except OSError:
+        pass  # not Linux: the platform module's answer below
+    if "cpu family" not in fields:
+        return platform.machine() or "unknown"
+    flags = set(fields.get("flags", "").split())
+    present = [flag for flag in CPU_FLAGS if flag in flags]
+    return (f"{fields.get('vendor_id', '?')} family {fields['cpu family']} model "
+            f"{fields.get('model', '?')} stepping {fields.get('stepping', '?')}; "
+            f"{' '.join(present) or 'none of ' + ' '.join(CPU_FLAGS)}")  # fmt: skip
+
+
+def library_versions() -> dict[str, str | None]:
+    """The installed version of each of LIBRARIES (None where it is not installed)."""
+    versions: dict[str, str | None] = {}
+    for name in LIBRARIES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
 def usable_cores() -> int:
     """CPU cores this process may run on."""
     try:
@@ -57,12 +99,14 @@ def provenance(argv: Sequence[str], *, program: str = "edgeis") -> dict[str, Any
     return {
         "command": shlex.join([program, *argv]),
         "cpu": cpu_model(),
+        "cpu_id": cpu_id(),
         "cores": usable_cores(),
         "date": time.strftime("%Y-%m-%d", now),
         "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", now),
         "edgeis": version,
         "python": platform.python_version(),
         "load_1m": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
+        "libraries": library_versions(),
     }
 
 

@@ -519,8 +519,10 @@ def provenance_line(doc: Document, name: str) -> str:
     load = record.get("load_1m")
     busy = f", load average {load:g} at its start" if load is not None else ""
     cores = f"{record['cores']} core" + ("" if record["cores"] == 1 else "s")
+    identity = f"{record['cpu_id']}, " if record.get("cpu_id") else ""
     return (
-        f"Produced by `{record['command']}` on {record['cpu']} ({cores}{busy}), {record['date']}."
+        f"Produced by `{record['command']}` on {record['cpu']} ({identity}{cores}{busy}), "
+        f"{record['date']}."
     )
 
 

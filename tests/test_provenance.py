@@ -6,7 +6,17 @@ import json
 import subprocess
 import sys
 
-from edgeis.provenance import cpu_model, main, provenance, stamp, usable_cores
+import numpy as np
+
+from edgeis.provenance import (
+    CPU_FLAGS,
+    cpu_id,
+    cpu_model,
+    main,
+    provenance,
+    stamp,
+    usable_cores,
+)
 
 
 def test_provenance_names_command_cpu_cores_and_date():
@@ -15,6 +25,16 @@ def test_provenance_names_command_cpu_cores_and_date():
     assert record["cpu"] == cpu_model() and record["cpu"]
     assert record["cores"] == usable_cores() >= 1
     assert len(record["date"]) == 10 and record["time_utc"].endswith("Z")
+    assert record["cpu_id"] == cpu_id() and record["cpu_id"]
+    assert record["libraries"]["numpy"] == np.__version__
+    assert record["libraries"]["opencv-python-headless"] is not None
+
+
+def test_the_cpu_id_names_family_model_and_vector_extensions():
+    identity = cpu_id()
+    if "family" in identity:  # Linux on x86: /proc/cpuinfo has the numbers
+        assert " model " in identity and "stepping" in identity
+        assert identity.rsplit("; ", 1)[1].split()[0] in (*CPU_FLAGS, "none")
 
 
 def test_stamp_adds_once_and_leaves_other_files_alone(tmp_path):

@@ -46,6 +46,11 @@ def test_each_table_names_command_cpu_cores_and_date(tmp_path):
     assert "| `s1` | 0.900 | 0.500 |" in text and "| `s2` | 0.800 | - |" in text
     assert "| edgeis | 0.850 | 0.150 | 6.5 |" in text  # means over sequences, pooled median
     assert "[`demo.json`](results/demo.json)" in text
+    identified = {**PROVENANCE, "cpu_id": "AuthenticAMD family 26 model 2 stepping 1; avx2"}
+    demo = _write(tmp_path, "demo.json", {"clients": [_client("device-0", 0.6)],
+                                          "provenance": identified})  # fmt: skip
+    assert ("on Test CPU @ 1GHz (AuthenticAMD family 26 model 2 stepping 1; avx2, 2 cores, "
+            "load average 0.5 at its start)") in render([demo])  # fmt: skip
 
 
 def test_files_without_provenance_or_of_unknown_kind_are_refused(tmp_path):
