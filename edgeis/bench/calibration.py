@@ -53,13 +53,15 @@ def most_frames_per_s(times: BatchTimes) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=PROGRAM, description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=60)
     parser.add_argument("--max-batch", type=int, default=ServerConfig().max_batch)
     parser.add_argument("--json", type=Path, help="write the counts and every round here")
     args = parser.parse_args(argv)
     interpreter, *module = PROGRAM.split()
     started = provenance([*module, *(sys.argv[1:] if argv is None else argv)], program=interpreter)
+    if args.max_batch < 1:
+        parser.error(f"--max-batch must be at least 1, got {args.max_batch}")
     sizes = batch_candidates(args.max_batch)
     if args.rounds < max(CALIBRATION_ROUNDS, REFERENCE_ROUNDS):
         parser.error(f"--rounds must be at least {max(CALIBRATION_ROUNDS, REFERENCE_ROUNDS)}")
