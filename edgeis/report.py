@@ -227,9 +227,12 @@ def accel_eval_section(doc: Document) -> str:
         ]
         for r in [*doc["runs"], *doc["totals"]]
     ]
+    precision = {True: "the backbone in bfloat16", False: "float32"}.get(doc.get("backbone_bf16"))
+    served = f", {precision}" if precision else ""
     intro = (
-        f"The device sends every {doc['interval']}-th frame; {doc['threads']} torch thread(s). "
-        "Model time and agreement are against the stock model run on the same requests.\n\n"
+        f"The device sends every {doc['interval']}-th frame; {doc['threads']} torch "
+        f"thread(s){served}. Model time and agreement are against the stock model run on the "
+        "same requests.\n\n"
     )
     return intro + _table(
         ("sequence", "run", "requests", "model time / stock", "agreement",

@@ -118,6 +118,9 @@ def test_accel_eval_table_gives_each_run_and_the_totals(tmp_path):
            "interval": 5, "threads": 1, "provenance": PROVENANCE}  # fmt: skip
     text = render([_write(tmp_path, "accel-eval.json", doc)])
     assert "## Acceleration on full sequences" in text
+    assert "1 torch thread(s). Model time" in text  # a file that does not say its precision
+    served = render([_write(tmp_path, "accel-eval.json", {**doc, "backbone_bf16": True})])
+    assert "1 torch thread(s), the backbone in bfloat16. Model time" in served
     assert ("| `synthetic:medium:seed=7` | every=4 min_coverage=0.0 | 60 | 0.950 | 0.9900 | "
             "0.9850 | 1 of 3 | 2 of 3 | asked 1, periodic 14 |") in text  # fmt: skip
     total = ("| all | every=4 min_coverage=0.0 | 60 | 0.950 | 0.9900 | 0.9850 | none appeared | "

@@ -32,6 +32,7 @@ from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from edgeis.client.config import ClientConfig
 from edgeis.client.pipeline import DevicePipeline, FixedCost
@@ -46,7 +47,9 @@ from edgeis.scoring import (
 )
 from edgeis.server.inference import BatchInference, InferenceResult, infer_reply
 from edgeis.server.search import REASONS, FullSearchConfig, FullSearchPolicy
-from edgeis.server.segmenters import Segmenter
+
+if TYPE_CHECKING:
+    from edgeis.server.segmenters.maskrcnn import MaskRCNNSegmenter
 
 FOUND_IOU = 0.5
 RESULTS_COUNTED = 2
@@ -208,18 +211,21 @@ def _reply(request: InferRequest, result: InferenceResult) -> InferReply:
     return infer_reply(request, result, server_id="accel-eval")
 
 
-def build_segmenters(args: argparse.Namespace) -> tuple[Segmenter, Segmenter]:
+def build_segmenters(args: argparse.Namespace) -> tuple[MaskRCNNSegmenter, MaskRCNNSegmenter]:
     """(stock, accelerated) Mask R-CNN segmenters as the server builds them."""
     from edgeis.server.config import SegmenterConfig
     from edgeis.server.segmenters import build_segmenter
+    from edgeis.server.segmenters.maskrcnn import MaskRCNNSegmenter
 
     weights = Path(args.weights) if args.weights else None
-    return tuple(  # type: ignore[return-value]
-        build_segmenter(
+    built = []
+    for accelerate in (False, True):
+        segmenter = build_segmenter(
             SegmenterConfig(weights=weights, torch_threads=args.threads, accelerate=accelerate)
         )
-        for accelerate in (False, True)
-    )
+        assert isinstance(segmenter, MaskRCNNSegmenter)  # SegmenterConfig's default name
+        built.append(segmenter)
+    return built[0], built[1]
 
 
 def accel_eval(args: argparse.Namespace) -> int:
@@ -250,6 +256,7 @@ def accel_eval(args: argparse.Namespace) -> int:
             "interval": args.interval,
             "sources": list(args.sources),
             "threads": args.threads,
+            "backbone_bf16": accelerated.backbone_bf16,
         }
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(document, indent=2) + "\n")

@@ -234,6 +234,11 @@ class MaskRCNNSegmenter:
         self._model.transform.postprocess = postprocess
 
     @property
+    def backbone_bf16(self) -> bool:
+        """Whether the backbone runs in bfloat16 (as configured, or chosen for the hardware)."""
+        return bool(self._config.backbone_bf16)
+
+    @property
     def model(self) -> torch.nn.Module:
         """The torchvision model the segmenter runs (eval mode, on its device)."""
         return self._model
