@@ -6,6 +6,7 @@ import argparse
 import json
 
 import numpy as np
+import pytest
 
 from edgeis.bench.command import add_bench_arguments, run_bench
 from edgeis.bench.edge import PriorNoise, perturbed_priors, true_detections
@@ -91,3 +92,14 @@ def test_bench_edge_writes_the_issue_json_shape(tmp_path) -> None:
     assert ratio[chosen] * (1 + BATCH_MARGIN) >= max(ratio[b] for b in tried)
     assert all(ratio[b] * (1 + BATCH_MARGIN) < max(ratio[b] for b in tried) for b in tried
                if b < chosen)  # fmt: skip
+
+
+def test_the_pruning_bench_times_each_region_count_and_refuses_bad_counts(capsys) -> None:
+    from edgeis.bench.pruning import main
+
+    assert main(["--regions", "2,6", "--calls", "2"]) == 0
+    rows = capsys.readouterr().out.splitlines()[1:]
+    assert [row.split()[0] for row in rows] == ["2", "6"]
+    assert all(float(ms) > 0 for row in rows for ms in row.split()[1:])
+    with pytest.raises(SystemExit):
+        main(["--regions", "two"])

@@ -23,7 +23,12 @@ from edgeis.server.models.settings import (
     RoIPruningConfig,
 )
 from edgeis.server.models.stage_timing import StageTimer
-from edgeis.server.models.windows import box_windows, disjoint_windows, window_area
+from edgeis.server.models.windows import (
+    box_rectangles,
+    disjoint_windows,
+    union_area,
+    window_area,
+)
 
 H, W = 120, 160
 NONE = prior_targets([])  # an image without priors: searched whole
@@ -208,8 +213,10 @@ def test_disjoint_windows_tile_the_union_exactly() -> None:
         union = {(y, x) for y0, y1, x0, x1 in windows for y in range(y0, y1) for x in range(x0, x1)}
         assert len(covered) == len(set(covered)) == len(union) == window_area(tiled)
         assert set(covered) == union
+        assert union_area(windows, (30, 30)) == len(union)  # the count without the tiling
     two_objects = torch.tensor([[0.0, 0.0, 16.0, 16.0], [48.0, 48.0, 64.0, 64.0]])
-    assert box_windows(two_objects, (8, 8), (8, 8), 0) == [(0, 3, 0, 3), (6, 8, 6, 8)]
+    rectangles = box_rectangles(two_objects, (8, 8), (8, 8), 0)
+    assert disjoint_windows(rectangles) == [(0, 3, 0, 3), (6, 8, 6, 8)]
 
 
 def test_priors_covering_whole_objects_find_them(models, images) -> None:
@@ -318,6 +325,55 @@ def test_pruning_rules() -> None:
     # The unknown ones share unknown_top_k, best first.
     one = dataclasses.replace(config, unknown_top_k=1)
     assert prune_proposals(proposals, prior, one).tolist() == [0, 1, 4]
+
+
+def _prune_region_by_region(boxes, priors, config):
+    """The pruning rule written out one region at a time: the reference for the one-pass code."""
+    from edgeis.server.models.priors import UNKNOWN_CLASS, padded_boxes
+
+    regions, labels = priors["boxes"], priors["labels"]
+    areas = padded_boxes(regions, config.pad_fraction, config.pad_min_px)
+    cx, cy = (boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2
+    ious = box_iou(boxes, regions)
+    kept, unknown = [], []
+    by_region: dict[int, list[int]] = {}
+    for i in range(len(boxes)):
+        inside = [
+            r
+            for r in range(len(regions))
+            if areas[r, 0] <= cx[i] <= areas[r, 2] and areas[r, 1] <= cy[i] <= areas[r, 3]
+        ]
+        if not inside:
+            unknown.append(i)
+            continue
+        r = max(inside, key=lambda r: (float(ious[i, r]), -r))  # the first of equal overlaps
+        if int(labels[r]) == UNKNOWN_CLASS or float(ious[i, r]) < config.known_min_iou:
+            unknown.append(i)
+        else:
+            by_region.setdefault(r, []).append(i)
+    for r, members in by_region.items():
+        kept += sorted(members, key=lambda i: (-float(ious[i, r]), i))[: config.known_top_k]
+    if unknown:
+        survivors = fast_nms_ranked(boxes[unknown], config.fast_nms_iou)
+        kept += [unknown[int(j)] for j in survivors[: config.unknown_top_k]]
+    return sorted(kept)
+
+
+def test_pruning_in_one_pass_keeps_what_the_rule_keeps_region_by_region() -> None:
+    generator = torch.Generator().manual_seed(3)
+    for trial in range(20):
+        corners = torch.rand(200, 2, generator=generator) * 280
+        sides = 8 + torch.rand(200, 2, generator=generator) * 90
+        proposals = torch.cat([corners, corners + sides], dim=1)
+        objects = [(1 + k % 3, tuple((torch.rand(2, generator=generator) * 240).tolist()))
+                   for k in range(1 + trial % 6)]  # fmt: skip
+        known = [(c, (x, y, x + 30 + 10 * k, y + 40)) for k, (c, (x, y)) in enumerate(objects)]
+        new_content = [(0.0, 0.0, 320.0, 32.0)] if trial % 2 else []
+        prior = prior_targets(known, new_content)
+        config = RoIPruningConfig(known_top_k=3 + trial % 4, unknown_top_k=10 + trial)
+        assert prune_proposals(proposals, prior, config).tolist() == _prune_region_by_region(
+            proposals, prior, config
+        ), trial
 
 
 def test_heads_prune_by_priors(models, images) -> None:

@@ -28,7 +28,13 @@ from torchvision.ops import boxes as box_ops
 
 from edgeis.server.models.priors import Priors, check_priors, has_priors, padded_boxes
 from edgeis.server.models.settings import AnchorPlacementConfig
-from edgeis.server.models.windows import Window, box_windows, window_area
+from edgeis.server.models.windows import (
+    Window,
+    box_rectangles,
+    disjoint_windows,
+    union_area,
+    window_area,
+)
 
 
 def _halo(head: nn.Module) -> int:
@@ -95,16 +101,29 @@ class PriorGuidedRPN(RegionProposalNetwork):
         if not bool(in_view.any()):
             return None  # every region past the image's edge (objects that left the view)
         boxes = boxes[in_view]
-        per_level = []
-        for grid, stride in zip(grids, strides, strict=True):
-            windows = box_windows(boxes, stride, grid, cfg.pad_cells)
-            if window_area(windows) > cfg.level_fallback * grid[0] * grid[1]:
-                windows = [(0, grid[0], 0, grid[1])]
-            per_level.append(windows)
+        # The cells each level would evaluate are counted first (a raster), so that an image
+        # over the fallback coverage, the common case once the border strips are regions, skips
+        # the windows' construction.
+        rectangles = [
+            box_rectangles(boxes, stride, grid, cfg.pad_cells)
+            for grid, stride in zip(grids, strides, strict=True)
+        ]
+        areas = [union_area(level, grid) for level, grid in zip(rectangles, grids, strict=True)]
+        whole = [
+            area > cfg.level_fallback * grid[0] * grid[1]
+            for area, grid in zip(areas, grids, strict=True)
+        ]
+        evaluated = sum(
+            grid[0] * grid[1] if all_of_it else area
+            for area, grid, all_of_it in zip(areas, grids, whole, strict=True)
+        )
         total = sum(g[0] * g[1] for g in grids)
-        if sum(window_area(w) for w in per_level) > cfg.fallback_coverage * total:
+        if evaluated > cfg.fallback_coverage * total:
             return None
-        return per_level
+        return [
+            [(0, grid[0], 0, grid[1])] if all_of_it else disjoint_windows(level)
+            for level, grid, all_of_it in zip(rectangles, grids, whole, strict=True)
+        ]
 
     def image_windows(
         self, images: ImageList, features: dict[str, Tensor], priors: list[Priors]

@@ -37,11 +37,14 @@ from edgeis.server.models.priors import (
 from edgeis.server.models.settings import RoIPruningConfig
 
 
-def group_by_region(boxes: Tensor, regions: Tensor, config: RoIPruningConfig) -> Tensor:
+def group_by_region(
+    boxes: Tensor, regions: Tensor, config: RoIPruningConfig
+) -> tuple[Tensor, Tensor]:
     """(P,) int64: the region (of ``regions`` (R, 4)) of each proposal (P, 4), -1 when its centre
-    is in none."""
+    is in none; and (P,) the proposal's IoU with its region's box (-1 without a region)."""
     if len(regions) == 0 or len(boxes) == 0:
-        return torch.full((len(boxes),), -1, dtype=torch.int64, device=boxes.device)
+        none = torch.full((len(boxes),), -1, dtype=torch.int64, device=boxes.device)
+        return none, torch.full((len(boxes),), -1.0, dtype=boxes.dtype, device=boxes.device)
     areas = padded_boxes(regions, config.pad_fraction, config.pad_min_px)
     cx = (boxes[:, 0] + boxes[:, 2]) / 2
     cy = (boxes[:, 1] + boxes[:, 3]) / 2
@@ -55,30 +58,33 @@ def group_by_region(boxes: Tensor, regions: Tensor, config: RoIPruningConfig) ->
         inside, box_iou(boxes, regions), torch.full_like(inside, -1.0, dtype=boxes.dtype)
     )
     best_iou, best = iou.max(dim=1)
-    return torch.where(best_iou >= 0, best, torch.full_like(best, -1))
+    return torch.where(best_iou >= 0, best, torch.full_like(best, -1)), best_iou
 
 
 def prune_proposals(boxes: Tensor, priors: Priors, config: RoIPruningConfig) -> Tensor:
     """Indices, ascending, of the proposals (P, 4), given best first, that survive pruning by
-    one image's ``priors``."""
+    one image's ``priors`` (module docstring). One pass over all regions at once: a proposal in
+    a known object's region that overlaps its box by ``known_min_iou`` ranks within that region
+    by the overlap (the best ``known_top_k`` survive; equal overlaps by objectness); every other
+    proposal is unknown."""
     regions, labels = priors["boxes"], priors["labels"]
-    group = group_by_region(boxes, regions, config)
+    group, own_iou = group_by_region(boxes, regions, config)
+    in_region = group >= 0
+    known = torch.zeros_like(in_region)
+    if len(regions):
+        known[in_region] = labels[group[in_region]] != UNKNOWN_CLASS
+    near = known & (own_iou >= config.known_min_iou)
     kept = []
-    unknown = group < 0
-    for r in range(len(regions)):
-        members = torch.nonzero(group == r).flatten()
-        if int(labels[r]) == UNKNOWN_CLASS:
-            unknown[members] = True
-            continue
-        if len(members) == 0:
-            continue
-        ious = box_iou(boxes[members], regions[r : r + 1])[:, 0]
-        near = ious >= config.known_min_iou
-        unknown[members[~near]] = True
-        close = torch.nonzero(near).flatten()
-        close = close[ious[close].argsort(descending=True)][: config.known_top_k]
-        kept.append(members[close])
-    members = torch.nonzero(unknown).flatten()
+    close = torch.nonzero(near).flatten()
+    if len(close):
+        # Sort by region, then by overlap, best first; a stable sort keeps objectness order.
+        order = torch.argsort(own_iou[close], descending=True, stable=True)
+        order = order[torch.argsort(group[close][order], stable=True)]
+        ranked, regions_of = close[order], group[close][order]
+        first = torch.searchsorted(regions_of, regions_of, right=False)
+        rank = torch.arange(len(ranked), device=boxes.device) - first
+        kept.append(ranked[rank < config.known_top_k])
+    members = torch.nonzero(~near).flatten()
     if len(members):
         survivors = fast_nms_ranked(boxes[members], config.fast_nms_iou)
         kept.append(members[survivors[: config.unknown_top_k]])

@@ -12,31 +12,42 @@ from __future__ import annotations
 import itertools
 import math
 
+import numpy as np
 import torch
 
 Window = tuple[int, int, int, int]
 
 
-def box_windows(
+def box_rectangles(
     boxes: torch.Tensor, stride: tuple[int, int], shape: tuple[int, int], pad_cells: int
 ) -> list[Window]:
-    """Disjoint windows tiling the cells whose anchor centres (``cell * stride``, px) fall in
-    ``boxes``.
+    """The window of cells of each of ``boxes`` (they may overlap; ``disjoint_windows`` tiles
+    their union): the cells whose anchor centres (``cell * stride``, px) fall in the box.
 
     boxes: (R, 4) x0 y0 x1 y1 in pixels of the resized image (already padded in pixels).
     stride: (sy, sx) px per cell. shape: (H, W) cells of the map. pad_cells: extra cells each side.
     """
     sy, sx = stride
     h, w = shape
-    windows = []
+    rectangles = []
     for x0, y0, x1, y1 in boxes.tolist():
         wy0 = max(0, math.floor(y0 / sy) - pad_cells)
         wx0 = max(0, math.floor(x0 / sx) - pad_cells)
         wy1 = min(h, math.ceil(y1 / sy) + 1 + pad_cells)
         wx1 = min(w, math.ceil(x1 / sx) + 1 + pad_cells)
         if wy1 > wy0 and wx1 > wx0:
-            windows.append((wy0, wy1, wx0, wx1))
-    return disjoint_windows(windows)
+            rectangles.append((wy0, wy1, wx0, wx1))
+    return rectangles
+
+
+def union_area(rectangles: list[Window], shape: tuple[int, int]) -> int:
+    """Cells of an (H, W) map in the union of (possibly overlapping) ``rectangles``: the
+    ``window_area`` of their ``disjoint_windows``, counted on a raster, which is cheaper than the
+    sweep when only the count decides (a fallback to the whole map)."""
+    covered = np.zeros(shape, dtype=bool)
+    for y0, y1, x0, x1 in rectangles:
+        covered[y0:y1, x0:x1] = True
+    return int(covered.sum())
 
 
 def _merge_intervals(intervals: list[tuple[int, int]]) -> list[tuple[int, int]]:
