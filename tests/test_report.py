@@ -258,3 +258,27 @@ def test_an_eval_row_names_its_send_size_tiles_and_a_recorded_link_by_its_files(
            "config": config}  # fmt: skip
     ((_, text),) = [r[:2] for r in headline_rows([(kind, doc)])]
     assert text.startswith("[mean IoU (sim, trace:ATT.up,ATT.down, send size model, tiles 70/60/25")
+
+
+def test_the_live_demo_comparison_gives_its_medians_ratio_and_every_run(tmp_path):
+    from edgeis.bench.demo_ab import summarise
+
+    def run(variant: str, index: int, iou: float, model_ms: float) -> dict:
+        return {"variant": variant, "run": index, "mean_iou": iou, "model_ms_p50": model_ms,
+                "offloads_answered": 40, "clients": []}  # fmt: skip
+
+    runs = [run("accelerated", 0, 0.57, 240.0), run("stock", 0, 0.55, 260.0),
+            run("stock", 1, 0.56, 270.0), run("accelerated", 1, 0.58, 230.0),
+            run("accelerated", 2, 0.50, 250.0), run("stock", 2, 0.52, 250.0)]  # fmt: skip
+    summary = summarise(runs)
+    assert summary["accelerated"] == {"runs": 3, "mean_iou": 0.57, "model_ms_p50": 240.0}
+    assert summary["stock"]["model_ms_p50"] == 260.0
+    assert summary["model_time_ratio"] == pytest.approx(240.0 / 260.0)
+    doc = {"demo_runs": runs, "summary": summary, "provenance": PROVENANCE,
+           "config": {"pairs": 3, "clients": 2, "seconds": 30.0}}  # fmt: skip
+    text = render([_write(tmp_path, "demo-ab.json", doc)])
+    assert "## Live demo, accelerated against stock" in text
+    assert "`edgeis demo --clients 2 --seconds 30` runs" in text
+    assert "accelerated over stock: 0.923" in text
+    assert "| accelerated | 3 | 0.570 | 240.0 |" in text
+    assert "| 1 | stock | 0.560 | 270.0 | 40 |" in text
