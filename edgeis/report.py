@@ -260,7 +260,9 @@ def demo_ab_section(doc: Document) -> str:
     intro = (
         f"{config['pairs']} pairs of `edgeis demo --clients {config['clients']} --seconds "
         f"{config['seconds']:g}` runs, `--accelerate` and `--no-accelerate` alternating. Model "
-        f"time, accelerated over stock: {_number(summary['model_time_ratio'], 3)}.\n\n"
+        f"time, accelerated over stock, the median of the pairs' ratios: "
+        f"{_number(summary['model_time_ratio'], 3)} (pairs: "
+        f"{', '.join(_number(r, 3) for r in summary['pair_ratios'])}).\n\n"
     )
     header = ("variant", "runs", "mean IoU (median of runs)", "model ms p50 (median)")
     return (

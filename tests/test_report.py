@@ -267,18 +267,19 @@ def test_the_live_demo_comparison_gives_its_medians_ratio_and_every_run(tmp_path
         return {"variant": variant, "run": index, "mean_iou": iou, "model_ms_p50": model_ms,
                 "offloads_answered": 40, "clients": []}  # fmt: skip
 
-    runs = [run("accelerated", 0, 0.57, 240.0), run("stock", 0, 0.55, 260.0),
-            run("stock", 1, 0.56, 270.0), run("accelerated", 1, 0.58, 230.0),
-            run("accelerated", 2, 0.50, 250.0), run("stock", 2, 0.52, 250.0)]  # fmt: skip
+    runs = [run("accelerated", 0, 0.57, 100.0), run("stock", 0, 0.55, 200.0),
+            run("stock", 1, 0.56, 310.0), run("accelerated", 1, 0.58, 300.0),
+            run("accelerated", 2, 0.50, 310.0), run("stock", 2, 0.52, 300.0)]  # fmt: skip
     summary = summarise(runs)
-    assert summary["accelerated"] == {"runs": 3, "mean_iou": 0.57, "model_ms_p50": 240.0}
-    assert summary["stock"]["model_ms_p50"] == 260.0
-    assert summary["model_time_ratio"] == pytest.approx(240.0 / 260.0)
+    assert summary["accelerated"] == {"runs": 3, "mean_iou": 0.57, "model_ms_p50": 300.0}
+    assert summary["stock"]["model_ms_p50"] == 300.0  # the medians' ratio would read 1.0
+    assert summary["pair_ratios"] == pytest.approx([0.5, 300 / 310, 310 / 300])
+    assert summary["model_time_ratio"] == pytest.approx(300 / 310)  # the pairs' median
     doc = {"demo_runs": runs, "summary": summary, "provenance": PROVENANCE,
            "config": {"pairs": 3, "clients": 2, "seconds": 30.0}}  # fmt: skip
     text = render([_write(tmp_path, "demo-ab.json", doc)])
     assert "## Live demo, accelerated against stock" in text
     assert "`edgeis demo --clients 2 --seconds 30` runs" in text
-    assert "accelerated over stock: 0.923" in text
-    assert "| accelerated | 3 | 0.570 | 240.0 |" in text
-    assert "| 1 | stock | 0.560 | 270.0 | 40 |" in text
+    assert "the median of the pairs' ratios: 0.968 (pairs: 0.500, 0.968, 1.033)" in text
+    assert "| accelerated | 3 | 0.570 | 300.0 |" in text
+    assert "| 1 | stock | 0.560 | 310.0 | 40 |" in text

@@ -5,7 +5,9 @@ loopback), with ``--accelerate`` or ``--no-accelerate``; the two alternate, and 
 alternates from pair to pair, so a drift of the machine's speed falls on both. Per run: the mean
 over devices of their mean IoU, and the median over devices of the server's model time per
 request (``server_model_ms_p50``); per variant, the median over its runs. The model-time ratio
-is the accelerated median over the stock one.
+is the median over pairs of the accelerated run's time over the stock run's beside it: the
+machine's speed drifts between pairs by more than the two variants differ, and a ratio within
+a pair cancels the drift.
 
     python -m edgeis.bench.demo_ab [--pairs 3 --clients 2 --seconds 30 --json F]
 """
@@ -56,7 +58,8 @@ def run_summary(document: dict, accelerate: bool, index: int) -> dict:
 
 
 def summarise(runs: list[dict]) -> dict:
-    """Per variant the medians over its runs, and the accelerated-over-stock model-time ratio."""
+    """Per variant the medians over its runs; each pair's accelerated-over-stock model-time
+    ratio and their median."""
     summary: dict = {}
     for name in VARIANTS.values():
         mine = [r for r in runs if r["variant"] == name]
@@ -67,8 +70,13 @@ def summarise(runs: list[dict]) -> dict:
             "mean_iou": statistics.median(ious) if ious else None,
             "model_ms_p50": statistics.median(model) if model else None,
         }
-    fast, slow = summary["accelerated"]["model_ms_p50"], summary["stock"]["model_ms_p50"]
-    summary["model_time_ratio"] = fast / slow if fast and slow else None
+    ratios = []
+    for index in sorted({r["run"] for r in runs}):
+        pair = {r["variant"]: r["model_ms_p50"] for r in runs if r["run"] == index}
+        if pair.get("accelerated") and pair.get("stock"):
+            ratios.append(pair["accelerated"] / pair["stock"])
+    summary["pair_ratios"] = ratios
+    summary["model_time_ratio"] = statistics.median(ratios) if ratios else None
     return summary
 
 
