@@ -11,10 +11,10 @@ figure quoted from it (``edgeis report``, ``docs/results.md``) names the run tha
 ``load_1m`` the host's load average as the run started (other work on a shared host slows
 timings down). ``cpu_id`` (the CPU's family and model numbers and the vector extensions the
 libraries dispatch on) and ``libraries`` (the versions of the numerical libraries) tell apart
-hosts that a virtual machine's model name does not ("AMD EPYC"): OpenCV's and torch's kernels
-differ between them in the last bits, and a flow chained over many frames carries the
-difference into the masks, so a figure repeats exactly only on the same ``cpu_id`` and
-``libraries``.
+hosts that a virtual machine's model name does not ("AMD EPYC"): the vision and tensor
+libraries' floating-point results can differ between CPUs and versions, and a mask chained over
+many frames carries such a difference, so a figure repeats exactly only on the same ``cpu_id``
+and ``libraries``.
 """
 
 from __future__ import annotations
