@@ -299,6 +299,40 @@ def calibration_section(doc: Document) -> str:
     )  # fmt: skip
 
 
+def ciia_sweep_section(doc: Document) -> str:
+    """``python -m edgeis.evaluation.ciia_sweep``: each accelerated system's gain over the old
+    default as the model's time shrinks, and the share a gain needs."""
+    config = doc["config"]
+    factors = sorted({p["factor"] for e in doc["sweep"] for s in e["systems"] for p in s["points"]},
+                     reverse=True)  # fmt: skip
+    rows = []
+    for entry in doc["sweep"]:
+        for system in entry["systems"]:
+            by_factor = {p["factor"]: p for p in system["points"]}
+            cells = [
+                f"{p['gain']:+.3f} at {p['bytes_ratio']:.2f} x" if (p := by_factor.get(f)) else "-"
+                for f in factors
+            ]
+            rows.append([_network_name(entry["network"]) or entry["network"], system["name"],
+                         _number(entry["reference"]["mean_iou"], 3), *cells,
+                         _number(system["share_for_gain"], 3)])  # fmt: skip
+    mark = config.get("measured_share")
+    measured = (f" The share measured by `{config['measured_share_source']}`: "
+                f"{_number(mark, 3)}." if mark is not None else "")  # fmt: skip
+    intro = (
+        f"`{config['dataset']}`, {config['seconds']:g} s x {config['seeds']} seeds a point, edge "
+        f"`{config['edge_profile']}` ({_number(config['edge_model_ms'], 0)} ms a frame, the "
+        f"accelerated systems' times that x the share); device costs "
+        f"{_device_costs(config['device_timing'])}. Each cell: the system's mean IoU less the "
+        f"old default's (`{config['reference']}`, the stock model), at its bytes up over the old "
+        f"default's; the last column, the share at which the gain reaches "
+        f"{config['gain']:g} (interpolated; - where none measured does).{measured}\n\n"
+    )
+    header = ("network", "system", "old default IoU", *(f"share {f:g}" for f in factors),
+              f"share for +{config['gain']:g}")  # fmt: skip
+    return intro + _table(header, rows)
+
+
 def vo_section(doc: Document) -> str:
     """``python -m edgeis.bench.vo``: the tracker's per-frame time against one full-frame
     DIS-medium call timed beside it, per source and over all their frames."""
@@ -374,6 +408,12 @@ DEVICE_HEADER = ("system", "device", "link", "mean IoU", "alone", "results/s", "
                  "queue wait ms")  # fmt: skip
 
 
+def _first_seed(config: Mapping[str, Any]) -> str:
+    """The scene seeds of a field run whose devices do not start at seed 0."""
+    first = config.get("first_seed", 0)
+    return f" seeds {first}-{first + config['devices'] - 1}" if first else ""
+
+
 def field_section(doc: Document) -> str:
     """``edgeis field``: each system on the shared edge, against its one-device figure."""
     config = doc["config"]
@@ -408,7 +448,8 @@ def field_section(doc: Document) -> str:
     ]  # fmt: skip
     edge = config["edge"]
     intro = (
-        f"{config['devices']} devices ({config['mix']}) on `{config['dataset']}`, "
+        f"{config['devices']} devices ({config['mix']}) on `{config['dataset']}`"
+        f"{_first_seed(config)}, "
         f"{config['seconds']:g} s, {config['servers']} server(s) `{edge['name']}` "
         f"({_number(edge['frame_ms'], 0)} ms a frame, CIIA x {_number(edge['ciia_factor'], 2)}), "
         f"batch limit {config['server']['max_batch']}, order {config['server']['order']}, "
@@ -540,6 +581,13 @@ SECTIONS: tuple[tuple[str, str, Callable[[Document], bool], Callable[[Document],
         "(python -m edgeis.bench.calibration)",
         lambda d: "server_rule" in d and "reference_rule" in d,
         calibration_section,
+    ),
+    (
+        "Acceleration a gain needs",
+        "the share of the model's time at which the default system gains a given mean IoU "
+        "over the old default (python -m edgeis.evaluation.ciia_sweep)",
+        lambda d: "sweep" in d and "config" in d,
+        ciia_sweep_section,
     ),
     (
         "Edge inference",
@@ -719,6 +767,13 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[Any]]:
             text = (f"model time {_number(summary['model_time_ratio'], 3)} x stock, mean IoU "
                     f"{_number(summary['accelerated']['mean_iou'], 3)} against "
                     f"{_number(summary['stock']['mean_iou'], 3)}")  # fmt: skip
+        elif title == "Acceleration a gain needs":
+            gain = doc["config"]["gain"]
+            text = f"the model-time share for +{gain:g} mean IoU: " + ", ".join(
+                f"{s['name']} on {_network_name(e['network']) or e['network']} "
+                f"{_number(s['share_for_gain'], 2)}"
+                for e in doc["sweep"] for s in e["systems"]
+            )  # fmt: skip
         elif title == "Batch calibration":
             picked = doc["server_rule"]["picked"]
             text = (f"batch {doc['chosen_over_all_rounds']} over all rounds; the server's rule "

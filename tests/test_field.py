@@ -156,6 +156,16 @@ def test_devices_get_the_mix_scaled_and_their_own_scenes():
     assert len({s.seed for s in specs}) == 8
 
 
+def test_another_first_seed_is_the_same_field_with_other_scenes_and_links():
+    mix = parse_mix("wifi-5ghz:5,lte:3")
+    base = device_specs(8, mix, "synthetic:medium", None, 30.0)
+    other = device_specs(8, mix, "synthetic:medium", None, 30.0, first_seed=8)
+    assert [s.network for s in other] == [s.network for s in base]
+    assert [s.profile for s in other] == [s.profile for s in base]
+    assert other[0].source == "synthetic:medium:seed=8"
+    assert [s.seed for s in other] == [s.seed + 8 for s in base]
+
+
 def test_each_device_watches_its_scene_for_the_whole_run():
     mix = parse_mix("wifi-5ghz:1")
     (spec,) = device_specs(1, mix, "synthetic:medium", None, 60.0)  # the scene's default: 30 s

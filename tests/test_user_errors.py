@@ -204,6 +204,8 @@ def test_a_mistyped_flag_is_one_line_not_the_usage_text(module, argv, words, cap
         (["eval", "--device-ms", "15,9"], ["edgeis eval", "--device-ms '15,9': expected three"]),
         (["field", "--tile-qualities", "90,80,300", "--json", "f.json"],
          ["edgeis field", "in 1..100"]),
+        (["field", "--first-seed", "-1", "--json", "f.json"],
+         ["edgeis field", "--first-seed -1: must be >= 0"]),
         (["field", "--segmenter", "maskrcnn", "--weights", "corrupt.pt", "--devices", "1",
           "--seconds", "1", "--systems", "edgeis", "--json", "f.json"],
          ["edgeis field", "corrupt.pt is not a readable torch checkpoint"]),

@@ -103,14 +103,25 @@ def resolve_edge_profile(spec: str) -> EdgeProfile:
 
 
 def with_ciia(profile: EdgeProfile, spec: str) -> EdgeProfile:
-    """``profile`` with the CIIA factor ``spec`` names: ``paper`` (the paper's 0.52) or
-    ``bench:PATH`` (``+pruning`` total ms / ``vanilla`` total ms of a ``bench edge`` JSON)."""
+    """``profile`` with the CIIA factor ``spec`` names: ``paper`` (the paper's 0.52),
+    ``bench:PATH`` (``+pruning`` total ms / ``vanilla`` total ms of a ``bench edge`` JSON) or a
+    number in (0, 1] (a given share: what an acceleration of that size would buy)."""
     if spec == "paper":
         return dataclasses.replace(
             profile, ciia_factor=CIIA_LATENCY_FACTOR, ciia_source=CIIA_PAPER_SOURCE
         )
     if not spec.startswith("bench:"):
-        raise ValueError(f"unknown CIIA factor {spec!r}: give 'paper' or 'bench:PATH'")
+        try:
+            given = float(spec)
+        except ValueError:
+            raise ValueError(
+                f"unknown CIIA factor {spec!r}: give 'paper', 'bench:PATH' or a share in (0, 1]"
+            ) from None
+        if not 0.0 < given <= 1.0:
+            raise ValueError(f"CIIA factor {spec!r}: a share of the model time, in (0, 1]")
+        return dataclasses.replace(
+            profile, ciia_factor=given, ciia_source="given on the command line"
+        )
     path = Path(spec.removeprefix("bench:"))
     try:
         variants = {v["name"]: v for v in json.loads(path.read_text())["variants"]}

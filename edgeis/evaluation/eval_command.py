@@ -82,8 +82,8 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--ciia", default="paper",
-        help="accelerated share of the model time: 'paper' (0.52, Fig. 14) or 'bench:PATH' "
-        "(the +pruning / vanilla ratio a bench edge JSON measured)",
+        help="accelerated share of the model time: 'paper' (0.52, Fig. 14), 'bench:PATH' "
+        "(the +pruning / vanilla ratio a bench edge JSON measured) or a share in (0, 1]",
     )  # fmt: skip
     parser.add_argument("--seconds", type=float, default=10.0, help="per run (s)")
     parser.add_argument("--seeds", type=int, default=1, help="synthetic scenes per system")

@@ -4,24 +4,23 @@
                  --systems edgeis,eaar,edgeduet,bound [--servers 2] [--ramp 1,2,4,8,16]
                  [--order arrival|need|oracle|new-content|new-content-age]
                  [--device-ms 15,9,5] [--lte-traces DIR] [--send-size auto|model|captured]
-                 [--tile-qualities H,M,L] [--alone]
+                 [--tile-qualities H,M,L] [--alone] [--first-seed N]
                  [--segmenter oracle|maskrcnn [--weights PATH]] --json out.json [--plots DIR]
 
-Device ``i`` watches its own scene (``<dataset>:seed=i``, lengthened to the run's ``--seconds``
-unless the dataset names its frames) over its own seeded link; the mix is
-scaled to the device count and interleaved, as the live load test lays it out
+Device ``i`` watches its own scene (``<dataset>:seed=N+i``, N the ``--first-seed``, 0 by default;
+lengthened to the run's ``--seconds`` unless the dataset names its frames) over its own link seeded
+the same; the mix is scaled to the device count and interleaved, as the live load test lays it out
 (``edgeis.netem.mix``). With ``--lte-traces DIR`` (a folder of mahimahi ``*.up`` / ``*.down`` pairs)
-each LTE device plays one recorded pair, from its own offset into the trace, in place of the
-LTE profile's fixed rate (its delay, jitter, loss and queue stay). The edge answers with the
-ground truth (``oracle``, the default) or runs the server's Mask R-CNN on each encoded frame
-(``--segmenter maskrcnn``: the bundled checkpoint, or ``--weights``), its time on the virtual
-clock still the edge profile's. Each system also runs with one
-device alone (``single_device`` in the JSON), and with ``--alone`` each device of the main run
-alone, on its own scene and link. The JSON: ``{"systems": [{"name", "devices": [{"name",
-"network", "fps", "results_per_s", "mean_iou", "false_rate_075", "mask_age_ms_p50",
-"queue_wait_ms_mean", "iou_per_age_s", "alone_mean_iou" (with ``--alone``), ...}], "mean_iou",
-"fairness_results", "fairness_iou", "order_gain_bound", ...}], "single_device": {system:
-mean_iou}, "servers": [{"system", "server_id", "utilisation", "queue_depth_p95",
+each LTE device plays one recorded pair, from its own offset into the trace, in place of the LTE
+profile's fixed rate (its delay, jitter, loss and queue stay). The edge answers with the ground
+truth (``oracle``, the default) or runs the server's Mask R-CNN on each encoded frame (``--segmenter
+maskrcnn``: the bundled checkpoint, or ``--weights``), its time on the virtual clock still the edge
+profile's. Each system also runs with one device alone (``single_device`` in the JSON), and with
+``--alone`` each device of the main run alone, on its own scene and link. The JSON: ``{"systems":
+[{"name", "devices": [{"name", "network", "fps", "results_per_s", "mean_iou", "false_rate_075",
+"mask_age_ms_p50", "queue_wait_ms_mean", "iou_per_age_s", "alone_mean_iou" (with ``--alone``),
+...}], "mean_iou", "fairness_results", "fairness_iou", "order_gain_bound", ...}], "single_device":
+{system: mean_iou}, "servers": [{"system", "server_id", "utilisation", "queue_depth_p95",
 "batch_sizes", "statuses", "refusals"}], "ramp": [...], "knee": {system: count}, "config"}``.
 """
 
@@ -97,19 +96,23 @@ def device_specs(
     dataset: str,
     lte_traces: Path | None,
     seconds: float,
+    first_seed: int = 0,
 ) -> tuple[DeviceSpec, ...]:
     """The ``count`` devices: the mix's networks scaled to ``count`` and interleaved
-    (``assign_networks``, as the live load test lays them out), device i on scene seed i,
-    with frames for ``seconds`` (``lasting``)."""
+    (``assign_networks``, as the live load test lays them out), device i on scene seed
+    ``first_seed`` + i and a link seeded the same, with frames for ``seconds`` (``lasting``).
+    The networks, and the recorded traces the LTE devices play, do not depend on the seeds: a
+    run from another first seed is the same field with other scenes and link draws."""
     networks = assign_networks(mix, count)
     lte_count = networks.count("lte")
     traced = iter(lte_trace_profiles(lte_traces, lte_count)) if lte_traces and lte_count else None
     specs = []
     for i, network in enumerate(networks):
         profile = next(traced) if traced is not None and network == "lte" else None
+        seed = first_seed + i
         specs.append(DeviceSpec(
-            name=f"dev-{i}", source=lasting(f"{dataset}:seed={i}", seconds), network=network,
-            profile=profile or resolve_profile(network), seed=i,
+            name=f"dev-{i}", source=lasting(f"{dataset}:seed={seed}", seconds), network=network,
+            profile=profile or resolve_profile(network), seed=seed,
         ))  # fmt: skip
     return tuple(specs)
 
@@ -135,16 +138,20 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--dataset",
         default="synthetic:medium",
-        help="synthetic:PRESET[:motion=M][:frames=N]; device i gets seed i, and frames for "
-        "--seconds unless named (default synthetic:medium)",
+        help="synthetic:PRESET[:motion=M][:frames=N]; device i gets seed --first-seed + i, "
+        "and frames for --seconds unless named (default synthetic:medium)",
     )
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="device i watches scene seed N + i over a link seeded the same "
+                        "(the same networks and traces; another N is another trial of the "
+                        "field) (default 0)")  # fmt: skip
     parser.add_argument("--edge-profile", default="agx-xavier",
                         help="agx-xavier | jetson-tx2 | desktop-gpu | ms:N | bench:PATH (a "
                         "bench edge JSON: its times, CIIA share and batching) (default "
                         "agx-xavier)")  # fmt: skip
     parser.add_argument("--ciia", default="paper",
-                        help="a named profile's accelerated share: paper | bench:PATH "
-                        "(default paper)")  # fmt: skip
+                        help="a named profile's accelerated share: paper | bench:PATH | a "
+                        "share in (0, 1] (default paper)")  # fmt: skip
     parser.add_argument("--servers", type=int, default=1, help="edge servers (default 1)")
     parser.add_argument("--seconds", type=float, default=60.0, help="per run, s (default 60)")
     parser.add_argument("--ramp", default="",
@@ -214,6 +221,8 @@ def field_command(args: argparse.Namespace) -> int:
     try:
         if args.devices < 1 or args.servers < 1 or args.seconds <= 0:
             raise ValueError("--devices and --servers must be >= 1 and --seconds > 0")
+        if args.first_seed < 0:
+            raise ValueError(f"--first-seed {args.first_seed}: must be >= 0")
         mix = parse_mix(args.mix)
         systems = systems_from_args(resolve_systems(args.systems), args)
         edge = resolve_cost_model(args.edge_profile, ciia=args.ciia)
@@ -267,7 +276,8 @@ def run_document(
         record: Path | None = None,
         only: int | None = None,
     ) -> FieldConfig:
-        devices = device_specs(count, mix, args.dataset, args.lte_traces, args.seconds)
+        devices = device_specs(count, mix, args.dataset, args.lte_traces, args.seconds,
+                               args.first_seed)  # fmt: skip
         return FieldConfig(
             system=system, devices=devices if only is None else (devices[only],),
             edge=edge, seconds=args.seconds, servers=servers, server=server, timing=timing,
@@ -315,6 +325,7 @@ def run_document(
         "knee": knees,
         "config": {
             "devices": args.devices, "mix": args.mix, "dataset": args.dataset,
+            "first_seed": args.first_seed,
             "seconds": args.seconds, "servers": args.servers, "edge": edge.to_dict(),
             "server": dataclasses.asdict(server),
             "device_timing": "measured" if timing.measured else dataclasses.asdict(timing),
