@@ -283,3 +283,28 @@ def test_the_live_demo_comparison_gives_its_medians_ratio_and_every_run(tmp_path
     assert "the median of the pairs' ratios: 0.968 (pairs: 0.500, 0.968, 1.033)" in text
     assert "| accelerated | 3 | 0.570 | 300.0 |" in text
     assert "| 1 | stock | 0.560 | 310.0 | 40 |" in text
+
+
+def test_the_acceleration_sweep_gives_each_shares_gain_and_the_share_a_gain_needs(tmp_path):
+    def point(factor: float, gain: float) -> dict:
+        return {"factor": factor, "mean_iou": 0.75 + gain, "gain": gain, "bytes_up": 1000,
+                "bytes_ratio": 1.02, "rtt_ms_p50": 200.0}  # fmt: skip
+
+    doc = {
+        "sweep": [{"network": "lte", "reference": {"mean_iou": 0.75, "bytes_up": 980,
+                                                   "rtt_ms_p50": 210.0},
+                   "systems": [{"name": "edgeis", "points": [point(1.0, 0.0), point(0.8, 0.03)],
+                                "share_for_gain": 0.8667}]}],
+        "config": {"dataset": "synthetic:medium", "edge_profile": "agx-xavier",
+                   "edge_model_ms": 190.0, "seconds": 10.0, "seeds": 2,
+                   "device_timing": {"measured": False, "process_ms": 15.0, "prepare_ms": 9.0,
+                                     "accept_ms": 5.0},
+                   "gain": 0.02, "reference": "edgeis-old-default", "measured_share": 0.965,
+                   "measured_share_source": "bench:edge.json"},
+        "provenance": PROVENANCE,
+    }  # fmt: skip
+    text = render([_write(tmp_path, "ciia-sweep.json", doc)])
+    assert "## Acceleration a gain needs" in text
+    assert "| network | system | old default IoU | share 1 | share 0.8 | share for +0.02 |" in text
+    assert "| lte | edgeis | 0.750 | +0.000 at 1.02 x | +0.030 at 1.02 x | 0.867 |" in text
+    assert "The share measured by `bench:edge.json`: 0.965." in text
