@@ -41,6 +41,11 @@ def _number(value: Any, digits: int) -> str:
     return f"{float(value):,.{digits}f}"
 
 
+def _signed(value: float, digits: int) -> str:
+    """``value`` with its sign, rounded (a value that rounds to zero reads +0.000, not -0.000)."""
+    return f"{round(value, digits) + 0.0:+.{digits}f}"
+
+
 def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
@@ -310,7 +315,9 @@ def ciia_sweep_section(doc: Document) -> str:
         for system in entry["systems"]:
             by_factor = {p["factor"]: p for p in system["points"]}
             cells = [
-                f"{p['gain']:+.3f} at {p['bytes_ratio']:.2f} x" if (p := by_factor.get(f)) else "-"
+                f"{_signed(p['gain'], 3)} at {p['bytes_ratio']:.2f} x"
+                if (p := by_factor.get(f))
+                else "-"
                 for f in factors
             ]
             rows.append([_network_name(entry["network"]) or entry["network"], system["name"],
@@ -721,6 +728,7 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[Any]]:
             setting = (f"order {config['server']['order']}, pacing {config.get('pacing', 0):g}"
                        f"{_sending(config)}{_segmenter(config)}")  # fmt: skip
             length = f", {config['seconds']:g} s" if "seconds" in config else ""
+            length += _first_seed(config)
             text = f"{config['devices']} devices on {servers}{length} ({setting}): mean IoU "
             text += ", ".join(
                 f"{r['name']} {_number(r['mean_iou'], 3)} ({_number(single.get(r['name']), 3)}"
