@@ -97,7 +97,10 @@ def test_ciia_factor_is_the_papers_or_a_measured_bench_ratio(tmp_path):
     with pytest.raises(ValueError, match="'vanilla' and '\\+pruning'"):
         with_ciia(xavier, f"bench:{bench}")
     with pytest.raises(ValueError, match="unknown CIIA factor"):
-        with_ciia(xavier, "0.5")
+        with_ciia(xavier, "half")
+    assert with_ciia(xavier, "0.5").latency_ms(accelerated=True) == pytest.approx(
+        0.5 * xavier.model_ms
+    )  # a given share
 
 
 def test_the_bound_system_beats_a_tracker_on_the_same_timing_and_is_sim_only(tmp_path):
