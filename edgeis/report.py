@@ -320,7 +320,7 @@ def ciia_sweep_section(doc: Document) -> str:
                 else "-"
                 for f in factors
             ]
-            rows.append([_network_name(entry["network"]) or entry["network"], system["name"],
+            rows.append([_network_name(entry["network"]), system["name"],
                          _number(entry["reference"]["mean_iou"], 3), *cells,
                          _number(system["share_for_gain"], 3)])  # fmt: skip
     mark = config.get("measured_share")
@@ -778,7 +778,7 @@ def headline_rows(documents: Sequence[tuple[int, Document]]) -> list[list[Any]]:
         elif title == "Acceleration a gain needs":
             gain = doc["config"]["gain"]
             text = f"the model-time share for +{gain:g} mean IoU: " + ", ".join(
-                f"{s['name']} on {_network_name(e['network']) or e['network']} "
+                f"{s['name']} on {_network_name(e['network'])} "
                 f"{_number(s['share_for_gain'], 2)}"
                 for e in doc["sweep"] for s in e["systems"]
             )  # fmt: skip

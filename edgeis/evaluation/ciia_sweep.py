@@ -86,9 +86,8 @@ def sweep(
     out = []
     with tempfile.TemporaryDirectory(prefix="edgeis-ciia-sweep-") as workdir:
         for network in networks:
-            config = _with(base, network=network, factor=1.0)
-            progress.start(f"{network}: {REFERENCE}")
-            reference = _run(config, SYSTEMS[REFERENCE], Path(workdir))
+            progress.start(f"{network}: {REFERENCE}")  # the stock model: no share applies
+            reference = _run(replace(base, network=network), SYSTEMS[REFERENCE], Path(workdir))
             progress.done(f"IoU {reference['mean_iou']:.3f}")
             entry: dict[str, object] = {
                 "network": network,
