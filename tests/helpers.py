@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import signal
 import socket
 import subprocess
 from collections.abc import Iterator
@@ -50,11 +51,28 @@ async def greet(zenoh, server_id: str, *client_ids: str) -> None:
 def reaped(command: list[str], **popen: object) -> Iterator[subprocess.Popen[str]]:
     """``command`` started with its output piped as text, and killed on the way out if it is
     still running (a failed test must not leave a server serving)."""
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True, **popen)  # type: ignore[call-overload]  # fmt: skip
+    with _sigint_as_in_a_terminal():
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True, **popen)  # type: ignore[call-overload]  # fmt: skip
     try:
         yield process
     finally:
         if process.poll() is None:
             process.kill()
             process.communicate()
+
+
+@contextlib.contextmanager
+def _sigint_as_in_a_terminal() -> Iterator[None]:
+    """Children started inside get SIGINT at its default, as a terminal's Ctrl-C finds it. A
+    suite started in the background by a shell without job control ignores SIGINT, and an
+    ignored signal stays ignored across exec (Python then installs no KeyboardInterrupt), while
+    a caught one is reset to the default: so catch it for the moment of the start."""
+    ignored = signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    if ignored:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
