@@ -29,7 +29,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from edgeis.evaluation.edge_profiles import resolve_edge_profile, with_ciia
-from edgeis.evaluation.flags import device_timing
+from edgeis.evaluation.flags import add_device_ms_argument, device_timing
 from edgeis.evaluation.progress import Progress
 from edgeis.evaluation.runs import EvalConfig, run_one, system_row
 from edgeis.evaluation.systems import SYSTEMS, SystemSpec, resolve_systems
@@ -136,9 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--edge-profile", default="agx-xavier")
     parser.add_argument("--seconds", type=float, default=10.0, help="per run (s)")
     parser.add_argument("--seeds", type=int, default=2, help="synthetic scenes per point")
-    parser.add_argument("--device-ms", default="15,9,5",
-                        help="fixed device step costs PROCESS,PREPARE,ACCEPT ms (default "
-                        "15,9,5; empty: measured)")  # fmt: skip
+    add_device_ms_argument(parser, default="15,9,5")
     parser.add_argument(
         "--gain",
         type=float,

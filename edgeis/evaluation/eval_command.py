@@ -32,6 +32,7 @@ from pathlib import Path
 from edgeis.evaluation import plots
 from edgeis.evaluation.edge_profiles import EdgeProfile, resolve_edge_profile, with_ciia
 from edgeis.evaluation.flags import (
+    add_device_ms_argument,
     add_segmenter_arguments,
     add_system_arguments,
     device_timing,
@@ -87,10 +88,7 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--seconds", type=float, default=10.0, help="per run (s)")
     parser.add_argument("--seeds", type=int, default=1, help="synthetic scenes per system")
-    parser.add_argument(
-        "--device-ms",
-        help="fixed device step costs PROCESS,PREPARE,ACCEPT ms (sim; default: measured)",
-    )
+    add_device_ms_argument(parser)
     add_segmenter_arguments(parser)
     parser.add_argument("--json", type=Path, help="write the results here")
     parser.add_argument("--plots", type=Path, help="write the figures (PNG) into this folder")

@@ -43,6 +43,14 @@ def device_timing(text: str | None) -> DeviceTiming:
     return DeviceTiming(measured=False, process_ms=process, prepare_ms=prepare, accept_ms=accept)
 
 
+def add_device_ms_argument(parser: argparse.ArgumentParser, *, default: str = "") -> None:
+    """``--device-ms``, parsed by ``device_timing``; ``default`` empty: the CPU time measured."""
+    shown = default or "the CPU time measured here"
+    parser.add_argument("--device-ms", default=default, metavar="PROCESS,PREPARE,ACCEPT",
+                        help="fixed device step costs, ms (deterministic; empty: measured) "
+                        f"(default: {shown})")  # fmt: skip
+
+
 def tile_qualities(text: str) -> tuple[int, int, int]:
     """``--tile-qualities H,M,L``: three still-codec qualities in 1..100."""
     qualities = three_values(

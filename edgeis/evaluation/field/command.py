@@ -51,6 +51,7 @@ from edgeis.evaluation.field.report import (
     system_summary,
 )
 from edgeis.evaluation.flags import (
+    add_device_ms_argument,
     add_segmenter_arguments,
     add_system_arguments,
     device_timing,
@@ -173,9 +174,7 @@ def add_field_arguments(parser: argparse.ArgumentParser) -> None:
                         help="devices pace their sends so that requests wait about this "
                         "many model calls in the server's queue (edgeis-client's pacing; "
                         f"default {pacing:g}, 0: off)")  # fmt: skip
-    parser.add_argument("--device-ms", default="",
-                        help="fixed device costs process,prepare,accept ms (deterministic); "
-                        "default: the CPU time measured here")  # fmt: skip
+    add_device_ms_argument(parser)
     parser.add_argument(
         "--lte-traces",
         type=Path,
